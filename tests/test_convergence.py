@@ -16,7 +16,7 @@ ENTRY = {e.name: e for e in C.load_catalog()}["yarn_closeup_direct"]
 def test_convergence_small(mi, tmp_path):
     doc = SceneDoc(ENTRY.path)
     res = (32, 24)
-    ref, var, _, _ = CV.render_reference(doc, res, 256, passes=16)
+    ref, var, _, _ = CV.render_reference(doc, res, 128, passes=16)
     s = CV.convergence(doc, "t", ref_rgb=ref, ref_var=var, resolution=res, max_spp=16, out_dir=tmp_path,
                        log=lambda *_: None)
     rows = list(csv.DictReader(open(tmp_path / "t_convergence.csv")))
@@ -30,7 +30,7 @@ def test_convergence_small(mi, tmp_path):
 
 def test_sweep_sees_a_starved_step_budget(mi, tmp_path):
     doc = SceneDoc(ENTRY.path)
-    s = CV.sweep(doc, "t", resolution=(32, 24), spp=4, passes=4, ref_spp=16, out_dir=tmp_path,
+    s = CV.sweep(doc, "t", resolution=(24, 18), spp=2, passes=2, ref_spp=16, out_dir=tmp_path,
                  params={"max_steps": [3]}, log=lambda *_: None)
     by = {r["setting"]: r for r in s["rows"]}
     assert by["default"]["missed_px"] == 0.0

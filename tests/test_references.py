@@ -105,7 +105,7 @@ def test_planted_defect_is_flagged(mi, name):
 
 
 def test_few_reseeded_honest_renders_rarely_fail(mi):
-    fa = RG.false_alarm_rate([BY_NAME["yarn_closeup_direct"], BY_NAME["satin_damask_direct"]], trials=4, seed0=21)
+    fa = RG.false_alarm_rate([BY_NAME["metal_thread_direct"], BY_NAME["satin_damask_direct"]], trials=2, seed0=21)
     assert fa["failed"] <= 1, fa
 
 

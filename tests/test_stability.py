@@ -11,7 +11,11 @@ import pytest
 
 from mitsuba_fabric.reference import stability as S
 
-FAST = ["fibres_1", "cover_bandwidth_1", "far_corner", "scale_tiny"]
+# fast (CI) cases and the checks run on them; the slow tests run every check on every case
+FAST = {"fibres_1": ("finite_missed", "translation"),          # mirror: test_mirror_check_needs_the_mirror
+        "cover_bandwidth_1": ("finite_missed",),
+        "far_corner": ("finite_missed", "translation"),
+        "scale_tiny": ("scale",)}
 # Cases that fail on the current core; each reason is a finding reported in docs/references.md.
 KNOWN = {
     "twist_radius_10": "translation: float32 twist phase at ~2000 mm from the fabric centre",
@@ -21,15 +25,15 @@ KNOWN = {
 }
 
 
-@pytest.mark.parametrize("name", FAST)
+@pytest.mark.parametrize("name", list(FAST))
 def test_fast_case(mi, name):
-    r = S.run_case(S.CASES_BY_NAME[name])
+    r = S.run_case(S.CASES_BY_NAME[name], checks=FAST[name])
     failed = {k: v for k, v in r.items() if isinstance(v, dict) and not v.get("passed", True)}
     assert r["passed"], failed
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [c.name for c in S.CASES if c.name not in FAST])
+@pytest.mark.parametrize("name", [c.name for c in S.CASES])
 def test_slow_case(mi, name, request):
     if name in KNOWN:
         request.applymarker(pytest.mark.xfail(reason=KNOWN[name], strict=False))

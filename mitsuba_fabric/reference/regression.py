@@ -43,7 +43,7 @@ from .stats import DEFAULT_SCALES, binomial_interval, multiscale_ztest, summary_
 class Defect:
     def __init__(self, name, kind, apply, description, scenes, needs=None):
         self.name, self.kind, self.apply, self.description = name, kind, apply, description
-        self.scenes = scenes          # catalogue scenes the defect is checked on (the default set)
+        self.scenes = scenes          # catalogue scenes the defect is checked on; the first in CI
         self.needs = needs            # doc -> bool: whether the defect can change this scene at all
 
 
@@ -61,17 +61,17 @@ def _interlaced(doc: SceneDoc) -> bool:
 
 DEFECTS = {d.name: d for d in [
     Defect("twist_flipped", "scene", lambda doc: doc.flip_twist(),
-           "every ply/fibre/cover twist negated (S <-> Z)", ["yarn_closeup", "yarn_closeup_direct"]),
+           "every ply/fibre/cover twist negated (S <-> Z)", ["yarn_closeup_direct", "yarn_closeup"]),
     Defect("radii_swapped", "scene", lambda doc: doc.swap_radii(),
-           "R1 (radius_width) and R2 (radius_height) swapped", ["plain_swatch_direct", "yarn_closeup"]),
+           "R1 (radius_width) and R2 (radius_height) swapped", ["yarn_closeup_direct", "plain_swatch_direct"]),
     Defect("cover_removed", "scene", lambda doc: doc.remove_cover(),
-           "metallic cover dropped (cover_bandwidth 0)", ["metal_thread", "metal_thread_direct"]),
+           "metallic cover dropped (cover_bandwidth 0)", ["metal_thread_direct", "metal_thread"]),
     Defect("weave_shifted", "scene", lambda doc: doc.shift_weave(1),
            "weave unit shifted by one warp end", ["satin_damask_direct", "plain_swatch_direct"], _interlaced),
     Defect("half_pixel_shift", "scene", lambda doc: doc.shift_camera(0.5, 0.0),
            "camera shifted by half a pixel (principal point)", ["plain_swatch_direct", "satin_damask"]),
     Defect("colour_shift_5pct", "image", lambda rgb: image_colour_shift(rgb, (1.05, 1.0, 1.0)),
-           "red channel x 1.05", ["plain_swatch_direct", "satin_damask"]),
+           "red channel x 1.05", ["satin_damask_direct", "plain_swatch_direct"]),
     Defect("srgb_linear_mixup", "image", image_srgb_as_linear,
            "sRGB-encoded values written as linear", ["metal_thread_direct", "large_fabric"]),
 ]}
@@ -130,7 +130,7 @@ def _crop(a, crop):
     return a[y:y + h, x:x + w]
 
 
-CANDIDATE_PASSES = 8
+CANDIDATE_PASSES = 8     # candidate passes for its own variance (robust mode)
 MODES = ("robust", "reference", "own", "none")
 
 
