@@ -10,20 +10,85 @@ import time
 
 
 def _resolution(text: str) -> tuple[int, int]:
+    from mitsuba_fabric import FabricError
+    from mitsuba_fabric.render import check_resolution
     m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
     if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
-        raise argparse.ArgumentTypeError(f"--resolution must look like 640x480 (positive integers), got {text!r}")
-    return int(m.group(1)), int(m.group(2))
-
-
-def _positive(text: str) -> int:
+        raise argparse.ArgumentTypeError(f"must look like 640x480 (positive integers), got {text!r}")
+    w, h = int(m.group(1)), int(m.group(2))
     try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
+        check_resolution(w, h)
+    except FabricError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return w, h
+
+
+def int_in(lo: int, hi: int | None = None, what: str = "an integer"):
+    """argparse type: an integer in [lo, hi] (hi None = no upper bound); the message names the range."""
+    rng = f"[{lo}, {hi}]" if hi is not None else f">= {lo}"
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what} {rng}, got {text!r}") from None
+        if v < lo or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"expected {what} {rng}, got {v}")
+        return v
+    parse.__name__ = "integer"
+    return parse
+
+
+def float_in(lo: float, hi: float, what: str = "a number"):
+    """argparse type: a float in the open interval (lo, hi)."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what} in ({lo:g}, {hi:g}), got {text!r}") from None
+        if not lo < v < hi:
+            raise argparse.ArgumentTypeError(f"expected {what} in ({lo:g}, {hi:g}), got {text}")
+        return v
+    parse.__name__ = "number"
+    return parse
+
+
+def _seed(text: str) -> int:
+    from mitsuba_fabric.render import SEED_MAX
+    return int_in(0, SEED_MAX, "a seed")(text)
+
+
+def _spp(text: str) -> int:
+    from mitsuba_fabric.render import MAX_SPP
+    return int_in(1, MAX_SPP, "a positive integer")(text)
+
+
+_positive = int_in(1, None, "a positive integer")
+
+
+def writable_output(path: str, what: str = "-o") -> str | None:
+    """None if ``path`` can be created (its folder exists and a file can be made there: tried,
+    since permission bits do not tell for root or read-only mounts), else the reason."""
+    import tempfile
+    d = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(d):
+        return f"{what} {path}: output directory does not exist: {d}"
+    if os.path.isdir(path):
+        return f"{what} {path}: is a directory"
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=d)
+        os.close(fd)
+        os.remove(probe)
+    except OSError as e:
+        return f"{what} {path}: output directory is not writable: {d} ({e.strerror or e})"
+    return None
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """Usage errors as one line ``PROG: error: MESSAGE (see PROG -h)``, exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} -h)\n")
 
 
 def _add_render(sub):
@@ -33,11 +98,14 @@ def _add_render(sub):
                        "sampled at pixel centres) and an sRGB OUT.png preview, and prints the wall time.")
     p.add_argument("scene", help="Mitsuba scene XML")
     p.add_argument("-o", "--output", default="out", help="output path without extension (default: out)")
-    p.add_argument("--spp", type=_positive, help="samples per pixel (default: the scene's sampler)")
-    p.add_argument("--passes", type=_positive, help="independent passes (default: min(spp, 8)); >= 2 gives a variance layer")
-    p.add_argument("--resolution", type=_resolution, help="film size WxH (default: the scene's film)")
+    p.add_argument("--spp", type=_spp, help="samples per pixel, 1 to 2^20 (default: the scene's sampler)")
+    p.add_argument("--passes", type=_positive, help="independent passes (default: min(spp, 8), more when one "
+                   "pass would trace over 2^25 samples at once); >= 2 gives a variance layer")
+    p.add_argument("--resolution", type=_resolution, help="film size WxH, each side <= 16384 and at most "
+                   "4096x4096 pixels (default: the scene's film)")
     p.add_argument("--variant", help="Mitsuba variant (default: cuda_ad_rgb if a GPU is usable, else llvm_ad_rgb)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed in [0, 2^32 - 1] (default 0); pass k "
+                   "uses a 64-bit hash of (seed, k) reduced to 32 bits")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
                    help="set a scene <default> parameter, e.g. -D spp=64")
@@ -48,7 +116,7 @@ def _defines(items):
     out = {}
     for it in items:
         if "=" not in it:
-            raise SystemExit(f"error: -D expects NAME=VALUE, got {it!r}")
+            raise ValueError(f"-D expects NAME=VALUE, got {it!r}")
         k, v = it.split("=", 1)
         out[k.strip()] = v.strip()
     return out
@@ -68,18 +136,30 @@ def cmd_render(args) -> int:
     from mitsuba_fabric import render as R
 
     out = args.output[:-4] if args.output.lower().endswith(".exr") else args.output
-    out_dir = os.path.dirname(os.path.abspath(out))
-    if not os.path.isdir(out_dir):
-        print(f"error: output directory does not exist: {out_dir}", file=sys.stderr)
+    for path in (out + ".exr", out + ".png"):
+        why = writable_output(path)
+        if why:
+            print(f"error: {why}", file=sys.stderr)
+            return 2
+    try:
+        defines = _defines(args.defines)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
         return 2
     t_start = time.perf_counter()
     try:
-        scene = R.load_scene(args.scene, args.resolution, **_defines(args.defines))
+        scene = R.load_scene(args.scene, args.resolution, **defines)
+        w0, h0 = scene.sensors()[0].film().crop_size()
+        R.check_resolution(int(w0), int(h0))
         spp = args.spp or scene.sensors()[0].sampler().sample_count()
         result = R.render_passes(scene, spp, args.passes, args.seed, progress=not args.no_progress)
         aovs = R.pixel_centre_aovs(scene)
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
+        return 1
+    except (RuntimeError, MemoryError) as e:   # Dr.Jit / LLVM failures (e.g. out of memory)
+        print(f"error: rendering failed: {str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__}",
+              file=sys.stderr)
         return 1
     wall = time.perf_counter() - t_start
     layers = {"rgb": result.rgb}
@@ -93,9 +173,21 @@ def cmd_render(args) -> int:
             "seed": args.seed, "variant": variant, "resolution": f"{w}x{h}",
             "render_seconds": f"{result.seconds:.3f}", "wall_seconds": f"{wall:.3f}",
             "mean_sdf_steps_per_camera_ray": f"{mean_steps:.3f}",
-            "variance_dof": str(result.passes - 1)} | R.versions()
-    write_exr(out + ".exr", layers, {k: str(v) for k, v in meta.items()})
-    write_png_srgb(out + ".png", result.rgb)
+            "variance_dof": str(result.passes - 1),
+            "reconstruction_filter": R.filter_name(scene)} | R.versions()
+    # both files are written under temporary names and renamed at the end: never a partial pair
+    tmp_exr, tmp_png = f"{out}.exr.part{os.getpid()}", f"{out}.png.part{os.getpid()}"
+    try:
+        write_exr(tmp_exr, layers, {k: str(v) for k, v in meta.items()})
+        write_png_srgb(tmp_png, result.rgb)
+        os.replace(tmp_exr, out + ".exr")
+        os.replace(tmp_png, out + ".png")
+    except (OSError, ValueError) as e:
+        for p in (tmp_exr, tmp_png):
+            if os.path.exists(p):
+                os.remove(p)
+        print(f"error: cannot write {out}.exr / {out}.png: {getattr(e, 'strerror', None) or e}", file=sys.stderr)
+        return 1
     print(f"wrote {out}.exr and {out}.png ({w}x{h}, {result.spp} spp in {result.passes} passes, {variant})")
     print(f"render time {result.seconds:.2f} s (wall time {wall:.2f} s incl. loading and compilation); "
           f"mean SDF steps per camera ray {mean_steps:.2f}")
@@ -103,8 +195,8 @@ def cmd_render(args) -> int:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="mitsuba-fabric",
-                                     description="Physically based reference renderer for woven fabrics.")
+    parser = OneLineParser(prog="mitsuba-fabric",
+                           description="Physically based reference renderer for woven fabrics.")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_render(sub)
     try:
@@ -115,7 +207,30 @@ def main(argv=None) -> int:
     from mitsuba_fabric.reference.cli import add_subparsers as add_reference_commands
     add_reference_commands(sub)
     args = parser.parse_args(argv)
-    return args.func(args)
+    return run_command(args)
+
+
+def run_command(args) -> int:
+    """Run a parsed sub-command; an error it does not handle itself becomes one line and exit 1
+    (``MITSUBA_FABRIC_TRACEBACK=1`` shows the traceback instead)."""
+    from mitsuba_fabric import FabricError
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 -- the command line never ends in a traceback
+        if os.environ.get("MITSUBA_FABRIC_TRACEBACK"):
+            raise
+        if isinstance(e, OSError):
+            msg = f"{e.filename + ': ' if e.filename else ''}{e.strerror or e}"
+        else:
+            lines = [ln for ln in str(e).strip().splitlines() if ln.strip()]
+            msg = lines[-1] if lines else type(e).__name__
+            if not isinstance(e, (FabricError, ValueError)):
+                msg = f"{type(e).__name__}: {msg}"
+        print(f"mitsuba-fabric {getattr(args, 'command', '')}: error: {msg}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

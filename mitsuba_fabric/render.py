@@ -13,6 +13,51 @@ import numpy as np
 
 from . import FabricError
 
+#: Seeds are 32-bit unsigned integers (Mitsuba's sampler seed); pass seeds are derived from them.
+SEED_MAX = 2 ** 32 - 1
+#: Largest film side: Mitsuba's film and Dr.Jit index pixels with 32-bit integers, and a side this
+#: long already makes a 16384 x 1024 strip; larger sides are almost always a typo.
+MAX_SIDE = 16384
+#: Largest film (pixels): 4096 x 4096. The film holds ~10 float channels per pixel and the
+#: pixel-centre AOV pass one ray per pixel at once; 16.8 Mpx keeps both within a few GB.
+MAX_PIXELS = 4096 * 4096
+#: Most samples traced at once in one pass (one Dr.Jit wavefront, each lane holding the path state
+#: in memory): 2^25 lanes take a few GB in the LLVM backend. More samples are split into passes.
+MAX_SAMPLES_PER_PASS = 2 ** 25
+#: Most samples per pixel of one render (Mitsuba's sample count is 32-bit; beyond this, average
+#: several renders with different seeds).
+MAX_SPP = 2 ** 20
+
+
+def pass_seed(seed: int, k: int) -> int:
+    """Seed of pass ``k`` of a render with ``seed``: SplitMix64 of (seed, k), reduced mod 2^32.
+
+    A hash rather than ``seed * C + k``, which overflows 32 bits for large seeds and makes the
+    passes of nearby seeds overlap; distinct (seed, k) give unrelated 32-bit seeds."""
+    if not 0 <= seed <= SEED_MAX:
+        raise FabricError(f"seed = {seed}: must be in [0, {SEED_MAX}]")
+    x = ((seed << 32) | (k & 0xFFFFFFFF)) & 0xFFFFFFFFFFFFFFFF
+    x = (x + 0x9E3779B97F4A7C15) & 0xFFFFFFFFFFFFFFFF
+    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF
+    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & 0xFFFFFFFFFFFFFFFF
+    x ^= x >> 31
+    return int(x & 0xFFFFFFFF)
+
+
+def check_resolution(width: int, height: int) -> None:
+    """Raise FabricError (one line, with the allowed range) for a film too large to render."""
+    if not (1 <= width <= MAX_SIDE and 1 <= height <= MAX_SIDE):
+        raise FabricError(f"resolution {width}x{height}: each side must be in [1, {MAX_SIDE}]")
+    if width * height > MAX_PIXELS:
+        raise FabricError(f"resolution {width}x{height} = {width * height} pixels: at most {MAX_PIXELS} "
+                          f"(4096x4096) pixels")
+
+
+def default_passes(spp: int, pixels: int) -> int:
+    """min(spp, 8) passes, more when one pass would trace over MAX_SAMPLES_PER_PASS samples."""
+    per_pass = max(1, MAX_SAMPLES_PER_PASS // max(pixels, 1))
+    return min(spp, max(8, -(-spp // per_pass)))
+
 
 def _set_int(parent, name, value):
     for el in parent.findall("integer"):
@@ -104,17 +149,26 @@ def render_passes(scene, spp: int, passes: int | None = None, seed: int = 0, pro
     """Render ``spp`` samples per pixel in ``passes`` independent passes (different seeds).
 
     Returns the mean image and the per-pixel variance of that mean, estimated from the spread of
-    the pass means: Var[mean] = s^2 / passes with s^2 the unbiased variance of the pass images."""
+    the pass means: Var[mean] = s^2 / passes with s^2 the unbiased variance of the pass images.
+    Pass k uses the seed :func:`pass_seed` (seed, k). ``passes`` None = :func:`default_passes`."""
     import drjit as dr
     import mitsuba as mi
 
-    if spp < 1:
-        raise FabricError(f"--spp = {spp}: must be >= 1")
+    if not 1 <= spp <= MAX_SPP:
+        raise FabricError(f"--spp = {spp}: must be in [1, {MAX_SPP}]")
+    w, h = scene.sensors()[0].film().crop_size()
+    check_resolution(int(w), int(h))
+    pixels = int(w) * int(h)
     if passes is None:
-        passes = min(spp, 8)
+        passes = default_passes(spp, pixels)
     if passes < 1 or passes > spp:
         raise FabricError(f"--passes = {passes}: must be in [1, spp = {spp}]")
     per_pass = [spp // passes + (1 if k < spp % passes else 0) for k in range(passes)]
+    if per_pass[0] * pixels > MAX_SAMPLES_PER_PASS:
+        raise FabricError(f"--passes = {passes}: {per_pass[0]} spp per pass x {pixels} pixels is over "
+                          f"{MAX_SAMPLES_PER_PASS} samples at once; use --passes >= "
+                          f"{-(-spp // max(1, MAX_SAMPLES_PER_PASS // pixels))}")
+    pass_seeds = [pass_seed(seed, k) for k in range(passes)]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -124,7 +178,7 @@ def render_passes(scene, spp: int, passes: int | None = None, seed: int = 0, pro
     times = []
     for k, n in enumerate(per_pass):
         tp = time.perf_counter()
-        img = mi.render(scene, spp=n, seed=seed * 100003 + k)
+        img = mi.render(scene, spp=n, seed=pass_seeds[k])
         a = np.array(img, dtype=np.float64)
         times.append(time.perf_counter() - tp)
         w = n / spp
@@ -172,7 +226,7 @@ def pixel_centre_aovs(scene) -> dict[str, np.ndarray]:
         if hasattr(integrator, name):
             kw[name] = getattr(integrator, name)
     tracer = SceneTracer(fabrics_in(scene), **kw)
-    cone = dr.select(ray.has_differentials, kw.get("footprint", 0.5) * dr.norm(ray.d_x - ray.d), 0.0)
+    cone = dr.select(ray.has_differentials, kw.get("footprint", 0.0) * dr.norm(ray.d_x - ray.d), 0.0)
     si, hit = tracer.intersect(scene, mi.Ray3f(ray), mi.Bool(True), cone, coherent=True)
     valid = si.is_valid()
     depth = dr.select(valid, hit.distance, 0.0)
@@ -196,3 +250,10 @@ def versions() -> dict[str, str]:
 
     from . import __version__
     return {"mitsuba": mi.__version__, "drjit": dr.__version__, "mitsuba_fabric": __version__}
+
+
+def filter_name(scene) -> str:
+    """The film's reconstruction filter as a plugin name (``box``, ``gaussian``, ...)."""
+    text = str(scene.sensors()[0].film().rfilter())
+    name = re.match(r"\s*([A-Za-z]+?)Filter", text)
+    return name.group(1).lower() if name else text.split("[")[0].strip().lower()

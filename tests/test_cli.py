@@ -19,8 +19,9 @@ def cli(*args, cwd=None):
 
 def test_render_default_scene_small(tmp_path):
     out = tmp_path / "img"
+    # a seed above 2^32 / 100003: per-pass seeds are hashed, not seed * constant (which overflowed)
     r = cli("render", "scenes/default.xml", "-o", str(out), "--spp", "4", "--passes", "2",
-            "--resolution", "40x30", "--seed", "3", "--variant", "llvm_ad_rgb", "--no-progress")
+            "--resolution", "40x30", "--seed", "4000000000", "--variant", "llvm_ad_rgb", "--no-progress")
     assert r.returncode == 0, r.stderr
     assert "render time" in r.stdout and "mean SDF steps per camera ray" in r.stdout
     layers = read_exr(str(out) + ".exr")
@@ -31,7 +32,9 @@ def test_render_default_scene_small(tmp_path):
     assert (layers["component"] == 1).mean() > 0.3          # the swatch fills most of the view
     assert (layers["component"] == 2).any()                 # gilt strips are visible
     meta = layers.metadata
-    assert meta["spp"] == "4" and meta["seed"] == "3" and meta["variant"] == "llvm_ad_rgb"
+    assert meta["spp"] == "4" and meta["seed"] == "4000000000" and meta["variant"] == "llvm_ad_rgb"
+    assert meta["reconstruction_filter"] == "gaussian"       # compare then tests pixels only
+    assert not [p for p in tmp_path.iterdir() if ".part" in p.name]
     assert os.path.getsize(str(out) + ".png") > 1000
 
 
@@ -44,6 +47,112 @@ def test_bad_parameter_fails_cleanly(tmp_path):
     assert "a.cover_bandwidth" in r.stderr and "[0.0, 1.0]" in r.stderr
     assert "Traceback" not in r.stderr
     assert not any(p.name.startswith("never") for p in tmp_path.iterdir())
+
+
+def _unwritable_dir(tmp_path):
+    """A folder in which no file can be created (root ignores permission bits: use /sys)."""
+    if os.geteuid() == 0:
+        return "/sys"
+    d = tmp_path / "ro"
+    d.mkdir()
+    d.chmod(0o500)
+    return str(d)
+
+
+def test_pass_seeds_are_hashed_and_in_range():
+    from mitsuba_fabric.render import SEED_MAX, pass_seed
+    from mitsuba_fabric import FabricError
+    seeds = [pass_seed(s, k) for s in (0, 1, 2, 42950, 4_000_000_000, SEED_MAX) for k in range(64)]
+    assert all(0 <= x < 2 ** 32 for x in seeds)
+    assert len(set(seeds)) == len(seeds)                     # no two passes share a seed
+    assert pass_seed(5, 3) == pass_seed(5, 3)                # deterministic
+    # the old rule seed * 100003 + k made seed s pass k+100003 collide with seed s+1 pass k
+    assert pass_seed(1, 0) != pass_seed(0, 100003)
+    for bad in (-5, SEED_MAX + 1):
+        with pytest.raises(FabricError, match=r"\[0, 4294967295\]"):
+            pass_seed(bad, 0)
+
+
+BAD_RENDER_ARGS = [
+    (["--resolution", "40by30"], "--resolution"),
+    (["--resolution", "200000x200000"], "16384"),
+    (["--resolution", "5000x4000"], "4096x4096"),
+    (["--resolution", "0x10"], "positive integers"),
+    (["--spp", "0"], "[1, 1048576]"),
+    (["--spp", "2000000"], "[1, 1048576]"),
+    (["--spp", "many"], "[1, 1048576]"),
+    (["--passes", "0"], "positive integer"),
+    (["--seed", "-5"], "[0, 4294967295]"),
+    (["--seed", "4294967296"], "[0, 4294967295]"),
+    (["--seed", "1.5"], "[0, 4294967295]"),
+    (["-D", "spp"], "NAME=VALUE"),
+    (["-o", "/nonexistent-dir/x"], "does not exist"),
+    (["--variant", "nonsense_rgb"], "unknown variant"),
+    (["--bogus"], "unrecognized arguments"),
+]
+
+
+@pytest.mark.parametrize("args,text", BAD_RENDER_ARGS, ids=[" ".join(a) for a, _ in BAD_RENDER_ARGS])
+def test_bad_render_command_line_is_one_line(tmp_path, args, text):
+    r = cli("render", "scenes/default.xml", "-o", str(tmp_path / "x"), "--no-progress", *args)
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and text in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
+    assert not list(tmp_path.iterdir())
+
+
+def test_unwritable_output_directory(tmp_path):
+    d = _unwritable_dir(tmp_path)
+    r = cli("render", "scenes/default.xml", "-o", os.path.join(d, "x"), "--no-progress")
+    assert r.returncode == 2 and "not writable" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not os.path.exists(os.path.join(d, "x.exr"))
+
+
+def test_missing_scene_and_too_many_samples_per_pass(tmp_path):
+    r = cli("render", str(tmp_path / "none.xml"), "-o", str(tmp_path / "x"), "--no-progress")
+    assert r.returncode == 1 and "not found" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    # 1024 x 1024 pixels x 64 spp in one pass is 2^26 samples at once (limit 2^25): refused, not attempted
+    r = cli("render", "scenes/default.xml", "-o", str(tmp_path / "x"), "--no-progress", "--resolution",
+            "1024x1024", "--spp", "64", "--passes", "1", "--variant", "llvm_ad_rgb")
+    assert r.returncode == 1 and "--passes >= 2" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not list(tmp_path.iterdir())
+
+
+def test_default_passes_split_large_renders():
+    from mitsuba_fabric.render import MAX_SAMPLES_PER_PASS, default_passes
+    assert default_passes(16, 320 * 240) == 8
+    assert default_passes(4, 100) == 4
+    p = default_passes(4096, 1920 * 1080)
+    assert -(-4096 // p) * 1920 * 1080 <= MAX_SAMPLES_PER_PASS
+
+
+BAD_OTHER = [
+    (["compare", "a.exr"], 2, "required"),
+    (["compare", "a.exr", "b.exr", "--variance-mode", "magic"], 2, "invalid choice"),
+    (["compare", "/nonexistent/a.exr", "/nonexistent/b.exr"], 2, "a.exr"),
+    (["regression", "--alpha", "2"], 2, "(0, 1)"),
+    (["regression", "--alpha", "nan"], 2, "(0, 1)"),
+    (["regression", "--seed", "8999", "--false-alarm", "5"], 2, "below the reference seeds"),
+    (["regression", "--false-alarm", "0"], 2, "[1, 100000]"),
+    (["regression", "--only", "no_such_scene"], 2, "unknown reference scene"),
+    (["regression", "--json", "/nonexistent-dir/r.json"], 2, "does not exist"),
+    (["references", "--only", "no_such_scene"], 2, "unknown reference scene"),
+    (["convergence", "yarn_closeup_direct", "--max-spp", "3"], 2, "power of two"),
+    (["convergence", "yarn_closeup_direct", "--seed", "-1"], 2, "[0, 4294967295]"),
+    (["convergence", "yarn_closeup_direct", "--resolution", "200000x200000"], 2, "16384"),
+    (["convergence", "no_such_scene_or_file"], 2, "neither"),
+    (["nosuchcommand"], 2, "invalid choice"),
+]
+
+
+@pytest.mark.parametrize("args,code,text", BAD_OTHER, ids=[" ".join(a) for a, _, _ in BAD_OTHER])
+def test_bad_input_of_other_subcommands_is_one_line(args, code, text):
+    r = cli(*args)
+    assert r.returncode == code, (r.returncode, r.stderr)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and text in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
 
 
 @pytest.mark.parametrize("args,code,text", [

@@ -184,8 +184,11 @@ def test_honest_pair_passes_everything():
     assert ztest(c, r, rv, cv).passed
     rep = C.compare_images({"rgb": c, "variance": cv}, {"rgb": r, "variance": rv})
     assert rep.passed, rep.summary()
-    assert {ch.name for ch in rep.checks} >= {"ztest_p_value_min", "psnr", "relmse",
-                                             "deltae2000_mean", "flip_mean"}
+    assert {ch.name for ch in rep.checks} >= {"ztest_p_value_min", "ztest_image_p_value_min",
+                                             "relmse_excess"}
+    # with the Z-test deciding, the noise-sensitive metrics are reported, not gated
+    assert {r["name"] for r in rep.metrics["reported_not_gated"]} >= {"psnr", "relmse", "deltae2000_mean",
+                                                                     "flip_mean"}
 
 
 @pytest.mark.parametrize("defect", sorted(DEFECTS))
@@ -414,7 +417,9 @@ def test_png_candidate_quantisation_and_mixup(tmp_path):
     assert good.dynamic_range == "LDR" and good.passed, good.summary()
     assert good.metrics["ztest"]["quantisation_variance"] is True
     bad = C.compare_images(mio.read_image(tmp_path / "mixup.png"), ref)
-    assert {"ztest_p_value_min", "deltae2000_mean", "psnr"} <= {c.name for c in bad.failed_checks}
+    assert "ztest_p_value_min" in {c.name for c in bad.failed_checks}
+    outside = {r["name"] for r in bad.metrics["reported_not_gated"] if not r["within"]}
+    assert {"deltae2000_mean", "psnr"} <= outside
 
 
 # --------------------------------------------------------------------------------------------
@@ -440,7 +445,7 @@ def test_cli_pass_writes_json_and_heatmap(files, capsys):
     rep = json.loads((files / "r.json").read_text())
     assert rep["passed"] is True and rep["failed"] == []
     assert rep["resolution"] == {"width": W, "height": H}
-    assert rep["metrics"]["ztest"]["n_tests"] == H * W * 3
+    assert rep["metrics"]["ztest"]["scales"][0]["n_tests"] == H * W * 3
     assert rep["metrics"]["heatmap"]["kind"] == "flip"
     assert set(rep["thresholds"]) == set(C.DEFAULT_THRESHOLDS)
     heat = mio.read_image(files / "h.png")

@@ -23,7 +23,8 @@ import numpy as np
 
 from .. import imageio as mio
 from . import metrics as M
-from .ztest import ztest as _ztest, variance_of_mean_from_moments
+from .multiscale import DEFAULT_SCALES, VARIANCE_MODES, candidate_variance, model_ztest
+from .ztest import variance_of_mean_from_moments
 
 __all__ = [
     "DEFAULT_THRESHOLDS", "METRICS", "Check", "Report", "CompareInputError", "compare_images",
@@ -46,6 +47,7 @@ DEFAULT_THRESHOLDS: dict[str, float | None] = {
     "psnr_min": 30.0,               # dB
     "psnr_peak": 1.0,               # parameter: peak value for PSNR (linear)
     "relmse_max": 0.01,
+    "relmse_excess_max": 0.01,      # relMSE minus its expected noise part (when the Z-test runs)
     "relmse_eps": 0.01,             # parameter
     "deltae_mean_max": 1.0,         # CIEDE2000
     "deltae_p95_max": 3.0,
@@ -118,6 +120,9 @@ class Report:
             v = "n/a" if c.value is None else f"{c.value:.6g}"
             t = "" if c.threshold is None else f" {c.op} {c.threshold:.6g}"
             lines.append(f"  [{'PASS' if c.passed else 'FAIL'}] {c.name} = {v}{t}")
+        for r in self.metrics.get("reported_not_gated", []):
+            v = "n/a" if r["value"] is None else f"{r['value']:.6g}"
+            lines.append(f"  [info] {r['name']} = {v} (reported, not gated)")
         for k, why in self.skipped.items():
             lines.append(f"  [skip] {k}: {why}")
         for n in self.notes:
@@ -293,6 +298,59 @@ def _pixel_variance(layers, who: str, shape) -> tuple[np.ndarray | None, float |
     return None, None, None
 
 
+def _spp(layers, who) -> float | None:
+    meta = _meta(layers)
+    if "spp" not in meta:
+        return None
+    try:
+        v = float(meta["spp"])
+    except ValueError:
+        raise CompareInputError(f"{_name(layers, who)}: metadata spp='{meta['spp']}' is not a number") from None
+    if not v >= 1:
+        raise CompareInputError(f"{_name(layers, who)}: metadata spp must be >= 1, got {meta['spp']}")
+    return v
+
+
+def _variance_mode(requested, rv, cv, r_spp, c_spp) -> str | None:
+    """The candidate-variance mode to use (None: no Z-test possible)."""
+    if requested not in ("auto", *VARIANCE_MODES):
+        raise CompareInputError(f"variance mode must be auto or one of {', '.join(VARIANCE_MODES)}, "
+                                f"got '{requested}'")
+    if requested != "auto":
+        if rv is None and requested != "own":
+            raise CompareInputError(f"variance mode '{requested}' needs a reference variance layer")
+        return requested
+    if rv is None:
+        return "own" if cv is not None else None
+    if r_spp is not None and c_spp is not None:
+        return "robust" if cv is not None else "reference"
+    return "own" if cv is not None else "none"
+
+
+def _candidate_variance_text(mode, chow, r_spp, c_spp) -> str:
+    if mode == "none":
+        return "none (candidate treated as noise-free)"
+    scaled = f"reference variance x {r_spp:g}/{c_spp:g} spp" if r_spp and c_spp else ""
+    if mode == "reference":
+        return scaled
+    if mode == "own":
+        return chow or "none"
+    return f"max({scaled}, {chow})"
+
+
+def _scales(scales, cand, ref) -> tuple[int, ...]:
+    if scales is not None:
+        sc = tuple(int(s) for s in scales)
+        if not sc or any(s < 0 for s in sc):
+            raise CompareInputError("scales must be block sizes >= 1, or 0 for the whole image")
+        return sc
+    for layers in (cand, ref):
+        f = str(_meta(layers).get("reconstruction_filter", "box")).lower()
+        if f != "box":
+            return (1,)
+    return DEFAULT_SCALES
+
+
 def _quantisation_variance(rgb_linear: np.ndarray) -> np.ndarray:
     """Variance of uniform 8-bit sRGB quantisation error, mapped to linear (width^2/12)."""
     code = np.round(mio.srgb_oetf(rgb_linear) * 255.0)
@@ -316,8 +374,8 @@ def _layer2d(layers, key, who, shape):
 # --------------------------------------------------------------------------------------------
 def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray],
                    thresholds: Mapping[str, Any] | Iterable[str] | None = None,
-                   metrics: Iterable[str] | None = None, *, dynamic_range: str = "auto"
-                   ) -> Report:
+                   metrics: Iterable[str] | None = None, *, dynamic_range: str = "auto",
+                   variance_mode: str = "auto", scales: Iterable[int] | None = None) -> Report:
     """Compare a candidate image against a reference.
 
     Parameters
@@ -336,6 +394,16 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
     dynamic_range:
         ``"auto"`` (LDR if either image is an 8-bit PNG, else HDR), ``"ldr"`` or ``"hdr"``.
         In LDR mode both images are clipped to [0, 1] (linear) before every colour metric.
+    variance_mode:
+        How the candidate's variance is modelled (:func:`.multiscale.candidate_variance`):
+        ``"auto"`` = ``"robust"`` when the reference has a variance and both images carry ``spp``
+        metadata and the candidate its own variance, ``"reference"`` without the candidate's own
+        variance, ``"own"`` without the spp of both, ``"none"`` (noise-free candidate) when only
+        the reference has a variance.
+    scales:
+        Block sizes of the multi-scale Z-test (1 = pixels, 0 = whole image). None = the
+        default scales, or pixels only when either image's metadata names a reconstruction
+        filter other than ``box``.
     """
     th = parse_thresholds(thresholds)
     wanted, explicit = _parse_metrics(metrics)
@@ -364,10 +432,15 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
     skipped: dict[str, str] = {}
     notes: list[str] = []
     maps: dict[str, np.ndarray] = {}
+    reported: list[dict] = []
 
-    def gate(name, value, op, key):
+    def gate(name, value, op, key, decides=True):
         t = th[key]
         if t is None:
+            return
+        if not decides:
+            reported.append({"name": name, "value": value, "op": op, "threshold": t,
+                             "within": bool(value is not None and (value <= t if op == "<=" else value >= t))})
             return
         if value is None or (isinstance(value, float) and math.isnan(value)):
             ok = False
@@ -402,70 +475,101 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
     mets["mean_abs_error"] = float(absdiff.mean())
     mets["max_abs_error"] = float(absdiff.max())
 
-    # --- Z-test
+    # --- Z-test (multi-scale, candidate variance from the noise model)
+    z_decides = False
     if "ztest" in wanted:
         rv, rdof, rhow = _pixel_variance(ref, "reference", shape)
         cv, cdof, chow = _pixel_variance(cand, "candidate", shape)
-        if rv is None and cv is None:
+        r_spp, c_spp = _spp(ref, "reference"), _spp(cand, "candidate")
+        mode = _variance_mode(variance_mode, rv, cv, r_spp, c_spp)
+        if mode is None:
             unavailable("ztest", "neither image has a 'variance' layer (or 'm2' + spp metadata)")
         else:
             c_z = c_rgb if dr == "hdr" else np.where(bad_c, np.nan, c_cmp)
+            c_z = np.where(np.isfinite(c_z), c_z, 0.0)
             r_z = r_cmp
             qv = np.zeros(shape)
             if c_png:
                 qv = qv + _quantisation_variance(c_cmp)
             if r_png:
                 qv = qv + _quantisation_variance(r_cmp)
-            cv_tot = (cv if cv is not None else 0.0) + qv
-            res = _ztest(c_z, r_z, rv if rv is not None else np.zeros(shape), cv_tot,
-                         alpha=th["ztest_alpha"], reference_dof=rdof, candidate_dof=cdof,
-                         max_fail_fraction=th["ztest_max_fail_fraction"],
-                         rel_tol=th["ztest_rel_tol"], abs_var_floor=th["ztest_abs_var_floor"])
-            d = res.details
+            sc = _scales(scales, cand, ref)
+            try:
+                ms = model_ztest(c_z, r_z, rv if rv is not None else np.zeros(shape), rdof, mode=mode,
+                                 reference_spp=r_spp, candidate_spp=c_spp, own_variance=cv, own_dof=cdof,
+                                 extra_variance=qv if (c_png or r_png) else None, scales=sc,
+                                 alpha=th["ztest_alpha"], rel_tol=th["ztest_rel_tol"],
+                                 abs_var_floor=th["ztest_abs_var_floor"],
+                                 pixel_max_fail_fraction=th["ztest_max_fail_fraction"])
+            except ValueError as e:
+                raise CompareInputError(str(e)) from None
+            z_decides = True
+            vc_model, _ = candidate_variance(mode, rv if rv is not None else np.zeros(shape), rdof,
+                                             reference_spp=r_spp, candidate_spp=c_spp, own_variance=cv,
+                                             own_dof=cdof)
+            noise_var = (rv if rv is not None else 0.0) + (vc_model if vc_model is not None else 0.0) + qv
+            per_scale = []
+            for s in ms["scales"]:
+                name = "ztest_p_value_min" if s["scale"] == 1 else f"ztest_{s['label']}_p_value_min"
+                checks.append(Check(name, s["p_value_min"], ">=", s["alpha_per_test"], s["passed"]))
+                per_scale.append({k: v for k, v in s.items() if k != "failed_map"})
+            px = next(s for s in ms["scales"] if s["scale"] == 1)
             mets["ztest"] = {
-                "passed": res.passed, "p_value_min": res.p_value_min,
-                "alpha": d["alpha"], "alpha_per_test": d["alpha_per_test"],
-                "n_tests": d["n_tests"], "n_failed": d["n_failed"],
-                "fail_fraction": d["fail_fraction"], "allowed_failures": d["allowed_failures"],
-                "max_abs_z": d["max_abs_z"], "z_critical": d["z_critical"],
-                "distribution": d["distribution"], "worst": d["worst"],
+                "passed": ms["passed"], "alpha": ms["alpha"], "alpha_per_scale": ms["alpha_per_scale"],
+                "variance_mode": mode, "scales": per_scale,
+                "p_value_min": min(s["p_value_min"] for s in ms["scales"]),
+                "max_abs_z": max(s["max_abs_z"] for s in ms["scales"]),
                 "reference_variance": rhow or "none (treated as exact)",
-                "candidate_variance": chow or "none (treated as noise-free)",
+                "candidate_variance": _candidate_variance_text(mode, chow, r_spp, c_spp),
                 "quantisation_variance": bool(c_png or r_png),
             }
-            checks.append(Check("ztest_p_value_min", res.p_value_min, ">=", d["alpha_per_test"],
-                                res.passed))
-            if d["max_fail_fraction"] > 0:
-                notes.append(f"Z-test tolerates {d['allowed_failures']} failed tests")
-            maps["ztest_failed"] = d["failed"].any(axis=2)
+            if th["ztest_max_fail_fraction"] > 0:
+                notes.append(f"per-pixel Z-test tolerates {px['allowed_failures']} failed tests")
+            if len(sc) == 1:
+                notes.append("Z-test per pixel only: a reconstruction filter other than box correlates "
+                             "neighbouring pixels, so block means cannot be pooled")
+            maps["ztest_failed"] = px["failed_map"]
 
-    # --- numeric metrics
+    # --- numeric and perceptual metrics. With the Z-test available they are reported but do not
+    # decide (noise alone moves them: their value for an honest 4-spp render says nothing), except
+    # relMSE whose expected noise part is subtracted (relmse_excess, an unbiased bias estimate).
+    decides = not z_decides
     if "psnr" in wanted:
         m = M.mse(c_cmp, r_cmp)
         mets["mse"] = m
         mets["psnr"] = M.psnr(c_cmp, r_cmp, peak=th["psnr_peak"])
-        gate("psnr", mets["psnr"], ">=", "psnr_min")
+        gate("psnr", mets["psnr"], ">=", "psnr_min", decides)
     if "relmse" in wanted:
         mets["relmse"] = M.relmse(c_cmp, r_cmp, eps=th["relmse_eps"])
-        gate("relmse", mets["relmse"], "<=", "relmse_max")
+        gate("relmse", mets["relmse"], "<=", "relmse_max", decides)
+        if z_decides:
+            noise = noise_var
+            mets["relmse_noise"] = float(np.mean(noise / (r_cmp ** 2 + th["relmse_eps"])))
+            mets["relmse_excess"] = mets["relmse"] - mets["relmse_noise"]
+            gate("relmse_excess", mets["relmse_excess"], "<=", "relmse_excess_max")
     if "deltae" in wanted:
         de = M.delta_e2000_map(c_cmp, r_cmp)
         maps["deltae"] = de
         s = M.summarize(de)
         mets["deltae2000"] = s
-        gate("deltae2000_mean", s["mean"], "<=", "deltae_mean_max")
-        gate("deltae2000_p95", s["p95"], "<=", "deltae_p95_max")
+        gate("deltae2000_mean", s["mean"], "<=", "deltae_mean_max", decides)
+        gate("deltae2000_p95", s["p95"], "<=", "deltae_p95_max", decides)
     if "flip" in wanted:
         fmap, fmean = M.flip_map(c_cmp, r_cmp, "LDR" if dr == "ldr" else "HDR", ppd=th["flip_ppd"])
         maps["flip"] = fmap
         mets["flip"] = {"mean": fmean, "p95": float(np.percentile(fmap, 95)),
                         "max": float(fmap.max()), "mode": dr.upper(), "ppd": th["flip_ppd"]}
-        gate("flip_mean", fmean, "<=", "flip_mean_max")
+        gate("flip_mean", fmean, "<=", "flip_mean_max", decides)
+    if z_decides and any(m in wanted for m in ("psnr", "relmse", "deltae", "flip")):
+        notes.append("the Z-test decides: PSNR, relMSE, CIEDE2000 and FLIP are reported, not gated "
+                     "(only relMSE minus its expected noise part is gated)")
 
     # --- AOVs
     if "aov" in wanted:
         _aov_checks(cand, ref, shape, th, mets, gate, unavailable)
 
+    if reported:
+        mets["reported_not_gated"] = reported
     passed = all(c.passed for c in checks)
     return Report(passed=passed, checks=checks, metrics=mets, skipped=skipped, thresholds=th,
                   shape=(shape[0], shape[1]), dynamic_range=dr.upper(),
@@ -610,6 +714,9 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         "all (default: all that the inputs allow)")
     p.add_argument("--dynamic-range", choices=("auto", "ldr", "hdr"), default="auto",
                    help="auto: LDR when either image is a PNG, else HDR")
+    p.add_argument("--variance-mode", choices=("auto", *VARIANCE_MODES), default="auto",
+                   help="candidate variance model (default auto: robust = max(reference variance x "
+                        "ref spp / cand spp, candidate's own pass variance); see docs/oracle.md)")
     p.add_argument("--quiet", "-q", action="store_true", help="print only the final result line")
     return p
 
@@ -641,7 +748,8 @@ def run(args: argparse.Namespace) -> int:
         cand = mio.read_image(args.candidate)
         ref = mio.read_image(args.reference)
         report = compare_images(cand, ref, args.thresholds, args.metric,
-                                dynamic_range=args.dynamic_range)
+                                dynamic_range=args.dynamic_range,
+                                variance_mode=getattr(args, "variance_mode", "auto"))
         report.candidate, report.reference = args.candidate, args.reference
         if args.heatmap:
             info = write_heatmap(report, args.heatmap, args.heatmap_kind,

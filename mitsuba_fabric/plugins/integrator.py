@@ -31,7 +31,7 @@ PARAMS = {  # name: (default, kind, lo, hi)
     "max_depth": (-1, int, -1, None),
     "rr_depth": (5, int, 1, None),
     "hit_threshold": (1e-3, float, 1e-7, 0.5),
-    "footprint": (0.5, float, 0.0, 16.0),
+    "footprint": (0.0, float, 0.0, 16.0),
     "max_steps": (512, int, 1, 1 << 20),
     "relaxation": (0.95, float, 0.05, 1.0),
     "max_crossings": (8, int, 1, 1024),

@@ -100,7 +100,7 @@ def hit_info_type():
 
 
 class SceneTracer:
-    def __init__(self, fabrics, hit_threshold=1e-3, footprint=0.5, max_steps=512, relaxation=0.95,
+    def __init__(self, fabrics, hit_threshold=1e-3, footprint=0.0, max_steps=512, relaxation=0.95,
                  max_crossings=8):
         self.targets = [FabricTarget(f, hit_threshold) for f in fabrics]
         self.footprint = footprint

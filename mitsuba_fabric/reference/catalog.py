@@ -20,7 +20,8 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_CATALOG = REPO_ROOT / "scenes" / "reference" / "catalog.json"
 DEFAULT_OUT = REPO_ROOT / "reference_images"
 #: Candidate renders must use seeds below this value; reference seeds are >= it, so a candidate
-#: never reuses a reference pass's random numbers (pass k of seed s uses s * 100003 + k).
+#: never reuses a reference's seed (pass k of seed s uses the hash ``render.pass_seed(s, k)``, so
+#: distinct seeds give unrelated pass seeds).
 REFERENCE_SEED_MIN = 9000
 
 

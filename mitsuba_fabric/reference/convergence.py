@@ -101,8 +101,10 @@ def progressive(scene, max_spp: int, seed: int, chunk: int = 1):
     warm-up (compile) time as the first item's 4th element."""
     import drjit as dr
     import mitsuba as mi
+
+    from ..render import pass_seed
     t0 = time.perf_counter()
-    warm = mi.render(scene, spp=chunk, seed=seed * 7919 + 99991)
+    warm = mi.render(scene, spp=chunk, seed=pass_seed(seed, 0xFFFFFFFF))
     dr.eval(warm)
     np.asarray(warm)
     compile_s = time.perf_counter() - t0
@@ -113,7 +115,7 @@ def progressive(scene, max_spp: int, seed: int, chunk: int = 1):
     levels = [2 ** i for i in range(int(math.log2(max_spp)) + 1)]
     while n < max_spp:
         t = time.perf_counter()
-        img = np.asarray(mi.render(scene, spp=chunk, seed=seed * 7919 + k), dtype=np.float64)[..., :3]
+        img = np.asarray(mi.render(scene, spp=chunk, seed=pass_seed(seed, k)), dtype=np.float64)[..., :3]
         spent += time.perf_counter() - t
         acc = img if acc is None else acc + img
         n += chunk
@@ -257,6 +259,7 @@ def _res(text):
 
 
 def add_subparser(sub):
+    from ..cli import _seed, _spp
     p = sub.add_parser("convergence", help="relMSE/FLIP against render time, and a tracer-settings sweep",
                        description="Render SCENE (a reference-catalogue name or an XML file) progressively "
                        "to --max-spp and report relMSE, noise-corrected relMSE, HDR-FLIP and PSNR against a "
@@ -264,15 +267,15 @@ def add_subparser(sub):
                        "hit_threshold, max_steps and relaxation and report bias vs time.")
     p.add_argument("scene")
     p.add_argument("--out", default="convergence", help="output folder (default: ./convergence)")
-    p.add_argument("--max-spp", type=int, default=64, help="largest spp (a power of two; default 64)")
+    p.add_argument("--max-spp", type=_spp, default=64, help="largest spp (a power of two; default 64)")
     p.add_argument("--resolution", type=_res, help="WxH (default: the catalogue's, else the scene's)")
     p.add_argument("--reference", help="reference EXR (rgb + variance); default: the committed reference if the "
                    "resolution matches, else one rendered at --reference-spp")
-    p.add_argument("--reference-spp", type=int, help="render a fresh reference with this many spp (16 passes)")
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--reference-spp", type=_spp, help="render a fresh reference with this many spp (16 passes)")
+    p.add_argument("--seed", type=_seed, default=1)
     p.add_argument("--sweep", action="store_true", help="also run the tracer-settings sweep")
     p.add_argument("--sweep-only", action="store_true", help="only the sweep")
-    p.add_argument("--sweep-spp", type=int, default=16)
+    p.add_argument("--sweep-spp", type=_spp, default=16)
     p.add_argument("--catalog", default=str(C.DEFAULT_CATALOG))
     p.add_argument("--refs", default=str(C.DEFAULT_OUT))
     p.add_argument("--variant")

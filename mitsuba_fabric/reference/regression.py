@@ -9,18 +9,9 @@
   (twist sign, R1/R2, missing cover, weave off by one yarn, half-pixel camera) or in the image
   (5 % colour shift, sRGB/linear mix-up). Each must be flagged.
 
-Variance of the candidate (``mode``):
-
-* ``"reference"``: ``reference_variance * reference_spp / candidate_spp`` -- exact in expectation
-  for an honest re-render of the same estimator; the test keeps the reference's degrees of freedom.
-  It is fragile against *fireflies*: a pixel whose rare bright paths the reference's passes did not
-  sample gets a too small variance, and one such sample in the candidate fails the image.
-* ``"robust"`` (default): the larger of that and the candidate's own variance of the mean from its
-  ``passes`` (8): a single outlying sample inflates its own pass's spread, which caps its t-value at
-  about sqrt(passes - 1), while a bias present in every pass keeps the small variance and is still
-  found. Taking the larger of two valid variances only lowers the false-alarm rate (the test stays
-  conservative with the reference's dof).
-* ``"own"``: the candidate's pass variance alone, with its dof (Welch).
+Variance of the candidate (``mode``): :func:`mitsuba_fabric.oracle.multiscale.candidate_variance`,
+the same model ``mitsuba-fabric compare`` uses (default ``"robust"``: the larger of the reference's
+variance scaled by spp and the candidate's own pass variance).
 """
 from __future__ import annotations
 
@@ -34,7 +25,8 @@ import numpy as np
 from .. import FabricError
 from . import catalog as C
 from .scene_edit import SceneDoc, image_colour_shift, image_srgb_as_linear
-from .stats import DEFAULT_SCALES, binomial_interval, multiscale_ztest, summary_line
+from ..oracle.multiscale import (DEFAULT_SCALES, VARIANCE_MODES as MODES, binomial_interval,
+                                 model_ztest, summary_line)
 
 
 # --------------------------------------------------------------------------------------------
@@ -131,51 +123,52 @@ def _crop(a, crop):
 
 
 CANDIDATE_PASSES = 8     # candidate passes for its own variance (robust mode)
-MODES = ("robust", "reference", "own", "none")
 
 
 def check_images(cand_rgb, ref_layers, ref_meta, *, cand_spp, crop=None, cand_aovs=None,
                  cand_variance=None, cand_dof=None, mode="robust", alpha=0.01,
                  scales=DEFAULT_SCALES, pixel_max_fail_fraction=0.0) -> dict:
-    """Test a candidate image (already cropped) against a reference (full frame, cropped here)."""
-    from ..oracle import compare_images
+    """Test a candidate image (already cropped) against a reference (full frame, cropped here)
+    with :func:`mitsuba_fabric.oracle.compare_images`, the decision ``mitsuba-fabric compare``
+    makes on the same files: multi-scale Z-test with the candidate-variance ``mode``, noise-corrected
+    relMSE, non-finite values, and the AOV checks when ``cand_aovs`` is given."""
+    from ..imageio import Layers
+    from ..oracle import CompareInputError, compare_images
     r = _crop(np.asarray(ref_layers["rgb"], np.float64)[..., :3], crop)
     rv = _crop(np.asarray(ref_layers["variance"], np.float64), crop)
-    rdof = float(ref_meta.get("variance_dof", int(ref_layers.metadata.get("variance_dof", 0))))
+    rdof = ref_meta.get("variance_dof", ref_layers.metadata.get("variance_dof"))
     c = np.asarray(cand_rgb, np.float64)[..., :3]
-    nonfinite = int((~np.isfinite(c)).sum())
-    c_clean = np.where(np.isfinite(c), c, 0.0)
-    k = float(ref_meta["spp"]) / float(cand_spp)
-    if mode == "reference":
-        ms = multiscale_ztest(c_clean, r, rv * (1.0 + k), rdof, scales=scales, alpha=alpha,
-                              pixel_max_fail_fraction=pixel_max_fail_fraction)
-    elif mode == "robust":
-        if cand_variance is None:
-            raise FabricError("mode 'robust' needs a candidate variance (render with passes >= 2)")
-        vc = np.maximum(rv * k, np.asarray(cand_variance, np.float64)[..., :3])
-        ms = multiscale_ztest(c_clean, r, rv + vc, rdof, scales=scales, alpha=alpha,
-                              pixel_max_fail_fraction=pixel_max_fail_fraction)
-    elif mode == "own":
-        if cand_variance is None:
-            raise FabricError("mode 'own' needs a candidate variance (render with passes >= 2)")
-        ms = multiscale_ztest(c_clean, r, rv, rdof, cand_variance[..., :3], cand_dof, scales=scales,
-                              alpha=alpha, pixel_max_fail_fraction=pixel_max_fail_fraction)
-    elif mode == "none":
-        ms = multiscale_ztest(c_clean, r, rv, rdof, scales=scales, alpha=alpha,
-                              pixel_max_fail_fraction=pixel_max_fail_fraction)
-    else:
-        raise FabricError(f"unknown variance mode '{mode}' (robust, reference, own, none)")
-    out = {"ztest": ms, "nonfinite": nonfinite, "aov": None}
-    passed = ms["passed"] and nonfinite == 0
+    keys = ("depth", "normal", "yarn_index", "component")
+    cl = {"rgb": c}
+    if cand_variance is not None:
+        cl["variance"] = np.asarray(cand_variance, np.float64)[..., :3]
+    rl = {"rgb": r, "variance": rv}
     if cand_aovs is not None:
-        keys = ("depth", "normal", "yarn_index", "component")
-        cl = {"rgb": c_clean} | {k: cand_aovs[k] for k in keys}
-        rl = {"rgb": r} | {k: _crop(np.asarray(ref_layers[k], np.float32), crop) for k in keys}
-        rep = compare_images(cl, rl, metrics=["aov"])
-        out["aov"] = {"passed": rep.passed, "failed": [ch.name for ch in rep.failed_checks],
-                      "metrics": json.loads(json.dumps(rep.to_dict()["metrics"].get("aov", {})))}
-        passed = passed and rep.passed
-    out["passed"] = bool(passed)
+        cl |= {k: cand_aovs[k] for k in keys}
+        rl |= {k: _crop(np.asarray(ref_layers[k], np.float32), crop) for k in keys}
+    cmeta = {"spp": str(cand_spp), "reconstruction_filter": "box"}
+    if cand_dof:
+        cmeta["variance_dof"] = str(cand_dof)
+    rmeta = {"spp": str(ref_meta["spp"]), "reconstruction_filter": ref_meta.get("reconstruction_filter", "box")}
+    if rdof:
+        rmeta["variance_dof"] = str(rdof)
+    try:
+        rep = compare_images(Layers(cl, metadata=cmeta), Layers(rl, metadata=rmeta),
+                             thresholds={"ztest_alpha": alpha, "ztest_max_fail_fraction": pixel_max_fail_fraction},
+                             variance_mode=mode, scales=scales)
+    except CompareInputError as e:
+        raise FabricError(str(e)) from None
+    z = rep.metrics["ztest"]
+    failed = [ch.name for ch in rep.failed_checks]
+    aov_failed = [n for n in failed if not n.startswith(("ztest", "candidate_nonfinite", "relmse"))]
+    out = {"ztest": {"passed": z["passed"], "alpha": z["alpha"], "mode": z["variance_mode"],
+                     "scales": z["scales"], "max_abs_z": z["max_abs_z"]},
+           "nonfinite": rep.metrics["candidate_nonfinite"],
+           "relmse_excess": rep.metrics.get("relmse_excess"),
+           "aov": None if cand_aovs is None else {
+               "passed": not aov_failed, "failed": aov_failed,
+               "metrics": json.loads(json.dumps(rep.to_dict()["metrics"].get("aov", {})))},
+           "failed_checks": failed, "passed": rep.passed}
     return out
 
 
@@ -185,6 +178,8 @@ def flagged_by(result: dict) -> list[str]:
         why += [f"ztest[{s['label']}]" for s in result["ztest"]["scales"] if not s["passed"]]
     if result["nonfinite"]:
         why.append("nonfinite")
+    if "relmse_excess" in result.get("failed_checks", []):
+        why.append("relmse_excess")
     if result["aov"] is not None and not result["aov"]["passed"]:
         why += [f"aov:{n}" for n in result["aov"]["failed"]]
     return why
@@ -202,6 +197,8 @@ def honest_check(entry, ref_dir=C.DEFAULT_OUT, *, full=False, seed=1, spp=None, 
                  alpha=0.01, passes=None, candidate: Candidate | None = None, **kw) -> dict:
     layers, meta = C.read_reference(entry, ref_dir)
     crop, spp = _settings(entry, full, spp)
+    if candidate is not None:
+        crop = candidate.crop
     cand = candidate or Candidate(entry, crop)
     passes = passes or (1 if mode in ("reference", "none") else min(CANDIDATE_PASSES, spp))
     t0 = time.perf_counter()
@@ -216,13 +213,21 @@ def honest_check(entry, ref_dir=C.DEFAULT_OUT, *, full=False, seed=1, spp=None, 
 
 
 def defect_check(defect: Defect, entry, ref_dir=C.DEFAULT_OUT, *, full=False, seed=1, spp=None,
-                 alpha=0.01, mode="robust", **kw) -> dict:
+                 alpha=0.01, mode="robust", crop=None, passes=None, candidate: Candidate | None = None,
+                 **kw) -> dict:
+    """Plant ``defect`` in ``entry`` and check it. ``crop`` overrides the catalogue's CI crop;
+    ``candidate`` (an honest :class:`Candidate` with that crop) is reused for image defects."""
     layers, meta = C.read_reference(entry, ref_dir)
-    crop, spp = _settings(entry, full, spp)
-    passes = 1 if mode in ("reference", "none") else min(CANDIDATE_PASSES, spp)
+    crop0, spp = _settings(entry, full, spp)
+    crop = crop if crop is not None else crop0
+    passes = passes or (1 if mode in ("reference", "none") else min(CANDIDATE_PASSES, spp))
     t0 = time.perf_counter()
-    doc = defect.apply(SceneDoc(entry.path)) if defect.kind == "scene" else None
-    cand = Candidate(entry, crop, doc)
+    if defect.kind == "image" and candidate is not None:
+        cand = candidate
+        crop = cand.crop
+    else:
+        doc = defect.apply(SceneDoc(entry.path)) if defect.kind == "scene" else None
+        cand = Candidate(entry, crop, doc)
     res = cand.render(spp, seed, passes)
     rgb, aovs, var = res.rgb, cand.aovs(), res.variance
     if defect.kind == "image":
@@ -278,6 +283,7 @@ def false_alarm_rate(entries, ref_dir=C.DEFAULT_OUT, *, trials=20, full=False, s
 # CLI
 # --------------------------------------------------------------------------------------------
 def add_subparser(sub):
+    from ..cli import _seed, float_in, int_in
     p = sub.add_parser("regression", help="check low-spp re-renders and planted defects against the references",
                        description="Re-render reference scenes at low spp and test them against the "
                        "committed references (multi-scale Z-test + AOV checks); plant defects and check "
@@ -289,11 +295,20 @@ def add_subparser(sub):
     p.add_argument("--honest", action="store_true", help="one honest re-render per scene")
     p.add_argument("--defects", nargs="?", const="default", metavar="all|default|NAME[,NAME]",
                    help="planted defects: 'default' = each on its own scenes, 'all' = every defect on every scene")
-    p.add_argument("--false-alarm", type=int, metavar="TRIALS", help="reseeded honest renders per scene")
-    p.add_argument("--alpha", type=float, default=0.01)
+    p.add_argument("--false-alarm", type=int_in(1, 100000, "a trial count"), metavar="TRIALS",
+                   help="reseeded honest renders per scene")
+    p.add_argument("--alpha", type=float_in(0.0, 1.0, "a significance level"), default=0.01)
     p.add_argument("--mode", choices=MODES, default="robust", help="candidate variance (see the module doc)")
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--seed", type=_seed, default=1, help=f"first candidate seed, below the reference seeds "
+                   f"({C.REFERENCE_SEED_MIN})")
     p.add_argument("--json", help="write the full report here")
+    p.add_argument("--validation-report", metavar="FILE.md",
+                   help="measure the oracle's false-alarm rate (--false-alarm trials per scene, default 50, "
+                        "on small crops at 4/8/16 spp) and every planted defect on every scene, and write the "
+                        "section 'Oracle: false alarms and planted defects' of FILE.md")
+    p.add_argument("--time-budget", type=float_in(0.0, 1e6, "minutes"), metavar="MINUTES",
+                   help="with --validation-report: start no false-alarm scene after half of it and no defect "
+                        "check after all of it (the report lists what was not measured and the cost)")
     p.add_argument("--variant")
     p.set_defaults(func=cmd_regression)
 
@@ -305,6 +320,21 @@ def cmd_regression(args) -> int:
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    from ..cli import writable_output
+    if args.json and writable_output(args.json, "--json"):
+        print(f"error: {writable_output(args.json, '--json')}", file=sys.stderr)
+        return 2
+    last_seed = args.seed + (args.false_alarm or 1) - 1
+    if last_seed >= C.REFERENCE_SEED_MIN:
+        print(f"error: --seed {args.seed}: candidate seeds (up to {last_seed}) must stay below the reference "
+              f"seeds, i.e. < {C.REFERENCE_SEED_MIN}", file=sys.stderr)
+        return 2
+    if args.validation_report:
+        why = writable_output(args.validation_report, "--validation-report")
+        if why:
+            print(f"error: {why}", file=sys.stderr)
+            return 2
+        return _validation_report(args, entries)
     if not (args.honest or args.defects or args.false_alarm):
         args.honest = True
     mf.set_variant(args.variant or mf.default_variant())
@@ -358,9 +388,52 @@ def cmd_regression(args) -> int:
             f"(95 % CI {100 * fa['ci95'][0]:.1f}-{100 * fa['ci95'][1]:.1f} %)")
         report["false_alarm"] = fa
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(report, f, indent=2, default=_json_default)
+        _write_json(args.json, report)
     return 0 if ok else 1
+
+
+def _write_json(path, obj) -> None:
+    """Write JSON under a temporary name, then rename: never a half-written report."""
+    import os
+    tmp = f"{path}.part{os.getpid()}"
+    try:
+        with open(tmp, "w") as f:
+            json.dump(obj, f, indent=2, default=_json_default)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def _validation_report(args, entries) -> int:
+    import mitsuba_fabric as mf
+    from . import oracle_validation as OV
+    mf.set_variant(args.variant or mf.default_variant())
+    log = lambda s: print(s, flush=True)  # noqa: E731
+    t0 = time.perf_counter()
+    cands: dict = {}
+    trials = args.false_alarm or 50
+    log(f"false alarms ({trials} honest re-renders per scene, alpha {args.alpha}):")
+    budget = getattr(args, "time_budget", None)
+    start = time.time()
+    fa = OV.false_alarms(entries, trials=trials, alpha=args.alpha, ref_dir=args.refs, log=log, candidates=cands,
+                         deadline=start + 30 * budget if budget else None)
+    log(f"  total {fa['failures']}/{fa['trials']} (allowed {fa['allowed']}): {'PASS' if fa['passed'] else 'FAIL'}")
+    names = None
+    if args.defects not in (None, "default", "all"):
+        names = [n.strip() for n in args.defects.split(",") if n.strip()]
+    log("planted defects (every applicable scene):")
+    df = OV.defects(entries, names=names, alpha=args.alpha, ref_dir=args.refs, log=log, candidates=cands,
+                    deadline=start + 60 * budget if budget else None)
+    log(f"  flagged {df['flagged']}/{df['applicable']}")
+    only = f" --only {','.join(e.name for e in entries)}" if len(entries) < len(C.load_catalog(args.catalog)) else ""
+    cmd = (f"mitsuba-fabric regression --validation-report {args.validation_report} --false-alarm {trials}{only}"
+           + (f" --time-budget {budget:g}" if budget else ""))
+    OV.write_section(args.validation_report, OV.markdown(fa, df, command=cmd, seconds=time.perf_counter() - t0))
+    if args.json:
+        _write_json(args.json, {"false_alarms": fa, "defects": df})
+    log(f"wrote {args.validation_report}")
+    return 0 if fa["passed"] and df["passed"] else 1
 
 
 def _json_default(o):

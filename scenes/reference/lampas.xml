@@ -1,0 +1,102 @@
+<?xml version="1.0" encoding="utf-8"?>
+<!-- Reference scene "lampas": scenes/lampas.xml unchanged except for the box reconstruction filter
+     (pixels independent, as the multi-scale Z-test of the oracle requires), mask paths relative
+     to this folder and the reference resolution. -->
+<!-- lampas.xml: a lampas, 48 x 32 yarns at 0.4 mm. The ground is a 5-end satin woven by the main
+     warp with a dark blue ground weft; every fourth end is a finer binding warp end
+     (warp.yarns = "main main main binding", zones.binding_offset = 3). Two pictorial wefts run
+     selvage to selvage (continuous, "lancé") on every pick: a gold metallic one on the face
+     inside the rose (masks/lampas_rose.png) and a cream silk one inside the vine
+     (masks/lampas_vine.png); elsewhere they lie on the back. Both are bound on both faces by the
+     binding ends in tabby: on the face the binding end passes over the pictorial weft, on the back
+     under it (technique = lampas: zones.runs = continuous, zones.binding = binding_warp,
+     zones.tie_faces = both). Units: mm. -->
+<scene version="3.0.0">
+    <default name="spp" value="16"/>
+    <default name="resx" value="128"/>
+    <default name="resy" value="96"/>
+
+    <integrator type="fabric_path">
+        <integer name="max_depth" value="6"/>
+    </integrator>
+
+    <sensor type="perspective">
+        <float name="fov" value="30"/>
+        <transform name="to_world">
+            <lookat origin="0, -15, 18" target="0, 0.5, 0" up="0, 0, 1"/>
+        </transform>
+        <sampler type="independent"><integer name="sample_count" value="$spp"/></sampler>
+        <film type="hdrfilm">
+            <integer name="width" value="$resx"/>
+            <integer name="height" value="$resy"/>
+            <rfilter type="box"/>
+        </film>
+    </sensor>
+
+    <shape type="fabric" id="lampas">
+        <integer name="warp.count" value="48"/>
+        <float name="warp.spacing" value="0.4"/>
+        <string name="warp.yarns" value="main main main binding"/>
+        <integer name="weft.count" value="32"/>
+        <float name="weft.spacing" value="0.4"/>
+        <string name="weft.yarns" value="ground"/>
+        <string name="weave" value="satin(n=5)"/>
+
+        <string name="technique" value="lampas"/>
+        <string name="zones" value="gold cream"/>
+        <string name="gold.mask" value="../masks/lampas_rose.png"/>
+        <string name="cream.mask" value="../masks/lampas_vine.png"/>
+        <integer name="zones.binding_every" value="4"/>
+        <integer name="zones.binding_offset" value="3"/>
+        <string name="zones.binding_weave" value="tabby"/>
+
+        <float name="main.radius_width" value="0.17"/>
+        <float name="main.radius_height" value="0.09"/>
+        <integer name="main.fibres" value="7"/>
+        <float name="main.fibre_twist" value="0.5"/>
+        <bsdf type="yarn" name="main.bsdf">
+            <string name="preset" value="silk"/>
+            <rgb name="reflectance" value="0.05, 0.08, 0.3"/>
+        </bsdf>
+        <float name="binding.radius_width" value="0.12"/>
+        <float name="binding.radius_height" value="0.08"/>
+        <bsdf type="yarn" name="binding.bsdf">
+            <string name="preset" value="silk"/>
+            <rgb name="reflectance" value="0.55, 0.45, 0.25"/>
+        </bsdf>
+        <float name="ground.radius_width" value="0.17"/>
+        <float name="ground.radius_height" value="0.09"/>
+        <bsdf type="yarn" name="ground.bsdf">
+            <string name="preset" value="silk"/>
+            <rgb name="reflectance" value="0.04, 0.06, 0.22"/>
+        </bsdf>
+
+        <float name="gold.radius_width" value="0.19"/>
+        <float name="gold.radius_height" value="0.08"/>
+        <integer name="gold.fibres" value="5"/>
+        <float name="gold.cover_bandwidth" value="0.9"/>
+        <float name="gold.cover_twist" value="3.0"/>
+        <float name="gold.cover_thickness" value="0.015"/>
+        <bsdf type="metal_cover" name="gold.cover_bsdf">
+            <string name="material" value="gilt_silver"/>
+        </bsdf>
+        <float name="cream.radius_width" value="0.19"/>
+        <float name="cream.radius_height" value="0.08"/>
+        <integer name="cream.fibres" value="9"/>
+        <float name="cream.fibre_twist" value="0.2"/>
+        <bsdf type="yarn" name="cream.bsdf">
+            <string name="preset" value="silk"/>
+            <rgb name="reflectance" value="0.8, 0.75, 0.62"/>
+        </bsdf>
+    </shape>
+
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="40"/><translate z="-0.6"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0.2, 0.2, 0.2"/></bsdf>
+    </shape>
+    <emitter type="constant"><rgb name="radiance" value="0.3, 0.32, 0.38"/></emitter>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="6"/><lookat origin="-6, -10, 20" target="0, 0, 0" up="0, 0, 1"/></transform>
+        <emitter type="area"><rgb name="radiance" value="5, 4.8, 4.5"/></emitter>
+    </shape>
+</scene>
