@@ -11,16 +11,13 @@ Usage::
 from __future__ import annotations
 
 from . import _llvm
+from .model.errors import FabricError
 
 _LLVM_PATH = _llvm.configure()
 
 __version__ = "0.1.0"
 
 _registered: set[str] = set()
-
-
-class FabricError(ValueError):
-    """Invalid user input (scene parameter, mask or weave file). The message names the parameter."""
 
 
 def _check_llvm_backend(variant: str) -> None:

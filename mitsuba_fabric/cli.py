@@ -56,7 +56,7 @@ def _defines(items):
 
 def cmd_render(args) -> int:
     import mitsuba_fabric as mf
-    from mitsuba_fabric import FabricError
+    from .model.errors import FabricError
     from mitsuba_fabric.imageio import write_exr, write_png_srgb
 
     variant = args.variant or mf.default_variant()

@@ -17,7 +17,7 @@ Fabric frame (millimetres), seen from the face (+z):
   yarn staying in place; the flattening fades out as ``cos^2`` half-way to the next crossing.
 * ``z_offset`` of a layer moves the whole layer rigidly (exploded views); the interlacing geometry
   is computed without it.
-* a :class:`~mitsuba_fabric.pattern.FabricPattern` (see that module) adds a per-crossing ground code
+* a :class:`~mitsuba_fabric.model.pattern.FabricPattern` (see that module) adds a per-crossing ground code
   (damask background, binding ties) and supplementary-weft slots, each rendered as one weft-like
   layer lying over the ground on the face, under it on the back, and pressed into the ground shed
   under the binding warp at a tie.
@@ -39,8 +39,8 @@ from dataclasses import dataclass, field
 import drjit as dr
 import numpy as np
 
-from .pattern import (STATE_BACK, STATE_FACE, STATE_TIE_BACK, STATE_TIE_FACE, TIE_BACK, TIE_FACE,
-                      FabricPattern)
+from .model.pattern import (STATE_BACK, STATE_FACE, STATE_TIE_BACK, STATE_TIE_FACE, TIE_BACK, TIE_FACE,
+                            FabricPattern)
 from .sdf import operators as op
 from .yarn import BOUND_MARGIN, COMPONENT_NONE, YarnField, YarnType
 
@@ -180,7 +180,7 @@ def geometry_key(t: YarnType):
 
 
 class _Grid:
-    """Kernel side of a :class:`~mitsuba_fabric.pattern.PackedGrid` (one gather per lookup)."""
+    """Kernel side of a :class:`~mitsuba_fabric.model.pattern.PackedGrid` (one gather per lookup)."""
 
     def __init__(self, mi, grid, tile: bool):
         self.mi = mi

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import FabricError
+from .model.errors import FabricError
 
 
 def _set_int(parent, name, value):

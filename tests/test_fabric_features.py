@@ -1,6 +1,6 @@
 """Yarn-path features (per-layer crimp, compression at interlacings, exploded z offsets), technique
 layers (supplementary wefts, ties) as valid distance bounds, precision at the far corner of an
-8192 x 5346 fabric, pattern textures (packing, slots, agreement with mitsuba_fabric.weave) and the
+8192 x 5346 fabric, pattern textures (packing, slots, agreement with mitsuba_fabric.model.weave) and the
 plain-data export."""
 import json
 
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from mitsuba_fabric.fabric import FabricDescription, FabricField, Layer
-from mitsuba_fabric.pattern import (STATE_FACE, STATE_TIE_FACE, PackedGrid, Zone, build_pattern)
+from mitsuba_fabric.model.pattern import STATE_FACE, STATE_TIE_FACE, PackedGrid, Zone, build_pattern
 from mitsuba_fabric.tracer import sphere_trace
-from mitsuba_fabric.weave import espolin, lampas, parse_weave_spec, weave_unit
+from mitsuba_fabric.model.weave import espolin, lampas, parse_weave_spec, weave_unit
 from mitsuba_fabric.yarn import YarnType
 from scene_helpers import fabric_xml, scene_xml
 

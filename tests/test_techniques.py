@@ -1,5 +1,5 @@
 """Weaving techniques in the renderer: rendered top views against the pure-data techniques of
-mitsuba_fabric.weave (damask, espolín, lampas), mask fitting, the pictorial-zone rules (later zone on
+mitsuba_fabric.model.weave (damask, espolín, lampas), mask fitting, the pictorial-zone rules (later zone on
 top, back passes, ties), and the XML errors of the technique parameters."""
 import os
 
@@ -9,7 +9,7 @@ from PIL import Image
 
 from mitsuba_fabric import FabricError
 from mitsuba_fabric.render import load_scene
-from mitsuba_fabric.weave import damask, espolin, lampas, load_mask, parse_weave_spec, tile
+from mitsuba_fabric.model.weave import damask, espolin, lampas, load_mask, parse_weave_spec, tile
 from conftest import SHARED
 from scene_helpers import fabric_xml, scene_xml
 from technique_helpers import ground_top, top_indices, top_view_xml
@@ -30,7 +30,7 @@ def disk(shape, ci, cj, r):
 
 
 def expected_with_zones(W_ground, wefts, n_ends):
-    """Top view from per-zone data of mitsuba_fabric.weave (espolin / lampas results): a later zone's
+    """Top view from per-zone data of mitsuba_fabric.model.weave (espolin / lampas results): a later zone's
     weft wins where zones overlap; face -> that weft, face tie -> the binding warp end."""
     n_picks = W_ground.shape[0]
     i, j = np.mgrid[0:n_picks, 0:n_ends]

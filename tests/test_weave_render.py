@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mitsuba_fabric.weave import WEAVES, parse_weave_spec, tile
+from mitsuba_fabric.model.weave import WEAVES, parse_weave_spec, tile
 from technique_helpers import ground_top, top_indices, top_view_xml
 
 DATA = __import__("pathlib").Path(__file__).parent / "data"

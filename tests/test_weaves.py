@@ -1,4 +1,4 @@
-"""Tests for mitsuba_fabric.weave: named weave units, parsers (text, image, WIF), techniques."""
+"""Tests for mitsuba_fabric.model.weave: named weave units, parsers (text, image, WIF), techniques."""
 from __future__ import annotations
 
 from math import gcd
@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from mitsuba_fabric import FabricError
-from mitsuba_fabric.weave import (SATIN_DEFAULT_STEPS, WEAVES, WeaveError, connected_components, damask,
-                                  espolin, face_of, float_lengths, format_matrix_text, format_wif,
-                                  get_weave_spec, lampas, load_mask, load_weave, load_weave_image, load_wif,
-                                  parse_matrix_text, parse_weave_spec, parse_wif, read_wif, satin_default_step,
-                                  resolve_weave, satin_valid_steps, save_weave_image, tile, weave_unit)
+from mitsuba_fabric.model.weave import (SATIN_DEFAULT_STEPS, WEAVES, WeaveError, connected_components,
+                                        damask, espolin, face_of, float_lengths, format_matrix_text,
+                                        format_wif, get_weave_spec, lampas, load_mask, load_weave,
+                                        load_weave_image, load_wif, parse_matrix_text, parse_weave_spec,
+                                        parse_wif, read_wif, satin_default_step, resolve_weave,
+                                        satin_valid_steps, save_weave_image, tile, weave_unit)
 
 DATA = Path(__file__).parent / "data"
 # read-only shared data beside the repository checkout (../shared, as in conftest.py), or inside it

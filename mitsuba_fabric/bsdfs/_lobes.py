@@ -16,7 +16,7 @@ import numpy as np
 
 from ..plugin_util import create_plugin
 
-from .. import FabricError
+from ..model.errors import FabricError
 
 ROUGHNESS_MIN = 1e-3
 ROUGHNESS_MAX = 1.0

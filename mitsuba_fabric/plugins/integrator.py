@@ -21,7 +21,7 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from .. import FabricError
+from ..model.errors import FabricError
 from .scene_trace import FabricHitInfo, SceneTracer
 from .shape import fabrics_in
 

@@ -17,10 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import FabricError
+from ..model.errors import FabricError
 from ..plugin_util import create_plugin
 from ..fabric import FabricDescription, Layer
-from ..pattern import TECHNIQUE_ALIASES, TECHNIQUES, ZONE_OPTIONS, Zone, build_pattern, fit_masks
+from ..model.pattern import TECHNIQUE_ALIASES, TECHNIQUES, ZONE_OPTIONS, Zone, build_pattern, fit_masks
 from ..yarn import YarnType
 
 LAYER_KEYS = {"count", "spacing", "density", "yarns", "visible", "crimp", "compression", "z_offset"}
@@ -154,7 +154,7 @@ def _resolve_file(value, key) -> str:
 
 def _load_mask(props, key) -> np.ndarray:
     """A mask image (8-bit; inside where the grey value > 127; top row = highest pick) at its size."""
-    from ..weave import load_mask
+    from ..model.weave import load_mask
     value = _string(props, key)
     path = _resolve_file(value, key)
     try:
@@ -171,7 +171,7 @@ def parse_weave(value, key="weave", convention="point_paper", threshold=None) ->
     and ``threshold`` (None: pure black/white only)."""
     import mitsuba as mi
 
-    from ..weave import resolve_weave
+    from ..model.weave import resolve_weave
     text = str(value).strip()
     if os.path.splitext(text)[1] and "\n" not in text and ";" not in text:
         resolved = str(mi.file_resolver().resolve(text))

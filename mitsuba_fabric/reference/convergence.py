@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import FabricError
+from ..model.errors import FabricError
 from . import catalog as C
 from .scene_edit import SceneDoc
 

@@ -31,7 +31,7 @@ import time
 
 import numpy as np
 
-from .. import FabricError
+from ..model.errors import FabricError
 from . import catalog as C
 from .scene_edit import SceneDoc, image_colour_shift, image_srgb_as_linear
 from .stats import DEFAULT_SCALES, binomial_interval, multiscale_ztest, summary_line

@@ -13,7 +13,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
-from .. import FabricError
+from ..model.errors import FabricError
 
 TWIST_KEYS = ("ply_twist", "fibre_twist", "cover_twist")
 COVER_KEYS = ("cover_bandwidth", "cover_thickness", "cover_twist", "cover_bsdf")
@@ -177,7 +177,7 @@ class SceneDoc:
         return self
 
     def weave_matrix(self, shape) -> np.ndarray:
-        from ..weave import resolve_weave
+        from ..model.weave import resolve_weave
         p = self.fabric_params(shape)
         value = self._value(p["weave"].get("value")) if "weave" in p else "plain"
         text = value.strip()
@@ -188,7 +188,7 @@ class SceneDoc:
     def shift_weave(self, ends: int = 1) -> "SceneDoc":
         """Shift the weave by ``ends`` warp ends (the weave unit's columns rolled): an off-by-one
         in a port's weave lookup."""
-        from ..weave import format_matrix_text
+        from ..model.weave import format_matrix_text
         for shape in self.fabrics():
             W = self.weave_matrix(shape)
             shifted = np.roll(W, ends, axis=1)

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import FabricError
+from ..model.errors import FabricError
 
 BIG = (8192, 5346)
 #: The conservative reference tracer: quarter steps, a huge budget, no pixel footprint and a tiny

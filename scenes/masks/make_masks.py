@@ -3,7 +3,7 @@
     python scenes/masks/make_masks.py        # rewrites the PNGs next to this file
 
 One pixel per crossing, 8-bit grey, white (255) = inside the mask, the top image row is the highest
-pick (as mitsuba_fabric.weave.load_mask reads them). Shapes are defined in crossing coordinates
+pick (as mitsuba_fabric.model.weave.load_mask reads them). Shapes are defined in crossing coordinates
 (i = pick from the bottom, j = end from the left) and flipped on writing.
 """
 from __future__ import annotations

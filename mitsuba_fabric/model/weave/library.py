@@ -31,7 +31,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .. import FabricError
+from ..errors import FabricError
 
 __all__ = [
     "WeaveError", "Param", "WeaveSpec", "WEAVES", "weave_unit", "weave_names", "get_weave_spec",

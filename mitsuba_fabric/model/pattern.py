@@ -5,7 +5,7 @@ gathers in its kernel. Nothing here depends on Mitsuba; a GLSL port reads the sa
 Grid and lookup
 ---------------
 All masks of a fabric share one *pattern grid* of ``H x W`` crossings (``H`` picks, ``W`` ends; row 0
-= pick 0 = the lowest pick, as :func:`mitsuba_fabric.weave.load_mask` returns it). Crossing
+= pick 0 = the lowest pick, as :func:`mitsuba_fabric.model.weave.load_mask` returns it). Crossing
 ``(i, j)`` of the fabric reads grid cell ``(i, j)`` when the grid has the fabric's size (``fit`` =
 ``exact``, or ``nearest`` after resampling the masks to the yarn counts) and ``(i mod H, j mod W)``
 when the grid is a repeat tiled over the fabric (``fit = tile``).
@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from . import FabricError
+from .errors import FabricError
 
 STATE_BACK, STATE_FACE, STATE_TIE_FACE, STATE_TIE_BACK = 0, 1, 2, 3
 TIE_NONE, TIE_FACE, TIE_BACK = 0, 1, 2
