@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from mitsuba_fabric.sdf import operators as op
+from mitsuba_fabric.field import sdf as op
 
 
 @pytest.fixture(scope="module")

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from mitsuba_fabric.fabric import FabricDescription, FabricField, Layer
+from mitsuba_fabric.field.fabric import FabricDescription, FabricField, Layer
 from mitsuba_fabric.tracer import slab_interval, sphere_trace
-from mitsuba_fabric.yarn import YarnType
+from mitsuba_fabric.field.yarn import YarnType
 
 CASES = {
     # twist * radius >= 10 at the fibre level, and a steep ply twist

@@ -16,7 +16,7 @@ import drjit as dr
 import mitsuba as mi
 
 from ..tracer import slab_interval, sphere_trace
-from ..yarn import COMPONENT_COVER, COMPONENT_NONE
+from ..field.yarn import COMPONENT_COVER, COMPONENT_NONE
 from .shape import _shape_key
 
 

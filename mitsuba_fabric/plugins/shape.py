@@ -19,9 +19,9 @@ import numpy as np
 
 from ..model.errors import FabricError
 from ..plugin_util import create_plugin
-from ..fabric import FabricDescription, Layer
+from ..field.fabric import FabricDescription, Layer
 from ..model.pattern import TECHNIQUE_ALIASES, TECHNIQUES, ZONE_OPTIONS, Zone, build_pattern, fit_masks
-from ..yarn import YarnType
+from ..field.yarn import YarnType
 
 LAYER_KEYS = {"count", "spacing", "density", "yarns", "visible", "crimp", "compression", "z_offset"}
 YARN_KEYS = {"radius", "radius_width", "radius_height", "plies", "ply_twist", "ply_radius", "fibres",
@@ -56,7 +56,7 @@ class FabricInstance:
     def field(self):
         """The distance field for the current variant (built on first use)."""
         import mitsuba as mi
-        from ..fabric import FabricField
+        from ..field.fabric import FabricField
         v = mi.variant()
         if v not in self._fields:
             self._fields[v] = FabricField(self.desc)

@@ -29,7 +29,7 @@ from dataclasses import asdict, dataclass
 
 import drjit as dr
 
-from .sdf import operators as op
+from . import sdf as op
 
 COMPONENT_NONE = 0
 COMPONENT_FIBRE = 1

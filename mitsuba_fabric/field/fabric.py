@@ -39,9 +39,9 @@ from dataclasses import dataclass, field
 import drjit as dr
 import numpy as np
 
-from .model.pattern import (STATE_BACK, STATE_FACE, STATE_TIE_BACK, STATE_TIE_FACE, TIE_BACK, TIE_FACE,
-                            FabricPattern)
-from .sdf import operators as op
+from ..model.pattern import (STATE_BACK, STATE_FACE, STATE_TIE_BACK, STATE_TIE_FACE, TIE_BACK, TIE_FACE,
+                             FabricPattern)
+from . import sdf as op
 from .yarn import BOUND_MARGIN, COMPONENT_NONE, YarnField, YarnType
 
 BIG = 1e30
