@@ -154,7 +154,7 @@ def pixel_centre_aovs(scene) -> dict[str, np.ndarray]:
     import drjit as dr
     import mitsuba as mi
 
-    from .plugins.scene_trace import SceneTracer
+    from .tracing.scene_tracer import SceneTracer
     from .plugins.shape import fabrics_in
 
     sensor = scene.sensors()[0]

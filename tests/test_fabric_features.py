@@ -9,7 +9,7 @@ import pytest
 
 from mitsuba_fabric.field.fabric import FabricDescription, FabricField, Layer
 from mitsuba_fabric.model.pattern import STATE_FACE, STATE_TIE_FACE, PackedGrid, Zone, build_pattern
-from mitsuba_fabric.tracer import sphere_trace
+from mitsuba_fabric.tracing.sphere_trace import sphere_trace
 from mitsuba_fabric.model.weave import espolin, lampas, parse_weave_spec, weave_unit
 from mitsuba_fabric.field.yarn import YarnType
 from scene_helpers import fabric_xml, scene_xml

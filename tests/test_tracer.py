@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from mitsuba_fabric.field.fabric import FabricDescription, FabricField, Layer
-from mitsuba_fabric.tracer import slab_interval, sphere_trace
+from mitsuba_fabric.tracing.sphere_trace import slab_interval, sphere_trace
 from mitsuba_fabric.field.yarn import YarnType
 
 CASES = {

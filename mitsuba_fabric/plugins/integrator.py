@@ -22,7 +22,7 @@ import drjit as dr
 import mitsuba as mi
 
 from ..model.errors import FabricError
-from .scene_trace import FabricHitInfo, SceneTracer
+from ..tracing.scene_tracer import FabricHitInfo, SceneTracer
 from .shape import fabrics_in
 
 AOV_NAMES = ["depth.Y", "normal.X", "normal.Y", "normal.Z", "yarn_index.Y", "component.Y", "sdf_steps.Y"]

@@ -213,7 +213,7 @@ def trace_aovs(scene, sensor_index=0, **tracer):
     import drjit as dr
     import mitsuba as mi
 
-    from ..plugins.scene_trace import SceneTracer
+    from ..tracing.scene_tracer import SceneTracer
     from ..plugins.shape import fabrics_in
     sensor = scene.sensors()[sensor_index]
     w, h = sensor.film().crop_size()

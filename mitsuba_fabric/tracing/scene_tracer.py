@@ -15,9 +15,9 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from ..tracer import slab_interval, sphere_trace
+from .sphere_trace import slab_interval, sphere_trace
 from ..field.yarn import COMPONENT_COVER, COMPONENT_NONE
-from .shape import _shape_key
+from ..plugins.shape import _shape_key
 
 
 class FabricTarget:
