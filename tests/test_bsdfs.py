@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from mitsuba_fabric import FabricError
-from mitsuba_fabric import bsdfs
-from mitsuba_fabric.bsdfs import ior
+from mitsuba_fabric.plugins import bsdfs
+from mitsuba_fabric.plugins.bsdfs import ior
 
 RGB, SPEC = "llvm_ad_rgb", "llvm_ad_spectral"
 WAVELENGTHS = [450.0, 520.0, 590.0, 650.0]
@@ -780,7 +780,7 @@ def test_xml_loading_and_native_bsdfs_still_work(variant):
 @pytest.mark.parametrize("variant", [RGB, SPEC])
 def test_render_with_native_path_integrator(variant):
     """The plugins work inside Mitsuba's own (symbolic-loop) path integrator."""
-    from mitsuba_fabric.bsdfs import preview
+    from mitsuba_fabric.jobs import bsdf_preview as preview
     use(variant)
     for name in ("yarn_silk_surface", "yarn_silk_fibre", "metal_cover_gilt_silver"):
         bsdf, _ = preview.PRESETS[name]

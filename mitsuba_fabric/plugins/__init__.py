@@ -11,7 +11,7 @@ def register_all() -> None:
     mi.register_shape("fabric", create_fabric)
     mi.register_integrator("fabric_path", lambda props: FabricPathIntegrator(props))
     try:
-        from ..bsdfs import register as register_bsdfs
+        from .bsdfs import register as register_bsdfs
     except ImportError:
         register_bsdfs = None
     if register_bsdfs is not None:

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model.errors import FabricError
-from ..plugin_util import create_plugin
+from .create import create_plugin
 from ..field.fabric import FabricDescription, Layer
 from ..model.pattern import TECHNIQUE_ALIASES, TECHNIQUES, ZONE_OPTIONS, Zone, build_pattern, fit_masks
 from ..field.yarn import YarnType

@@ -14,9 +14,9 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from ..plugin_util import create_plugin
+from ..create import create_plugin
 
-from ..model.errors import FabricError
+from ...model.errors import FabricError
 
 ROUGHNESS_MIN = 1e-3
 ROUGHNESS_MAX = 1.0

@@ -31,6 +31,6 @@ def __getattr__(name):
         from .metal_cover import bsdf_class
         return bsdf_class()
     if name == "make_frame":
-        from ._lobes import make_frame
+        from .lobes import make_frame
         return make_frame
     raise AttributeError(name)

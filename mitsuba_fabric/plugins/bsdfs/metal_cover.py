@@ -26,8 +26,8 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
-from . import _lobes as L
-from ..plugin_util import create_plugin
+from . import lobes as L
+from ..create import create_plugin
 from .ior import CONDUCTORS, GILT_SILVER_DEFAULT_GOLD_COVERAGE, METAL_PRESETS
 
 ALLOWED = {

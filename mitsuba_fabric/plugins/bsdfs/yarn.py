@@ -13,7 +13,7 @@ Two models share one parameter set (colour, metallicity, roughness, anisotropy, 
     D, G: anisotropic GGX (Smith, separable) with alpha_along = r (1 - a) along the fibre and
     alpha_across = r (1 + a) across it; F_d: exact dielectric Fresnel with ``eta``; E: the
     tabulated directional albedo of the white dielectric GGX lobe and E_avg its cosine-weighted
-    mean (see ``_lobes.SpecularAlbedo``). The diffuse lobe integrates to rho (1 - E(wi)), so a
+    mean (see ``lobes.SpecularAlbedo``). The diffuse lobe integrates to rho (1 - E(wi)), so a
     white (rho = 1) dielectric yarn reflects all energy at every angle and roughness; the
     metal lobe is single-scattering only and loses energy at high roughness (as Mitsuba's
     ``roughconductor``). One-sided (zero for wi or wo below the surface), like Mitsuba's
@@ -43,9 +43,9 @@ import math
 import drjit as dr
 import mitsuba as mi
 
-from . import _lobes as L
-from ..plugin_util import create_plugin
-from ._lobes import subclass
+from . import lobes as L
+from ..create import create_plugin
+from .lobes import subclass
 from .ior import FIBRE_IOR, YARN_PRESETS
 
 MODES = ("surface", "fibre")

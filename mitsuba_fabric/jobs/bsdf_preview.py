@@ -1,6 +1,6 @@
 """Preview renders of the BSDF presets (for the README).
 
-``python -m mitsuba_fabric.bsdfs.preview docs/images`` renders every preset on a sphere with
+``python -m mitsuba_fabric.jobs.bsdf_preview docs/images`` renders every preset on a sphere with
 Mitsuba's native ``path`` integrator (128x128, 64 spp) and writes ``bsdf_<name>.png``.
 
 On a native sphere ``sh_frame.s`` = dp/du points along the lines of latitude (around the
@@ -90,7 +90,7 @@ def render_presets(out_dir: str, resolution: int = 128, spp: int = 64,
     """Render every preset (or ``names``) to ``out_dir/bsdf_<name>.png``; returns the paths."""
     import mitsuba_fabric  # noqa: F401  (LLVM selection before drjit)
     import mitsuba as mi
-    from mitsuba_fabric import bsdfs
+    from ..plugins import bsdfs
     mi.set_variant(variant)
     bsdfs.register()
     os.makedirs(out_dir, exist_ok=True)
