@@ -30,7 +30,7 @@ def main():
     mi = mf.set_variant(variant)
     import numpy as np
 
-    from mitsuba_fabric.render import film_channels, load_scene
+    from mitsuba_fabric.jobs.render import film_channels, load_scene
     res = tuple(int(v) for v in args.resolution.split("x")) if args.resolution else None
     scene = load_scene(args.scene, res)
     spp = args.spp or scene.sensors()[0].sampler().sample_count()

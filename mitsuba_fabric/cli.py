@@ -65,7 +65,7 @@ def cmd_render(args) -> int:
     except (FabricError, RuntimeError) as e:
         print(f"error: --variant {variant}: {e}", file=sys.stderr)
         return 2
-    from mitsuba_fabric import render as R
+    from .jobs import render as R
 
     out = args.output[:-4] if args.output.lower().endswith(".exr") else args.output
     out_dir = os.path.dirname(os.path.abspath(out))
@@ -112,7 +112,7 @@ def main(argv=None) -> int:
         add_compare(sub)
     except ImportError:
         pass
-    from mitsuba_fabric.reference.cli import add_subparsers as add_reference_commands
+    from .jobs.reference.cli import add_subparsers as add_reference_commands
     add_reference_commands(sub)
     args = parser.parse_args(argv)
     return args.func(args)

@@ -31,7 +31,7 @@ def top_view_xml(n_ends, n_picks, params: dict, yarns: dict | None = None, s_war
 
 def top_indices(mi, xml: str, tmp_path=None) -> np.ndarray:
     """yarn_index at every crossing centre as an int array (n_picks, n_ends), row 0 = pick 0."""
-    from mitsuba_fabric.render import load_scene, pixel_centre_aovs
+    from mitsuba_fabric.jobs.render import load_scene, pixel_centre_aovs
     if tmp_path is not None:
         path = tmp_path / "top.xml"
         path.write_text(xml)

@@ -6,9 +6,9 @@ import json
 
 import pytest
 
-from mitsuba_fabric.reference import catalog as C
-from mitsuba_fabric.reference import convergence as CV
-from mitsuba_fabric.reference.scene_edit import SceneDoc
+from mitsuba_fabric.jobs.reference import catalog as C
+from mitsuba_fabric.jobs.reference import convergence as CV
+from mitsuba_fabric.jobs.reference.scene_edit import SceneDoc
 
 ENTRY = {e.name: e for e in C.load_catalog()}["yarn_closeup_direct"]
 

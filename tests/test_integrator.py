@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mitsuba_fabric.oracle import ztest
-from mitsuba_fabric.render import render_passes
+from mitsuba_fabric.jobs.render import render_passes
 from scene_helpers import fabric_xml, scene_xml
 
 EMITTERS = '''

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mitsuba_fabric.reference.convergence import fit_slope, relmse
-from mitsuba_fabric.reference.stats import binomial_interval, multiscale_ztest, pool
+from mitsuba_fabric.jobs.reference.convergence import fit_slope, relmse
+from mitsuba_fabric.jobs.reference.stats import binomial_interval, multiscale_ztest, pool
 
 
 def _pair(rng, shape=(48, 64, 3), passes=32, spp_ratio=8.0, sigma=0.05):

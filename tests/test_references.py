@@ -14,9 +14,9 @@ import re
 import numpy as np
 import pytest
 
-from mitsuba_fabric.reference import catalog as C
-from mitsuba_fabric.reference import regression as RG
-from mitsuba_fabric.reference.scene_edit import SceneDoc
+from mitsuba_fabric.jobs.reference import catalog as C
+from mitsuba_fabric.jobs.reference import regression as RG
+from mitsuba_fabric.jobs.reference.scene_edit import SceneDoc
 
 ENTRIES = C.load_catalog()
 BY_NAME = {e.name: e for e in ENTRIES}
@@ -132,7 +132,7 @@ def test_defect_edits_change_the_scene():
 
 def test_half_pixel_shift_is_half_a_pixel(mi):
     """Two half-pixel shifts = the AOVs rolled by exactly one pixel (principal-point units)."""
-    from mitsuba_fabric import render as R
+    from mitsuba_fabric.jobs import render as R
     e = BY_NAME["large_fabric"]
     base = SceneDoc(e.path).set_resolution(64, 48)
     a = R.pixel_centre_aovs(base.copy().load())["depth"]

@@ -2,14 +2,14 @@
 
 Fast (CI): a subset of the cases, plus checks that each stability check can fail (an overshooting
 tracer is caught, a translation by a non-period is caught, the S/Z test needs the mirror).
-``-m slow``: every case of ``mitsuba_fabric.reference.stability.CASES``.
+``-m slow``: every case of ``mitsuba_fabric.jobs.reference.stability.CASES``.
 """
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from mitsuba_fabric.reference import stability as S
+from mitsuba_fabric.jobs.reference import stability as S
 
 # fast (CI) cases and the checks run on them; the slow tests run every check on every case
 FAST = {"fibres_1": ("finite_missed", "translation"),          # mirror: test_mirror_check_needs_the_mirror

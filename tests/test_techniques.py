@@ -8,7 +8,7 @@ import pytest
 from PIL import Image
 
 from mitsuba_fabric import FabricError
-from mitsuba_fabric.render import load_scene
+from mitsuba_fabric.jobs.render import load_scene
 from mitsuba_fabric.model.weave import damask, espolin, lampas, load_mask, parse_weave_spec, tile
 from conftest import SHARED
 from scene_helpers import fabric_xml, scene_xml

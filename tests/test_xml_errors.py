@@ -2,7 +2,7 @@
 import pytest
 
 from mitsuba_fabric import FabricError
-from mitsuba_fabric.render import load_scene
+from mitsuba_fabric.jobs.render import load_scene
 from scene_helpers import fabric_xml, scene_xml
 
 Y = {"radius_width": 0.2, "radius_height": 0.12}

@@ -14,9 +14,9 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..model.errors import FabricError
+from ...model.errors import FabricError
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+REPO_ROOT = Path(__file__).resolve().parents[3]
 DEFAULT_CATALOG = REPO_ROOT / "scenes" / "reference" / "catalog.json"
 DEFAULT_OUT = REPO_ROOT / "reference_images"
 #: Candidate renders must use seeds below this value; reference seeds are >= it, so a candidate
@@ -153,7 +153,7 @@ def select(entries: list[SceneEntry], only) -> list[SceneEntry]:
 
 def read_reference(entry: SceneEntry, out_dir=DEFAULT_OUT):
     """The reference layers (``imageio.Layers``) and its JSON metadata dict."""
-    from ..imageio import read_exr
+    from ...imageio import read_exr
     exr, meta = entry.exr(out_dir), entry.meta(out_dir)
     if not exr.is_file() or not meta.is_file():
         raise FabricError(f"reference for '{entry.name}' is missing ({exr}); run: mitsuba-fabric "

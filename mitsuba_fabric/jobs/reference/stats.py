@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from ..oracle import sidak_alpha, ztest
+from ...oracle import sidak_alpha, ztest
 
 #: Default block sizes: 1 = per pixel, 0 = the whole image (one block).
 DEFAULT_SCALES = (1, 2, 4, 8, 16, 0)

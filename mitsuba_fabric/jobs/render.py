@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .model.errors import FabricError
+from ..model.errors import FabricError
 
 
 def _set_int(parent, name, value):
@@ -154,8 +154,8 @@ def pixel_centre_aovs(scene) -> dict[str, np.ndarray]:
     import drjit as dr
     import mitsuba as mi
 
-    from .tracing.scene_tracer import SceneTracer
-    from .plugins.shape import fabrics_in
+    from ..tracing.scene_tracer import SceneTracer
+    from ..plugins.shape import fabrics_in
 
     sensor = scene.sensors()[0]
     film = sensor.film()
@@ -194,5 +194,5 @@ def versions() -> dict[str, str]:
     import drjit as dr
     import mitsuba as mi
 
-    from . import __version__
+    from .. import __version__
     return {"mitsuba": mi.__version__, "drjit": dr.__version__, "mitsuba_fabric": __version__}

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.errors import FabricError
+from ...model.errors import FabricError
 from . import catalog as C
 from .scene_edit import SceneDoc
 
@@ -62,7 +62,7 @@ def reference_layers(result, aovs) -> dict:
 
 def generate(entries, out_dir=C.DEFAULT_OUT, *, variant: str, progress=True, log=print) -> list[dict]:
     from .. import render as R
-    from ..imageio import write_exr, write_png_srgb
+    from ...imageio import write_exr, write_png_srgb
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = []

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.errors import FabricError
+from ...model.errors import FabricError
 from . import catalog as C
 from .scene_edit import SceneDoc
 
@@ -124,7 +124,7 @@ def progressive(scene, max_spp: int, seed: int, chunk: int = 1):
 
 def convergence(doc, name, *, ref_rgb, ref_var, resolution, max_spp=64, seed=1, out_dir=".",
                 ref_label="", log=print) -> dict:
-    from ..oracle.metrics import flip_map, psnr
+    from ...oracle.metrics import flip_map, psnr
     scene, load_s = _load(doc, resolution)
     rows = []
     noise_floor = float(np.mean(ref_var / (ref_rgb ** 2 + RELMSE_EPS)))
@@ -194,7 +194,7 @@ def plot(rows, summary, path):
 def sweep(doc, name, *, resolution, spp=16, passes=8, ref_spp=None, seed=1, out_dir=".", log=print,
           params=None) -> dict:
     from .. import render as R
-    from ..oracle import compare_images
+    from ...oracle import compare_images
     from .stats import multiscale_ztest
     ref_spp = ref_spp or 4 * spp
     log(f"  conservative reference {CONSERVATIVE} at {ref_spp} spp ...")
@@ -252,7 +252,7 @@ def sweep(doc, name, *, resolution, spp=16, passes=8, ref_spp=None, seed=1, out_
 
 
 def _res(text):
-    from ..cli import _resolution
+    from ...cli import _resolution
     return _resolution(text)
 
 
@@ -281,7 +281,7 @@ def add_subparser(sub):
 
 def cmd_convergence(args) -> int:
     import mitsuba_fabric as mf
-    from ..imageio import read_exr
+    from ...imageio import read_exr
     if args.max_spp < 1 or args.max_spp & (args.max_spp - 1):
         print("error: --max-spp must be a power of two", file=sys.stderr)
         return 2

@@ -3,7 +3,7 @@
 
 :class:`SceneDoc` wraps the parsed XML; :meth:`SceneDoc.load` loads it with Mitsuba, resolving
 relative paths (weave files, masks) against the original scene's folder, exactly like
-:func:`mitsuba_fabric.render.load_scene`.
+:func:`mitsuba_fabric.jobs.render.load_scene`.
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
-from ..model.errors import FabricError
+from ...model.errors import FabricError
 
 TWIST_KEYS = ("ply_twist", "fibre_twist", "cover_twist")
 COVER_KEYS = ("cover_bandwidth", "cover_thickness", "cover_twist", "cover_bsdf")
@@ -177,7 +177,7 @@ class SceneDoc:
         return self
 
     def weave_matrix(self, shape) -> np.ndarray:
-        from ..model.weave import resolve_weave
+        from ...model.weave import resolve_weave
         p = self.fabric_params(shape)
         value = self._value(p["weave"].get("value")) if "weave" in p else "plain"
         text = value.strip()
@@ -188,7 +188,7 @@ class SceneDoc:
     def shift_weave(self, ends: int = 1) -> "SceneDoc":
         """Shift the weave by ``ends`` warp ends (the weave unit's columns rolled): an off-by-one
         in a port's weave lookup."""
-        from ..model.weave import format_matrix_text
+        from ...model.weave import format_matrix_text
         for shape in self.fabrics():
             W = self.weave_matrix(shape)
             shifted = np.roll(W, ends, axis=1)
@@ -238,7 +238,7 @@ def image_colour_shift(rgb: np.ndarray, factors=(1.05, 1.0, 1.0)) -> np.ndarray:
 
 def image_srgb_as_linear(rgb: np.ndarray) -> np.ndarray:
     """sRGB/linear mix-up: the port writes sRGB-encoded values where linear ones are expected."""
-    from ..imageio import srgb_oetf
+    from ...imageio import srgb_oetf
     x = np.maximum(np.asarray(rgb, np.float64), 0.0)
     return np.where(x <= 1.0, srgb_oetf(np.minimum(x, 1.0)), 1.055 * x ** (1 / 2.4) - 0.055)
 

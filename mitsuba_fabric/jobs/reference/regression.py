@@ -31,7 +31,7 @@ import time
 
 import numpy as np
 
-from ..model.errors import FabricError
+from ...model.errors import FabricError
 from . import catalog as C
 from .scene_edit import SceneDoc, image_colour_shift, image_srgb_as_linear
 from .stats import DEFAULT_SCALES, binomial_interval, multiscale_ztest, summary_line
@@ -138,7 +138,7 @@ def check_images(cand_rgb, ref_layers, ref_meta, *, cand_spp, crop=None, cand_ao
                  cand_variance=None, cand_dof=None, mode="robust", alpha=0.01,
                  scales=DEFAULT_SCALES, pixel_max_fail_fraction=0.0) -> dict:
     """Test a candidate image (already cropped) against a reference (full frame, cropped here)."""
-    from ..oracle import compare_images
+    from ...oracle import compare_images
     r = _crop(np.asarray(ref_layers["rgb"], np.float64)[..., :3], crop)
     rv = _crop(np.asarray(ref_layers["variance"], np.float64), crop)
     rdof = float(ref_meta.get("variance_dof", int(ref_layers.metadata.get("variance_dof", 0))))

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..model.errors import FabricError
+from ...model.errors import FabricError
 
 BIG = (8192, 5346)
 #: The conservative reference tracer: quarter steps, a huge budget, no pixel footprint and a tiny
@@ -213,8 +213,8 @@ def trace_aovs(scene, sensor_index=0, **tracer):
     import drjit as dr
     import mitsuba as mi
 
-    from ..tracing.scene_tracer import SceneTracer
-    from ..plugins.shape import fabrics_in
+    from ...tracing.scene_tracer import SceneTracer
+    from ...plugins.shape import fabrics_in
     sensor = scene.sensors()[sensor_index]
     w, h = sensor.film().crop_size()
     idx = dr.arange(mi.UInt32, w * h)
@@ -348,7 +348,7 @@ def check_finite_and_missed(case: Case, log=None) -> dict:
 
 
 def _desc_from(scene):
-    from ..plugins.shape import fabrics_in
+    from ...plugins.shape import fabrics_in
     return fabrics_in(scene)[0]
 
 
