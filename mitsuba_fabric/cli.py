@@ -2,28 +2,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import re
 import sys
 import time
 
-
-def _resolution(text: str) -> tuple[int, int]:
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
-    if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
-        raise argparse.ArgumentTypeError(f"--resolution must look like 640x480 (positive integers), got {text!r}")
-    return int(m.group(1)), int(m.group(2))
-
-
-def _positive(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
+from .jobs.arguments import positive, resolution
 
 
 def _add_render(sub):
@@ -33,9 +16,9 @@ def _add_render(sub):
                        "sampled at pixel centres) and an sRGB OUT.png preview, and prints the wall time.")
     p.add_argument("scene", help="Mitsuba scene XML")
     p.add_argument("-o", "--output", default="out", help="output path without extension (default: out)")
-    p.add_argument("--spp", type=_positive, help="samples per pixel (default: the scene's sampler)")
-    p.add_argument("--passes", type=_positive, help="independent passes (default: min(spp, 8)); >= 2 gives a variance layer")
-    p.add_argument("--resolution", type=_resolution, help="film size WxH (default: the scene's film)")
+    p.add_argument("--spp", type=positive, help="samples per pixel (default: the scene's sampler)")
+    p.add_argument("--passes", type=positive, help="independent passes (default: min(spp, 8)); >= 2 gives a variance layer")
+    p.add_argument("--resolution", type=resolution, help="film size WxH (default: the scene's film)")
     p.add_argument("--variant", help="Mitsuba variant (default: cuda_ad_rgb if a GPU is usable, else llvm_ad_rgb)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -3,8 +3,9 @@ and a feature declared with its neutral value renders bit-identically to leaving
 import numpy as np
 import pytest
 
-from mitsuba_fabric.field.fabric import FabricDescription, FabricField, Layer
-from mitsuba_fabric.field.yarn import YarnType
+from mitsuba_fabric.field.fabric import FabricField
+from mitsuba_fabric.model.description import FabricDescription, Layer
+from mitsuba_fabric.model.yarn_type import YarnType
 from scene_helpers import fabric_xml, scene_xml
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 import csv
 import json
 
-import pytest
 
 from mitsuba_fabric.jobs.reference import catalog as C
 from mitsuba_fabric.jobs.reference import convergence as CV

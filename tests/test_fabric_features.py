@@ -7,11 +7,12 @@ import json
 import numpy as np
 import pytest
 
-from mitsuba_fabric.field.fabric import FabricDescription, FabricField, Layer
+from mitsuba_fabric.field.fabric import FabricField
+from mitsuba_fabric.model.description import FabricDescription, Layer
 from mitsuba_fabric.model.pattern import STATE_FACE, STATE_TIE_FACE, PackedGrid, Zone, build_pattern
 from mitsuba_fabric.tracing.sphere_trace import sphere_trace
 from mitsuba_fabric.model.weave import espolin, lampas, parse_weave_spec, weave_unit
-from mitsuba_fabric.field.yarn import YarnType
+from mitsuba_fabric.model.yarn_type import YarnType
 from scene_helpers import fabric_xml, scene_xml
 
 TWISTED = YarnType("y", 0.2, 0.12, plies=2, ply_twist=2.0, fibres=7, fibre_twist=-6.0)

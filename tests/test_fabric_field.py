@@ -3,8 +3,10 @@ reports fibre tangents lying in the surface, and mirrors S into Z twist."""
 import numpy as np
 import pytest
 
-from mitsuba_fabric.field.fabric import FabricDescription, FabricField, Layer
-from mitsuba_fabric.field.yarn import YarnField, YarnType
+from mitsuba_fabric.field.fabric import FabricField
+from mitsuba_fabric.model.description import FabricDescription, Layer
+from mitsuba_fabric.field.yarn import YarnField
+from mitsuba_fabric.model.yarn_type import YarnType
 
 STIFF = {
     "high_twist": YarnType("y", 0.2, 0.12, plies=2, ply_twist=4.0, fibres=7, fibre_twist=-20.0),  # k r >= 10

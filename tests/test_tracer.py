@@ -2,9 +2,10 @@
 import numpy as np
 import pytest
 
-from mitsuba_fabric.field.fabric import FabricDescription, FabricField, Layer
+from mitsuba_fabric.field.fabric import FabricField
+from mitsuba_fabric.model.description import FabricDescription, Layer
 from mitsuba_fabric.tracing.sphere_trace import slab_interval, sphere_trace
-from mitsuba_fabric.field.yarn import YarnType
+from mitsuba_fabric.model.yarn_type import YarnType
 
 CASES = {
     # twist * radius >= 10 at the fibre level, and a steep ply twist
@@ -82,7 +83,6 @@ def test_no_missed_hits_against_dense_march(mi, case):
 
 def test_rays_starting_inside_find_the_exit(mi):
     """Transmission: a ray starting inside a fibre traces -f and stops at the far side."""
-    import drjit as dr
     yarn = YarnType("y", 0.2, 0.2)                # one solid cylinder along the yarn
     desc = FabricDescription((yarn,), Layer(1, 0.5, (0,)), Layer(1, 0.5, (0,)), crimp=0.0)
     F = FabricField(desc)
@@ -95,7 +95,6 @@ def test_rays_starting_inside_find_the_exit(mi):
 
 def test_no_self_intersection_leaving_a_surface(mi):
     """A ray spawned on a surface point going outwards is not stopped by that surface."""
-    import drjit as dr
     yarn = YarnType("y", 0.2, 0.2)
     desc = FabricDescription((yarn,), Layer(1, 0.5, (0,)), Layer(1, 0.5, (0,)), crimp=0.0)
     F = FabricField(desc)

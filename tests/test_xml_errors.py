@@ -74,3 +74,25 @@ def test_load_dict_spelling(mi):
         "type": "fabric", "warp__count": 3, "warp__spacing": 0.5, "warp__yarns": "a",
         "weft__count": 3, "weft__spacing": 0.5, "weft__yarns": "a", "a__radius": 0.2}})
     assert len(scene.shapes()) == 1
+
+
+def _commented(text: str) -> str:
+    """The same scene behind an XML declaration and comments (several lines, one inside)."""
+    text = text.replace('<scene version="3.0.0">',
+                        '<?xml version="1.0"?>\n<!-- a comment\n     over two lines -->\n<scene version="3.0.0">\n'
+                        '    <!-- the camera and the light -->', 1)
+    return text.replace('<shape type="fabric"', '<!-- the fabric -->\n<shape type="fabric"', 1)
+
+
+@pytest.mark.parametrize("resolution", [None, (8, 6)])
+def test_error_line_is_the_users_line_in_a_commented_scene(mi, tmp_path, resolution):
+    """Comments and the declaration are dropped when a scene is edited before loading (here: the
+    resolution override); the reported line is still the one in the user's file."""
+    text = _commented(scene_xml(fabric_xml({}, {"a": Y | {"radius_width": -1.0}})))
+    path = tmp_path / "commented.xml"
+    path.write_text(text)
+    line = next(i + 1 for i, ln in enumerate(text.splitlines()) if '<shape type="fabric"' in ln)
+    assert line > 8
+    with pytest.raises(FabricError) as e:
+        load_scene(str(path), resolution)
+    assert f", line {line}" in str(e.value) and "'a.radius_width' = -1.0" in str(e.value), str(e.value)

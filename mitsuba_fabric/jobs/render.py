@@ -1,12 +1,14 @@
-"""Rendering jobs: scene loading with overrides, multi-pass rendering (progress, per-pixel variance
-of the mean) and a pixel-centre AOV pass. Used by the CLI and the reference-image tools."""
+"""Rendering jobs: the scene loader (edits and overrides, errors at the user's own line),
+multi-pass rendering (progress, per-pixel variance of the mean) and the pixel-centre AOV pass.
+Used by the CLI and the reference-image tools."""
 from __future__ import annotations
 
-import math
+import copy
 import os
 import re
 import time
 import xml.etree.ElementTree as ET
+import xml.parsers.expat
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -14,60 +16,163 @@ import numpy as np
 from ..model.errors import FabricError
 
 
-def _set_int(parent, name, value):
-    for el in parent.findall("integer"):
-        if el.get("name") == name:
-            el.set("value", str(value))
-            return
-    ET.SubElement(parent, "integer", {"name": name, "value": str(value)})
+class SceneXML:
+    """A scene file parsed for editing before loading. Mitsuba only sees the edited text, so every
+    element remembers the line it started on in the user's file, and :meth:`load` reports errors
+    at those lines (comments, the XML declaration and re-indentation do not shift them)."""
+
+    def __init__(self, path, root=None, lines=None):
+        self.path = os.path.abspath(str(path))
+        if root is None:
+            if not os.path.isfile(self.path):
+                raise FabricError(f"scene file not found: {self.path}")
+            with open(self.path, "rb") as f:
+                data = f.read()
+            try:
+                root = ET.fromstring(data)
+                lines = dict(zip(map(id, root.iter()), _start_lines(data)))
+            except (ET.ParseError, xml.parsers.expat.ExpatError) as e:
+                raise FabricError(f"{self.path}: malformed XML: {e}") from e
+        self.root = root
+        self._lines = lines or {}
+
+    def copy(self):
+        """An independent copy (same class, same source lines)."""
+        root = copy.deepcopy(self.root)
+        lines = {id(new): self._lines[id(old)] for old, new in zip(self.root.iter(), root.iter())
+                 if id(old) in self._lines}
+        d = type(self)(self.path, root, lines)
+        for k, v in self.__dict__.items():
+            if k not in ("path", "root", "_lines"):
+                setattr(d, k, copy.copy(v))
+        return d
+
+    @staticmethod
+    def _set(parent, tag, name, value):
+        for el in parent.findall(tag):
+            if el.get("name") == name:
+                el.set("value", str(value))
+                return el
+        return ET.SubElement(parent, tag, {"name": name, "value": str(value)})
+
+    def films(self):
+        films = list(self.root.iter("film"))
+        if not films:
+            raise FabricError(f"{self.path}: the scene has no <film>")
+        return films
+
+    def set_resolution(self, width: int, height: int):
+        """Every film's size; ``<default>`` values the XML takes its size from are set too (they
+        must not win over the override)."""
+        for film in self.films():
+            self._set(film, "integer", "width", width)
+            self._set(film, "integer", "height", height)
+        for d in self.root.findall("default"):
+            if d.get("name") in ("resx", "width"):
+                d.set("value", str(width))
+            elif d.get("name") in ("resy", "height"):
+                d.set("value", str(height))
+        return self
+
+    def to_string(self) -> str:
+        return ET.tostring(self.root, encoding="unicode")
+
+    def source_line(self, text: str):
+        """Map from a line of ``text`` (this document serialised) to the user's line."""
+        starts = _start_lines(text.encode())
+        here = {}
+        parents = {c: p for p in self.root.iter() for c in p}
+        for el, line in zip(self.root.iter(), starts):
+            src, up = self._lines.get(id(el)), el
+            while src is None and up in parents:       # an inserted element: its parent's line
+                up = parents[up]
+                src = self._lines.get(id(up))
+            here.setdefault(line, src)
+
+        def source(n: int):
+            known = [k for k in here if k <= n and here[k] is not None]
+            return here[max(known)] if known else None
+        return source
+
+    def load(self, **defaults):
+        """Load with Mitsuba (see :func:`load_scene_string`); relative paths resolve against the
+        scene file's folder."""
+        text = self.to_string()
+        return load_scene_string(text, source=self.path, base_dir=os.path.dirname(self.path),
+                                 line_map=self.source_line(text), **defaults)
 
 
-def load_scene(path: str, resolution: tuple[int, int] | None = None, **defaults):
-    """Load a scene XML; ``resolution`` = (width, height) overrides every film's size.
-    Raises FabricError with the parser's message on failure."""
+def _start_lines(data: bytes) -> list[int]:
+    """Line of every element's start tag, in document order (as ``Element.iter()`` visits them)."""
+    parser = xml.parsers.expat.ParserCreate()
+    lines = []
+    parser.StartElementHandler = lambda name, attrs: lines.append(parser.CurrentLineNumber)
+    parser.Parse(data, True)
+    return lines
+
+
+def load_scene_string(text: str, *, source: str = "scene", base_dir: str | None = None, line_map=None,
+                      **defaults):
+    """The one scene loader: Mitsuba's ``load_string`` with relative paths resolved against
+    ``base_dir`` (the resolver is restored afterwards) and ``<default>`` overrides. A failure raises
+    FabricError: ``source, line N: message``, N the user's line (``line_map``: text line -> user
+    line; None: the text is the user's own)."""
     import mitsuba as mi
 
-    if not os.path.isfile(path):
-        raise FabricError(f"scene file not found: {path}")
-    try:
-        tree = ET.parse(path)
-    except ET.ParseError as e:
-        raise FabricError(f"{path}: malformed XML: {e}") from e
-    root = tree.getroot()
-    if resolution is not None:
-        films = root.iter("film")
-        n = 0
-        for film in films:
-            _set_int(film, "width", resolution[0])
-            _set_int(film, "height", resolution[1])
-            n += 1
-        if n == 0:
-            raise FabricError(f"{path}: --resolution given but the scene has no <film>")
-        # the XML may take its size from <default> values: those must not win over the override
-        for d in root.findall("default"):
-            if d.get("name") in ("resx", "resy", "width", "height"):
-                d.set("value", str(resolution[0] if d.get("name") in ("resx", "width") else resolution[1]))
-    text = ET.tostring(root, encoding="unicode")
-    # relative paths in the scene (masks, weave files, textures) resolve against the scene's folder
     resolver = mi.file_resolver()
-    scene_dir = os.path.dirname(os.path.abspath(path))
-    if scene_dir not in [str(p) for p in resolver]:
-        resolver.prepend(scene_dir)
+    saved = [str(p) for p in resolver]
+    if base_dir is not None:
+        resolver.prepend(base_dir)
     try:
         params = {k: str(v) for k, v in defaults.items() if v is not None}
         return mi.load_string(text, **params)
     except Exception as e:  # Mitsuba's parser wraps plugin errors in RuntimeError
-        raise FabricError(f"{path}: {clean_error(str(e))}") from e
+        loc, msg = split_error(str(e), line_map)
+        raise FabricError(f"{source}, {loc}: {msg}" if loc else f"{source}: {msg}") from e
+    finally:
+        resolver.clear()
+        for p in saved:
+            resolver.append(p)
 
 
-def clean_error(message: str) -> str:
-    """Reduce a Mitsuba loader error (which embeds a Python traceback) to its useful lines."""
-    where = re.search(r"At [^:]+\(line \d+, col \d+\)", message)
+def load_scene(path: str, resolution: tuple[int, int] | None = None, **defaults):
+    """Load a scene XML; ``resolution`` = (width, height) overrides every film's size.
+    Raises FabricError with the parser's message (at the user's line) on failure."""
+    doc = SceneXML(path)
+    if resolution is None:
+        with open(doc.path, encoding="utf-8") as f:       # the user's own text: lines are exact
+            text = f.read()
+        return load_scene_string(text, source=doc.path, base_dir=os.path.dirname(doc.path), **defaults)
+    try:
+        doc.set_resolution(*resolution)
+    except FabricError:
+        raise FabricError(f"{path}: --resolution given but the scene has no <film>") from None
+    return doc.load(**defaults)
+
+
+def split_error(message: str, line_map=None) -> tuple[str | None, str]:
+    """A Mitsuba loader error (which embeds a Python traceback) -> (location, message): the
+    location is ``line N`` of the user's file (``line_map``: text line -> user line; None: the
+    loaded text is the user's own, and the column is kept), or None."""
+    where = re.search(r"At [^:]+\(line (\d+), col (\d+)\):?\s*", message)
+    loc = None
+    if where:
+        n = int(where.group(1))
+        user = n if line_map is None else line_map(n)
+        if user:
+            loc = f"line {user}" + (f", col {where.group(2)}" if line_map is None else "")
     ours = re.findall(r"(?:FabricError|ValueError|ImageIOError|WeaveError): (.*)", message)
     if ours:
-        return (where.group(0) + ": " if where else "") + ours[-1].strip()
-    lines = [ln for ln in message.strip().splitlines() if ln.strip()]
-    return lines[-1] if lines else message
+        return loc, ours[-1].strip()
+    text = message.replace(where.group(0), "") if where else message
+    lines = [ln for ln in text.strip().splitlines() if ln.strip()]
+    return loc, (lines[-1] if lines else text).strip()
+
+
+def clean_error(message: str, line_map=None) -> str:
+    """:func:`split_error` as one line: ``line N: message``."""
+    loc, msg = split_error(message, line_map)
+    return f"{loc}: {msg}" if loc else msg
 
 
 @dataclass
@@ -105,7 +210,6 @@ def render_passes(scene, spp: int, passes: int | None = None, seed: int = 0, pro
 
     Returns the mean image and the per-pixel variance of that mean, estimated from the spread of
     the pass means: Var[mean] = s^2 / passes with s^2 the unbiased variance of the pass images."""
-    import drjit as dr
     import mitsuba as mi
 
     if spp < 1:
@@ -148,31 +252,27 @@ def render_passes(scene, spp: int, passes: int | None = None, seed: int = 0, pro
                         channels, spp, passes, seconds, times)
 
 
-def pixel_centre_aovs(scene) -> dict[str, np.ndarray]:
-    """One ray through each pixel centre: crisp ``depth``, ``normal``, ``yarn_index``,
-    ``component`` and ``sdf_steps`` (no filtering, so ids are never blended)."""
+def pixel_centre_aovs(scene, sensor_index: int = 0, **settings) -> dict[str, np.ndarray]:
+    """One ray through each pixel centre of sensor ``sensor_index``: crisp ``depth`` (0 on a miss),
+    ``normal``, ``yarn_index`` (-1 off yarns), ``component`` and ``sdf_steps`` (no filtering, so ids
+    are never blended). Tracer settings are the scene integrator's, with ``settings`` (field=value)
+    changed."""
     import drjit as dr
     import mitsuba as mi
 
+    from ..plugins.integrator import tracer_settings
     from ..tracing.scene_tracer import SceneTracer
-    from ..plugins.shape import fabrics_in
 
-    sensor = scene.sensors()[0]
-    film = sensor.film()
-    w, h = film.crop_size()
+    sensor = scene.sensors()[sensor_index]
+    w, h = sensor.film().crop_size()
     idx = dr.arange(mi.UInt32, w * h)
     px = mi.Float(idx % w) + 0.5
     py = mi.Float(idx // w) + 0.5
     # the sensor maps position samples in [0, 1]^2 onto the crop window (as mi.render does)
     pos = mi.Point2f(px / w, py / h)
     ray, _ = sensor.sample_ray_differential(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
-    integrator = scene.integrator()
-    kw = {}
-    for name in ("hit_threshold", "footprint", "max_steps", "relaxation", "max_crossings"):
-        if hasattr(integrator, name):
-            kw[name] = getattr(integrator, name)
-    tracer = SceneTracer(fabrics_in(scene), **kw)
-    cone = dr.select(ray.has_differentials, kw.get("footprint", 0.5) * dr.norm(ray.d_x - ray.d), 0.0)
+    tracer = SceneTracer.for_scene(scene, tracer_settings(scene).replace(**settings))
+    cone = dr.select(ray.has_differentials, tracer.settings.footprint * dr.norm(ray.d_x - ray.d), 0.0)
     si, hit = tracer.intersect(scene, mi.Ray3f(ray), mi.Bool(True), cone, coherent=True)
     valid = si.is_valid()
     depth = dr.select(valid, hit.distance, 0.0)

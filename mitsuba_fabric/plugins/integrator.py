@@ -22,21 +22,22 @@ import drjit as dr
 import mitsuba as mi
 
 from ..model.errors import FabricError
+from ..model.params import boolean, number, unknown_keys
+from ..model.settings import SETTINGS, TracerSettings
+from ..tracing.registry import fabrics_in
 from ..tracing.scene_tracer import FabricHitInfo, SceneTracer
-from .shape import fabrics_in
+from ..variant import subclass, variant_class
 
 AOV_NAMES = ["depth.Y", "normal.X", "normal.Y", "normal.Z", "yarn_index.Y", "component.Y", "sdf_steps.Y"]
 
-PARAMS = {  # name: (default, kind, lo, hi)
+# parameters besides the tracer settings (model/settings.py): name -> (default, kind, lo, hi)
+PARAMS = {
     "max_depth": (-1, int, -1, None),
     "rr_depth": (5, int, 1, None),
-    "hit_threshold": (1e-3, float, 1e-7, 0.5),
-    "footprint": (0.5, float, 0.0, 16.0),
-    "max_steps": (512, int, 1, 1 << 20),
-    "relaxation": (0.95, float, 0.05, 1.0),
-    "max_crossings": (8, int, 1, 1024),
     "aovs": (True, bool, None, None),
 }
+# consumed by mi.SamplingIntegrator itself
+MITSUBA_PARAMS = ("samples_per_pass", "timeout", "hide_emitters")
 
 
 def mis_weight(pdf_a, pdf_b):
@@ -50,61 +51,117 @@ def _param(props, name):
     default, kind, lo, hi = PARAMS[name]
     if name not in props:
         return default
-    v = props.get(name)
     if kind is bool:
-        if not isinstance(v, bool):
-            raise FabricError(f"fabric_path: '{name}' must be a boolean, got {v!r}")
-        return v
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or (kind is int and float(v) != int(v)):
-        raise FabricError(f"fabric_path: '{name}' must be {'an integer' if kind is int else 'a number'}, got {v!r}")
-    v = kind(v)
-    if (lo is not None and v < lo) or (hi is not None and v > hi):
-        raise FabricError(f"fabric_path: '{name}' = {v} is out of range; allowed [{lo}, {hi if hi is not None else 'inf'}]")
-    return v
+        return boolean(props.get(name), name, owner="fabric_path")
+    return number(props.get(name), name, kind, lo, hi, owner="fabric_path")
 
 
-_CLASSES: dict = {}
+def integrator_class():
+    """The ``fabric_path`` class for the current variant (Mitsuba's base classes differ per variant)."""
+    return variant_class("FabricPathIntegrator",
+                         lambda: subclass("FabricPathIntegrator", _FabricPath, mi.SamplingIntegrator))
 
 
 def FabricPathIntegrator(props):
-    """Create the integrator for the current variant (Mitsuba's base classes differ per variant)."""
-    variant = mi.variant()
-    if variant not in _CLASSES:
-        body = {k: v for k, v in vars(_FabricPath).items() if k not in ("__dict__", "__weakref__")}
-        _CLASSES[variant] = type("FabricPathIntegrator", (mi.SamplingIntegrator,), body)
-    return _CLASSES[variant](props)
+    """``register_integrator`` factory of ``fabric_path``."""
+    return integrator_class()(props)
+
+
+def tracer_settings(scene) -> TracerSettings:
+    """The tracer settings of ``scene``'s integrator (the defaults when it is not ``fabric_path``)."""
+    integrator = scene.integrator()
+    return integrator.settings if isinstance(integrator, integrator_class()) else TracerSettings()
 
 
 class _FabricPath:
-    """Methods of the integrator; bound to the variant's mi.SamplingIntegrator by the factory."""
+    """``<integrator type="fabric_path">``: unidirectional path tracer with next-event estimation
+    and MIS (power heuristic) and Russian roulette, for scenes mixing fabrics with any Mitsuba
+    sensor, film, emitter and ordinary shape (the estimator is in the module docstring). On scenes
+    without fabric it agrees with Mitsuba's ``path``. Camera, bounce and shadow rays that meet a
+    fabric proxy are sphere-traced against the yarns; the proxy itself is invisible to all of them.
+    The methods are bound to the variant's ``mi.SamplingIntegrator`` by :func:`integrator_class`.
+
+    .. pluginparameters::
+
+     * - max_depth
+       - |int|
+       - -1 or >= 1
+       - -1
+       - longest path (-1: unbounded)
+     * - rr_depth
+       - |int|
+       - >= 1
+       - 5
+       - depth at which Russian roulette starts
+     * - hide_emitters
+       - |bool|
+       -
+       - false
+       - directly visible emitters are not shown (as in ``path``)
+     * - samples_per_pass, timeout
+       - |int|, |float|
+       - Mitsuba's
+       - Mitsuba's
+       - consumed by ``mi.SamplingIntegrator`` as for every Mitsuba integrator
+     * - hit_threshold
+       - |float|
+       - [1e-7, 0.5]
+       - 1e-3
+       - hit distance, as a fraction of the finest feature (fibre radius, strip thickness), divided by the field's Lipschitz factor
+     * - footprint
+       - |float|
+       - [0, 16]
+       - 0.5
+       - camera rays also stop within this many pixel footprints of a surface
+     * - max_steps
+       - |int|
+       - [1, 2^20]
+       - 512
+       - sphere-tracing step budget per ray segment
+     * - relaxation
+       - |float|
+       - [0.05, 1]
+       - 0.95
+       - step = relaxation x distance bound
+     * - max_crossings
+       - |int|
+       - [1, 1024]
+       - 8
+       - fabric proxies a ray may pass through
+     * - aovs
+       - |bool|
+       -
+       - true
+       - emit the AOV channels
+
+    AOV channels after R, G, B (film-filtered, first camera-ray hit): ``depth.Y`` (world distance,
+    0 on a miss), ``normal.X/Y/Z`` (world shading normal), ``yarn_index.Y`` (-1 off yarns),
+    ``component.Y`` (0 none / native, 1 fibre, 2 metal cover), ``sdf_steps.Y`` (sphere-tracing
+    steps of the camera ray).
+    """
 
     def __init__(self, props):
         mi.SamplingIntegrator.__init__(self, props)   # consumes samples_per_pass, timeout, hide_emitters
-        known = set(PARAMS) | {"samples_per_pass", "timeout", "hide_emitters"}
-        for k in props.keys():
-            if k not in known:
-                raise FabricError(f"fabric_path: unknown parameter '{k}'; allowed: {', '.join(sorted(known))}")
+        unknown_keys(props.keys(), set(PARAMS) | set(SETTINGS) | set(MITSUBA_PARAMS), "fabric_path")
         for name in PARAMS:
             setattr(self, name, _param(props, name))
+        self.settings = TracerSettings.parse({k: props.get(k) for k in SETTINGS if k in props}, "fabric_path")
         if self.max_depth == 0:
             raise FabricError("fabric_path: 'max_depth' = 0 renders nothing; use -1 (unbounded) or >= 1")
         self.max_depth = self.max_depth if self.max_depth > 0 else 0xFFFFFFFF
         self.hide_emitters = props.get("hide_emitters", False)
-        self._tracers = {}
+        self._tracer = None
 
     def aov_names(self):
         return list(AOV_NAMES) if self.aovs else []
 
     def tracer(self, scene) -> SceneTracer:
-        """Per-scene tracer (fabric constants); cached per scene object."""
-        key = id(scene)
-        tr = self._tracers.get(key)
-        if tr is None or tr[0] is not scene:
-            fabrics = fabrics_in(scene)
-            tr = (scene, SceneTracer(fabrics, self.hit_threshold, self.footprint, self.max_steps,
-                                     self.relaxation, self.max_crossings))
-            self._tracers = {key: tr}
-        return tr[1]
+        """The tracer for ``scene``'s fabrics, rebuilt when they change. It holds the fabric
+        instances, never the scene (the scene holds this integrator: no reference cycle)."""
+        fabrics = fabrics_in(scene)
+        if self._tracer is None or not self._tracer.uses(fabrics):
+            self._tracer = SceneTracer(fabrics, self.settings)
+        return self._tracer
 
     @dr.syntax
     def sample(self, scene, sampler, ray, medium=None, active=True):
@@ -118,7 +175,7 @@ class _FabricPath:
         if dr.hint(isinstance(ray, mi.RayDifferential3f), mode="scalar"):
             spp_scale = float(max(sampler.sample_count(), 1)) ** 0.5
             cone = dr.select(ray.has_differentials,
-                             self.footprint * spp_scale * dr.norm(ray.d_x - ray.d), 0.0)
+                             self.settings.footprint * spp_scale * dr.norm(ray.d_x - ray.d), 0.0)
 
         ray = mi.Ray3f(ray)
         L = mi.Spectrum(0.0)                      # radiance estimate

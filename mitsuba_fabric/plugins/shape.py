@@ -1,478 +1,338 @@
-"""``<shape type="fabric">``: parse the XML into a :class:`FabricDescription` and return a native
-``cube`` proxy bounding it (Mitsuba 3.9.1 cannot subclass ``mi.Shape`` from Python). The
-``fabric_path`` integrator recognises the proxy and sphere-traces the fabric inside it.
-
-Property names are dotted: ``warp.count``, ``weft.spacing``, ``<yarn type>.radius``,
-``<yarn type>.bsdf`` (a nested ``<bsdf name="silk.bsdf">``) ...; see the README's parameter table.
-Yarn paths per layer (``warp.crimp``, ``compression``, ``warp.z_offset``), weave-image conventions
-and the weaving techniques (``technique``, ``background``, ``zones``, ``<zone>.mask``, ``zones.*``,
-``mask_fit``) are described in docs/fabric.md.
+"""``<shape type="fabric">``: parse the XML parameters into a :class:`FabricDescription`
+(:func:`mitsuba_fabric.model.params.parse_fabric`) and return a native ``cube`` proxy bounding it
+(Mitsuba 3.9.1 cannot subclass ``mi.Shape`` from Python). The ``fabric_path`` integrator finds the
+fabric behind the proxy in :mod:`mitsuba_fabric.tracing.registry` and sphere-traces it.
+The parameter table is in :func:`create_fabric`'s docstring (rendered into docs/scene_reference.md).
 """
 from __future__ import annotations
-
-import math
-import os
-import re
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..model.errors import FabricError
+from ..model.params import parse_fabric
+from ..tracing.registry import FabricInstance, register
 from .create import create_plugin
-from ..field.fabric import FabricDescription, Layer
-from ..model.pattern import TECHNIQUE_ALIASES, TECHNIQUES, ZONE_OPTIONS, Zone, build_pattern, fit_masks
-from ..field.yarn import YarnType
 
-LAYER_KEYS = {"count", "spacing", "density", "yarns", "visible", "crimp", "compression", "z_offset"}
-YARN_KEYS = {"radius", "radius_width", "radius_height", "plies", "ply_twist", "ply_radius", "fibres",
-             "fibre_twist", "fibre_radius", "cover_bandwidth", "cover_twist", "cover_thickness",
-             "bsdf", "cover_bsdf"}
-ZONE_TYPE_KEYS = {"mask"}                          # <zone>.mask, besides the yarn-type keys
-ZONE_LAYER_KEYS = {"visible", "z_offset"} | set(ZONE_OPTIONS)
-FABRIC_KEYS = {"to_world", "gap", "crimp", "weave", "weave_convention", "weave_threshold", "compression",
-               "technique", "background", "figure_weave", "mask_fit", "zones"}
-RESERVED_NAMES = ("warp", "weft", "zones")
-MAX_YARNS_PER_LAYER = 1 << 24     # yarn indices stay exact in float32
-MAX_YARN_INDEX = 1 << 24          # n_ends + n_picks * (1 + zones): the yarn_index AOV is float32
-
-
-@dataclass(eq=False)
-class FabricInstance:
-    """A loaded fabric: its description, BSDFs, placement and proxy."""
-
-    desc: FabricDescription
-    fibre_bsdfs: list          # per yarn type
-    cover_bsdfs: list          # per yarn type (None where the type has no cover)
-    to_world: object           # mi.ScalarTransform4f, fabric frame (mm) -> world
-    proxy: object = None
-    margin: float = 0.0
-    _fields: dict = field(default_factory=dict)
-
-    @property
-    def box_half_extents(self):
-        hx, hy, hz = self.desc.half_extents()
-        return hx + self.margin, hy + self.margin, hz + self.margin
-
-    def field(self):
-        """The distance field for the current variant (built on first use)."""
-        import mitsuba as mi
-        from ..field.fabric import FabricField
-        v = mi.variant()
-        if v not in self._fields:
-            self._fields[v] = FabricField(self.desc)
-        return self._fields[v]
-
-
-_REGISTRY: dict[int, FabricInstance] = {}
-
-
-def _shape_key(shape) -> int:
-    import drjit as dr
-    import mitsuba as mi
-    return int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shape))[0])
-
-
-def fabrics_in(scene) -> list[FabricInstance]:
-    """The fabric instances whose proxies are in ``scene`` (order of scene.shapes())."""
-    out = []
-    for s in scene.shapes():
-        inst = _REGISTRY.get(_shape_key(s))
-        if inst is not None and inst.proxy is not None:
-            out.append(inst)
-    return out
-
-
-# --------------------------------------------------------------------------------------------
-# Property parsing helpers
-
-
-def _num(props, key, kind=float, lo=None, hi=None, lo_open=False, hi_open=False):
-    v = props[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise FabricError(f"fabric: '{key}' must be a number, got {v!r}")
-    if kind is int:
-        if float(v) != int(v):
-            raise FabricError(f"fabric: '{key}' must be an integer, got {v}")
-        v = int(v)
-    else:
-        v = float(v)
-        if not math.isfinite(v):
-            raise FabricError(f"fabric: '{key}' must be finite, got {v}")
-    bad = (lo is not None and (v < lo or (lo_open and v == lo))) or \
-          (hi is not None and (v > hi or (hi_open and v == hi)))
-    if bad:
-        lb = "(" if lo_open else "["
-        hb = ")" if hi_open else "]"
-        rng = f"{lb}{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}{hb}"
-        raise FabricError(f"fabric: '{key}' = {v} is out of range; allowed {rng}")
-    return v
-
-
-def _sequence(props, key) -> list[str]:
-    v = props[key]
-    if not isinstance(v, str):
-        raise FabricError(f"fabric: '{key}' must be a string of yarn-type names, got {v!r}")
-    names = [n for n in re.split(r"[\s,]+", v.strip()) if n]
-    if not names:
-        raise FabricError(f"fabric: '{key}' lists no yarn type")
-    for n in names:
-        if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", n) or n in RESERVED_NAMES:
-            raise FabricError(f"fabric: '{key}': invalid yarn-type name '{n}' (letters, digits, _; not "
-                              "warp/weft/zones)")
-    return names
-
-
-def _string(props, key) -> str:
-    v = props[key]
-    if not isinstance(v, str):
-        raise FabricError(f"fabric: '{key}' must be a string, got {v!r}")
-    return v.strip()
-
-
-def _choice(props, key, choices, aliases=None) -> str:
-    v = _string(props, key).lower()
-    v = (aliases or {}).get(v, v)
-    if v not in choices:
-        raise FabricError(f"fabric: '{key}' = {props[key]!r}; allowed: {', '.join(choices)}")
-    return v
-
-
-def _bool(props, key) -> bool:
-    v = props[key]
-    if not isinstance(v, bool):
-        raise FabricError(f"fabric: '{key}' must be a boolean, got {v!r}")
-    return v
-
-
-def _resolve_file(value, key) -> str:
-    import mitsuba as mi
-    resolved = str(mi.file_resolver().resolve(str(value)))
-    if not os.path.isfile(resolved):
-        raise FabricError(f"fabric: '{key}' = {value!r}: file not found (searched relative to the scene)")
-    return resolved
-
-
-def _load_mask(props, key) -> np.ndarray:
-    """A mask image (8-bit; inside where the grey value > 127; top row = highest pick) at its size."""
-    from ..model.weave import load_mask
-    value = _string(props, key)
-    path = _resolve_file(value, key)
-    try:
-        return load_mask(path)
-    except (ValueError, OSError) as e:
-        raise FabricError(f"fabric: '{key}' = {value!r}: {e}") from e
-
-
-def parse_weave(value, key="weave", convention="point_paper", threshold=None) -> np.ndarray:
-    """The weave matrix for the ``weave`` property: a named weave (``"satin(n=8)"``), inline matrix
-    text (``"1 0; 0 1"``) or a file (.wif, .txt, image) found through Mitsuba's file resolver
-    (relative to the scene file). See the weave module for names and formats. Images are read
-    with ``convention`` (``point_paper``: black = warp over; ``virtual_loom``: white = warp over)
-    and ``threshold`` (None: pure black/white only)."""
-    import mitsuba as mi
-
-    from ..model.weave import resolve_weave
-    text = str(value).strip()
-    if os.path.splitext(text)[1] and "\n" not in text and ";" not in text:
-        resolved = str(mi.file_resolver().resolve(text))
-        if not os.path.isfile(resolved):
-            raise FabricError(f"fabric: '{key}' = {value!r}: file not found (searched relative to the scene)")
-        text = resolved
-    try:
-        return resolve_weave(text, convention=convention, threshold=threshold)
-    except (ValueError, OSError) as e:
-        raise FabricError(f"fabric: '{key}' = {value!r}: {e}") from e
+# The proxy box is the fabric's bounding box grown by this fraction of its largest half extent, so
+# that cut yarn ends lie strictly inside it and hit points accepted up to the hit threshold above a
+# yarn top stay inside too (a thinner box changes the secondary rays leaving there).
+PROXY_MARGIN = 1e-3
 
 
 def canonical_values(props) -> dict:
-    """Mitsuba Properties -> plain dict with dotted keys. ``mi.load_dict`` forbids '.' in keys, so
-    ``warp__count`` is accepted as a spelling of ``warp.count`` (first ``__`` only)."""
+    """Mitsuba Properties -> plain dict with dotted keys (``to_world`` as a 4x4 matrix).
+    ``mi.load_dict`` forbids '.' in keys, so ``warp__count`` is accepted as a spelling of
+    ``warp.count`` (first ``__`` only)."""
     values = {}
     for k in props.keys():
         canon = k if "." in k or "__" not in k else k.replace("__", ".", 1)
         if canon in values:
             raise FabricError(f"fabric: parameter '{canon}' given twice")
         values[canon] = props.get(k)
+    if "to_world" in values:
+        values["to_world"] = np.array(values["to_world"].matrix, dtype=np.float64)
     return values
 
 
-def parse_fabric(props) -> tuple[FabricDescription, dict, dict, object]:
-    """Parameters (a dict with dotted keys, see :func:`canonical_values`) -> (description, fibre
-    BSDFs by type name, cover BSDFs by type name, to_world)."""
-    import mitsuba as mi
-
-    keys = list(props.keys())
-    by_prefix: dict[str, dict[str, str]] = {}
-    for k in keys:
-        if "." in k:
-            prefix, name = k.split(".", 1)
-            by_prefix.setdefault(prefix, {})[name] = k
-        elif k not in FABRIC_KEYS:
-            if k.startswith("_arg_"):
-                raise FabricError("fabric: nested objects need a name, e.g. <bsdf type=\"diffuse\" "
-                                  "name=\"silk.bsdf\"/> (yarn type 'silk')")
-            raise FabricError(f"fabric: unknown parameter '{k}'; allowed: {', '.join(sorted(FABRIC_KEYS))}, "
-                              "warp.*/weft.* (" + ", ".join(sorted(LAYER_KEYS)) + "), zones.* ("
-                              + ", ".join(sorted(ZONE_LAYER_KEYS)) + ") and <yarn>.* ("
-                              + ", ".join(sorted(YARN_KEYS)) + "; zones also mask)")
-
-    # ---- layers ---------------------------------------------------------------------------
-    layers = {}
-    for lname in ("warp", "weft"):
-        lk = by_prefix.get(lname, {})
-        for k in lk:
-            if k not in LAYER_KEYS:
-                raise FabricError(f"fabric: unknown parameter '{lname}.{k}'; allowed {lname}.{{"
-                                  + ", ".join(sorted(LAYER_KEYS)) + "}")
-        if "count" not in lk:
-            raise FabricError(f"fabric: '{lname}.count' is required (number of {lname} yarns, >= 1)")
-        count = _num(props, f"{lname}.count", int, 1, MAX_YARNS_PER_LAYER)
-        if ("spacing" in lk) == ("density" in lk):
-            raise FabricError(f"fabric: give exactly one of '{lname}.spacing' (mm) or '{lname}.density' (yarns/cm)")
-        if "spacing" in lk:
-            spacing = _num(props, f"{lname}.spacing", float, 0.0, None, lo_open=True)
-        else:
-            spacing = 10.0 / _num(props, f"{lname}.density", float, 0.0, None, lo_open=True)
-        seq = _sequence(props, f"{lname}.yarns") if "yarns" in lk else None
-        visible = _bool(props, f"{lname}.visible") if "visible" in lk else True
-        extra = {
-            "crimp": _num(props, f"{lname}.crimp", float, 0.0, None) if "crimp" in lk else None,
-            "compression": (_num(props, f"{lname}.compression", float, 0.0, 1.0, hi_open=True) if "compression" in lk
-                            else (_num(props, "compression", float, 0.0, 1.0, hi_open=True)
-                                  if "compression" in keys else 0.0)),
-            "z_offset": _num(props, f"{lname}.z_offset", float) if "z_offset" in lk else 0.0,
-        }
-        layers[lname] = (count, spacing, seq, visible, extra)
-
-    # ---- zones (pictorial supplementary wefts) ---------------------------------------------
-    zone_names = _sequence(props, "zones") if "zones" in keys else []
-    if len(set(zone_names)) != len(zone_names):
-        raise FabricError(f"fabric: 'zones' = {props['zones']!r} names a zone twice")
-    zk = by_prefix.get("zones", {})
-    for k in zk:
-        if k not in ZONE_LAYER_KEYS:
-            raise FabricError(f"fabric: unknown parameter 'zones.{k}'; allowed zones.{{"
-                              + ", ".join(sorted(ZONE_LAYER_KEYS)) + "}")
-    if zk and not zone_names:
-        raise FabricError(f"fabric: 'zones.{next(iter(zk))}' given but no 'zones' (the list of pictorial zones)")
-
-    # ---- yarn types -------------------------------------------------------------------------
-    used = []
-    for lname in ("warp", "weft"):
-        for n in layers[lname][2] or []:
-            if n not in used:
-                used.append(n)
-    for n in zone_names:
-        if n not in used:
-            used.append(n)
-    declared = [p for p in by_prefix if p not in RESERVED_NAMES]
-    for p in declared:
-        if p not in used:
-            raise FabricError(f"fabric: parameters '{p}.*' describe yarn type '{p}', which neither "
-                              f"'warp.yarns', 'weft.yarns' nor 'zones' uses (they use: {', '.join(used) or 'none'})")
-    for lname in ("warp", "weft"):
-        if layers[lname][2] is None:
-            raise FabricError(f"fabric: '{lname}.yarns' is required: the repeating sequence of yarn "
-                              "types, e.g. \"silk\" or \"silk silk gilt\"")
-
-    types, fibre_bsdfs, cover_bsdfs = [], {}, {}
-    for ti, name in enumerate(used):
-        yk = dict(by_prefix.get(name, {}))
-        allowed = YARN_KEYS | (ZONE_TYPE_KEYS if name in zone_names else set())
-        for k in yk:
-            if k not in allowed:
-                hint = " ('mask' only for yarn types named in 'zones')" if k in ZONE_TYPE_KEYS else ""
-                raise FabricError(f"fabric: unknown parameter '{name}.{k}'; allowed {name}.{{"
-                                  + ", ".join(sorted(allowed)) + "}" + hint)
-        for k in ZONE_TYPE_KEYS:
-            yk.pop(k, None)
-        q = lambda k: f"{name}.{k}"
-        if "radius" in yk and ("radius_width" in yk or "radius_height" in yk):
-            raise FabricError(f"fabric: give '{q('radius')}' or '{q('radius_width')}'/'{q('radius_height')}', not both")
-        if "radius" in yk:
-            r1 = r2 = _num(props, q("radius"), float, 0.0, None, lo_open=True)
-        elif "radius_width" in yk:
-            r1 = _num(props, q("radius_width"), float, 0.0, None, lo_open=True)
-            r2 = _num(props, q("radius_height"), float, 0.0, None, lo_open=True) if "radius_height" in yk else r1
-        else:
-            raise FabricError(f"fabric: yarn type '{name}' needs '{q('radius')}' (mm, > 0) or "
-                              f"'{q('radius_width')}' (R1, mm) [+ '{q('radius_height')}' (R2, mm)]")
-        g = lambda k, *a, **kw: _num(props, q(k), *a, **kw) if k in yk else None
-        plies = g("plies", int, 1, 64) or 1
-        fibres = g("fibres", int, 1, 1024) or 1
-        ply_twist = g("ply_twist", float, -1e4, 1e4) or 0.0
-        if plies == 1 and ply_twist != 0.0:
-            raise FabricError(f"fabric: '{q('ply_twist')}' = {ply_twist} has no effect with '{q('plies')}' = 1; "
-                              f"set plies >= 2 or use '{q('fibre_twist')}'")
-        ply_radius = g("ply_radius", float, 0.0, r1, lo_open=True) or 0.0
-        if ply_radius and plies == 1:
-            raise FabricError(f"fabric: '{q('ply_radius')}' needs '{q('plies')}' >= 2")
-        yarn = YarnType(
-            name=name, radius_width=r1, radius_height=r2, plies=plies, ply_twist=ply_twist,
-            ply_radius=ply_radius, fibres=fibres,
-            fibre_twist=g("fibre_twist", float, -1e4, 1e4) or 0.0,
-            cover_bandwidth=g("cover_bandwidth", float, 0.0, 1.0) or 0.0,
-            cover_twist=g("cover_twist", float, -1e4, 1e4) or 0.0,
-            bsdf=ti, cover_bsdf=ti)
-        fr = g("fibre_radius", float, 0.0, yarn.ply_r, lo_open=True)
-        if fr:
-            yarn = YarnType(**(yarn.to_dict() | {"fibre_radius": fr}))
-        if "cover_thickness" in yk:
-            ct = _num(props, q("cover_thickness"), float, 0.0, r1, lo_open=True)
-            if not yarn.has_cover:
-                raise FabricError(f"fabric: '{q('cover_thickness')}' needs '{q('cover_bandwidth')}' > 0")
-            yarn = YarnType(**(yarn.to_dict() | {"cover_thickness": ct}))
-        if yarn.cover_twist != 0.0 and not yarn.has_cover:
-            pass  # a twist of an absent cover is harmless and compiled out
-        types.append(yarn)
-        for slot, store in (("bsdf", fibre_bsdfs), ("cover_bsdf", cover_bsdfs)):
-            if slot in yk:
-                obj = props[q(slot)]
-                if not isinstance(obj, mi.BSDF):
-                    raise FabricError(f"fabric: '{q(slot)}' must be a nested <bsdf name=\"{q(slot)}\">")
-                store[name] = obj
-        if "cover_bsdf" in yk and not yarn.has_cover:
-            raise FabricError(f"fabric: '{q('cover_bsdf')}' given but yarn type '{name}' has no cover "
-                              f"('{q('cover_bandwidth')}' = 0)")
-
-    index = {n: i for i, n in enumerate(used)}
-    built = {}
-    for lname in ("warp", "weft"):
-        count, spacing, seq, visible, extra = layers[lname]
-        widest = max(types[index[n]].half_width for n in seq)
-        if widest >= spacing:
-            raise FabricError(f"fabric: yarns of the {lname} are {2 * widest:.4g} mm wide (2 x radius_width "
-                              f"incl. cover), which is not less than twice '{lname}.spacing' = {spacing:.4g} mm; "
-                              f"yarns may overlap their neighbours at most up to the next yarn's centre")
-        built[lname] = (count, spacing, tuple(index[n] for n in seq), visible, extra)
-    if zone_names:
-        widest = max(types[index[n]].half_width for n in zone_names)
-        if widest >= layers["weft"][1]:
-            raise FabricError(f"fabric: the supplementary wefts of 'zones' are {2 * widest:.4g} mm wide, which is "
-                              f"not less than twice 'weft.spacing' = {layers['weft'][1]:.4g} mm (they lie on the picks)")
-
-    gap = _num(props, "gap", float, 0.0, None) if "gap" in keys else 0.0
-    convention = _choice(props, "weave_convention", ("point_paper", "virtual_loom")) \
-        if "weave_convention" in keys else "point_paper"
-    threshold = _num(props, "weave_threshold", int, 0, 254) if "weave_threshold" in keys else None
-    weave_args = {"convention": convention, "threshold": threshold}
-    weave = parse_weave(props["weave"], **weave_args) if "weave" in keys else parse_weave("plain")
-    warp_h = max(types[i].half_height for i in built["warp"][2])
-    weft_h = max(types[i].half_height for i in built["weft"][2])
-    crimp = _num(props, "crimp", float, 0.0, None) if "crimp" in keys else 0.5 * (warp_h + weft_h)
-
-    def make_layer(lname, offset):
-        count, spacing, seq, visible, extra = built[lname]
-        return Layer(count, spacing, seq, offset, visible, extra["crimp"], extra["compression"], extra["z_offset"])
-
-    pattern = _parse_technique(props, keys, zone_names, index, (built["weft"][0], built["warp"][0]), weave_args)
-    desc = FabricDescription(
-        yarn_types=tuple(types), warp=make_layer("warp", 0.5 * gap), weft=make_layer("weft", -0.5 * gap),
-        weave=weave, crimp=crimp, pattern=pattern)
-    to_world = mi.ScalarTransform4f()
-    if "to_world" in keys:
-        m = np.array(props["to_world"].matrix, dtype=np.float64)
-        if not np.isfinite(m).all() or abs(np.linalg.det(m[:3, :3])) < 1e-30:
-            raise FabricError("fabric: 'to_world' must be an invertible, finite transform")
-        to_world = mi.ScalarTransform4f(mi.ScalarMatrix4f(m))
-    return desc, fibre_bsdfs, cover_bsdfs, to_world
-
-
-def _parse_technique(props, keys, zone_names, index, fabric_shape, weave_args):
-    """technique / background / figure_weave / mask_fit / zones.* / <zone>.mask -> FabricPattern or None."""
-    technique = _choice(props, "technique", tuple(TECHNIQUES), TECHNIQUE_ALIASES) if "technique" in keys else "none"
-    need_bg, need_zones, _ = TECHNIQUES[technique]
-    has_bg = "background" in keys
-    if need_bg == "forbidden" and has_bg:
-        raise FabricError(f"fabric: 'background' (a damask background mask) needs technique = damask, espolin, "
-                          f"lampas, damasse_metallic or freestyle; technique = {technique}")
-    if need_bg == "required" and not has_bg:
-        raise FabricError(f"fabric: technique = {technique} needs 'background' (mask image: base weave inside, "
-                          "its inverse outside)")
-    if need_zones == "forbidden" and zone_names:
-        raise FabricError(f"fabric: 'zones' (pictorial supplementary wefts) needs technique = espolin, lampas, "
-                          f"damasse_metallic or freestyle; technique = {technique}")
-    if need_zones == "required" and not zone_names:
-        raise FabricError(f"fabric: technique = {technique} needs 'zones' (names of the pictorial zones, each "
-                          "a yarn type with a '<zone>.mask')")
-    if "figure_weave" in keys and not has_bg:
-        raise FabricError("fabric: 'figure_weave' needs a 'background' mask (it is the weave outside it)")
-    if technique == "none":
-        for k in ("mask_fit",):
-            if k in keys:
-                raise FabricError(f"fabric: '{k}' needs masks (technique with 'background' or 'zones')")
-        return None
-    fit = _choice(props, "mask_fit", ("exact", "nearest", "tile")) if "mask_fit" in keys else "exact"
-    masks = {}
-    if has_bg:
-        masks[f"'background' = {props['background']!r}"] = _load_mask(props, "background")
-    zone_keys = {}
-    for z in zone_names:
-        key = f"{z}.mask"
-        if key in keys:
-            label = f"'{key}' = {props[key]!r}"
-            masks[label] = _load_mask(props, key)
-            zone_keys[z] = label
-        elif technique != "damasse_metallic":
-            raise FabricError(f"fabric: zone '{z}' needs '{key}' (mask image of the zone)")
-    fitted = fit_masks(masks, fabric_shape, fit)
-    options = {}
-    for name, (_, kind, lo) in ZONE_OPTIONS.items():
-        key = f"zones.{name}"
-        if key not in keys:
-            continue
-        if isinstance(kind, tuple):
-            options[name] = _choice(props, key, kind)
-        elif kind is int:
-            options[name] = _num(props, key, int, lo)
-        elif kind is bool:
-            options[name] = _bool(props, key)
-        else:
-            options[name] = parse_weave(props[key], key=key, **weave_args)
-    visible = _bool(props, "zones.visible") if "zones.visible" in keys else True
-    z_offset = _num(props, "zones.z_offset", float) if "zones.z_offset" in keys else 0.0
-    figure = parse_weave(props["figure_weave"], key="figure_weave", **weave_args) if "figure_weave" in keys else None
-    bg = fitted.get(f"'background' = {props['background']!r}") if has_bg else None
-    zones = [(Zone(z, index[z], str(props.get(f"{z}.mask", ""))), fitted.get(zone_keys[z]) if z in zone_keys else None)
-             for z in zone_names]
-    pattern = build_pattern(fabric_shape, technique=technique, fit=fit, background=bg, figure=figure, zones=zones,
-                            options=options, visible=visible, z_offset=z_offset)
-    if pattern is not None:
-        n_picks, n_ends = fabric_shape
-        top = n_ends + n_picks * (1 + len(pattern.zones))
-        if top > MAX_YARN_INDEX:
-            raise FabricError(f"fabric: {n_ends} ends + {n_picks} picks x (1 + {len(pattern.zones)} zones) = {top} "
-                              f"yarn indices; at most {MAX_YARN_INDEX} (float32 yarn_index AOV)")
-    return pattern
-
-
 def _default_fibre_bsdf():
-    import mitsuba as mi
     return create_plugin("diffuse", reflectance={"type": "uniform", "value": 0.5})
 
 
 def _default_cover_bsdf():
-    import mitsuba as mi
     return create_plugin("roughconductor", material="Au", distribution="ggx", alpha=0.15)
 
 
 def create_fabric(props):
-    """``register_shape`` factory: returns the proxy cube and records the fabric instance."""
+    """``register_shape`` factory of ``<shape type="fabric">``: returns the proxy cube and records
+    the fabric instance.
+
+    The fabric frame: warp end j runs along +y at x = (j + 1/2) ``warp.spacing`` - X/2, weft pick i
+    runs along +x at y = (i + 1/2) ``weft.spacing`` - Y/2; the fabric is centred on the origin in the
+    z = 0 plane and seen from +z (the face). The shape is a native ``cube`` proxy bounding the
+    fabric; ``fabric_path`` sphere-traces the yarns inside it (Mitsuba 3.9.1 cannot subclass
+    ``mi.Shape`` in Python). Any number of fabrics may appear in a scene, each with its own
+    ``to_world``; their bounding boxes must not overlap. Relative file names (weave files, masks)
+    resolve against the scene file. Every yarn type named in ``warp.yarns``, ``weft.yarns`` or
+    ``zones`` is described by parameters prefixed with its name (``<y>.radius_width``, ...).
+
+    .. pluginparameters::
+
+     * - warp.count, weft.count
+       - |int|
+       - [1, 2^24]
+       - required
+       - number of warp ends / weft picks
+     * - warp.spacing, weft.spacing
+       - |float|
+       - mm, > 0
+       - (one of spacing / density)
+       - distance between neighbouring yarn centres
+     * - warp.density, weft.density
+       - |float|
+       - yarns/cm, > 0
+       - (one of spacing / density)
+       - alternative to ``spacing`` (exactly one of the two)
+     * - warp.yarns, weft.yarns
+       - |string|
+       - yarn-type names
+       - required
+       - repeating sequence (warping plan / weft order), e.g. ``"silk silk gilt"``
+     * - warp.visible, weft.visible
+       - |bool|
+       -
+       - true
+       - hide a layer (exploded views); a hidden layer generates no code
+     * - warp.crimp, weft.crimp
+       - |float|
+       - mm, >= 0
+       - ``crimp``
+       - crimp amplitude of that layer: its centre line is +-crimp from the layer plane at a crossing
+     * - warp.compression, weft.compression
+       - |float|
+       - [0, 1)
+       - ``compression``
+       - flattening of that layer at interlacing points
+     * - warp.z_offset, weft.z_offset
+       - |float|
+       - mm, any
+       - 0
+       - rigid z displacement of the layer after the interlacing is computed (exploded views)
+     * - weave
+       - |string|
+       - name, matrix text or file
+       - ``plain``
+       - weave unit: ``"satin(n=8, step=3)"``, ``"1 0; 0 1"``, ``draft.wif``, ``unit.png``
+     * - weave_convention
+       - |string|
+       - ``point_paper``, ``virtual_loom``
+       - ``point_paper``
+       - colour meaning of weave *images* (also ``figure_weave``, ``zones.binding_weave``): point paper = black is warp over; Virtual Loom = white is warp over
+     * - weave_threshold
+       - |int|
+       - [0, 254]
+       - none
+       - grey weave images: light when grey > threshold (without it, only pure black/white pixels are accepted)
+     * - crimp
+       - |float|
+       - mm, >= 0
+       - (R2_warp + R2_weft) / 2
+       - centre-line offset of a yarn above/below the layer plane at a crossing
+     * - compression
+       - |float|
+       - [0, 1)
+       - 0
+       - flattening of both layers at interlacing points (the yarn section is flattened to 1 - c of its height there, fading out as cos^2 half-way to the next crossing)
+     * - gap
+       - |float|
+       - mm, >= 0
+       - 0
+       - extra separation between the warp (+gap/2) and weft (-gap/2) layers
+     * - to_world
+       - |transform|
+       - invertible
+       - identity
+       - fabric frame (mm) -> world
+     * - <y>.radius
+       - |float|
+       - mm, > 0
+       - --
+       - circular section (sets R1 = R2)
+     * - <y>.radius_width
+       - |float|
+       - mm, > 0
+       - --
+       - R1: half-width in the cloth plane (required unless ``radius``)
+     * - <y>.radius_height
+       - |float|
+       - mm, > 0
+       - R1
+       - R2: half-height perpendicular to the cloth (compression)
+     * - <y>.plies
+       - |int|
+       - [1, 64]
+       - 1
+       - plies twisted into the yarn; 1 = no ply level (not generated)
+     * - <y>.ply_twist
+       - |float|
+       - turns/mm, S > 0, [-1e4, 1e4]
+       - 0
+       - twist of the plies about the yarn axis (needs plies >= 2)
+     * - <y>.ply_radius
+       - |float|
+       - mm, (0, R1]
+       - touching ring
+       - radius of each ply (needs plies >= 2)
+     * - <y>.fibres
+       - |int|
+       - [1, 1024]
+       - 1
+       - fibres per ply, on a ring (polar repetition); 1 = solid ply
+     * - <y>.fibre_twist
+       - |float|
+       - turns/mm, S > 0, [-1e4, 1e4]
+       - 0
+       - twist of the fibres about the ply axis
+     * - <y>.fibre_radius
+       - |float|
+       - mm, (0, ply radius]
+       - touching ring
+       - radius of each fibre
+     * - <y>.cover_bandwidth
+       - |float|
+       - [0, 1]
+       - 0
+       - metal strip: share of the surface covered (0 none: no code; 1 closed tube hiding the core)
+     * - <y>.cover_twist
+       - |float|
+       - turns/mm, S > 0, [-1e4, 1e4]
+       - 0
+       - winding of the strip around the core
+     * - <y>.cover_thickness
+       - |float|
+       - mm, (0, R1]
+       - R1 / 8
+       - strip thickness; the strip lies on the core (centre radius R1 + t/2); needs a cover
+     * - <y>.bsdf
+       - |bsdf|
+       - ``<bsdf name="y.bsdf">``
+       - diffuse 0.5
+       - BSDF of the fibres (any Mitsuba BSDF or ``yarn``)
+     * - <y>.cover_bsdf
+       - |bsdf|
+       - ``<bsdf name="y.cover_bsdf">``
+       - rough gold
+       - BSDF of the strip (e.g. ``metal_cover``); needs a cover
+     * - technique
+       - |string|
+       - ``none``, ``damask`` (alias ``damasse``), ``espolin``, ``lampas``, ``damasse_metallic``, ``freestyle``
+       - ``none``
+       - the weaving technique; sets what is required and the defaults of the zone options (table below)
+     * - background
+       - |string|
+       - mask image
+       - --
+       - damask background mask: inside (white) the base ``weave``, outside (black, the figure) its inverse
+     * - figure_weave
+       - |string|
+       - like ``weave``
+       - inverse of ``weave``
+       - the weave of the figure (damasse with two weaves); needs ``background``
+     * - mask_fit
+       - |string|
+       - ``exact``, ``nearest``, ``tile``
+       - ``exact``
+       - how masks meet the yarn counts
+     * - zones
+       - |string|
+       - yarn-type names
+       - --
+       - the pictorial zones, in stacking order (a later zone is on top where zones overlap); each zone is also the yarn type of its supplementary weft (``<zone>.radius_width``, ``<zone>.bsdf``, ...)
+     * - <zone>.mask
+       - |string|
+       - mask image
+       - required (except ``damasse_metallic``: the figure)
+       - the zone's mask
+     * - zones.runs
+       - |string|
+       - ``brocaded``, ``continuous``
+       - by technique
+       - brocaded: on each pick a zone's weft runs only from the zone's first to its last crossing; continuous: selvage to selvage
+     * - zones.binding
+       - |string|
+       - ``none``, ``diagonal``, ``binding_warp``
+       - by technique
+       - how supplementary wefts are tied
+     * - zones.tie_faces
+       - |string|
+       - ``face``, ``both``
+       - by technique
+       - tie only where the weft is on the face, or also where it is on the back
+     * - zones.binding_step
+       - |int|
+       - >= 2
+       - 6
+       - diagonal: one tie every ``step`` ends ...
+     * - zones.binding_shift
+       - |int|
+       - any
+       - 2
+       - ... moving ``shift`` ends per pick
+     * - zones.binding_offset
+       - |int|
+       - any
+       - 0
+       - diagonal: ties where (j - offset - shift i) mod step = 0; binding_warp: the first binding end
+     * - zones.binding_every
+       - |int|
+       - >= 2
+       - 4
+       - binding_warp: every ``every``-th end is a binding end (j = offset mod every)
+     * - zones.binding_weave
+       - |string|
+       - like ``weave``
+       - ``tabby``
+       - binding_warp: the binding ends interlace with the supplementary wefts in this weave
+     * - zones.margin
+       - |int|
+       - >= 0
+       - 0
+       - brocaded runs widened by this many ends on each side
+     * - zones.min_length
+       - |int|
+       - >= 1
+       - 1
+       - brocaded runs shorter than this (in crossings) are dropped
+     * - zones.split_components
+       - |bool|
+       -
+       - false
+       - every 8-connected motif of a zone gets its own weft (as Virtual Loom's one spool per motif)
+     * - zones.visible
+       - |bool|
+       -
+       - true
+       - hide every supplementary weft (exploded views); hidden = no code
+     * - zones.z_offset
+       - |float|
+       - mm, any
+       - 0
+       - rigid z displacement of the supplementary wefts
+
+    Constraints checked at load time: each layer's widest yarn (R1 + cover) must be narrower than
+    twice its spacing; ``ply_twist`` / ``ply_radius`` need ``plies >= 2``; ``cover_thickness`` /
+    ``cover_bsdf`` need a cover. ``mi.load_dict`` forbids '.' in keys, so ``warp__count`` is
+    accepted as a spelling of ``warp.count``.
+
+    Defaults of the zone options per technique:
+
+    | technique | background | zones | runs | binding | tie_faces |
+    |---|---|---|---|---|---|
+    | ``none`` | not allowed | not allowed | | | |
+    | ``damask`` | required | not allowed | | | |
+    | ``espolin`` | optional (espolin on a damask ground) | required | brocaded | diagonal | face |
+    | ``lampas`` | optional | required | continuous | binding_warp | both |
+    | ``damasse_metallic`` | required | required (mask defaults to the figure) | continuous | diagonal | both |
+    | ``freestyle`` | optional | optional | brocaded | none | face |
+
+    Yarn indices (AOV ``yarn_index``): warp end j -> j, weft pick i -> n_ends + i, the supplementary
+    weft of zone k (0-based, in ``zones`` order; with ``split_components`` per motif) on pick i ->
+    n_ends + n_picks (1 + k) + i. At most 2^24 indices in all (float32 AOV), at most 63 zones.
+    """
     import mitsuba as mi
 
-    desc, fibre_bsdfs, cover_bsdfs, to_world = parse_fabric(canonical_values(props))
+    desc, fibre_bsdfs, cover_bsdfs, matrix = parse_fabric(
+        canonical_values(props), resolve=lambda name: str(mi.file_resolver().resolve(name)),
+        is_bsdf=lambda obj: isinstance(obj, mi.BSDF))
+    to_world = mi.ScalarTransform4f(mi.ScalarMatrix4f(matrix))
     fb = [fibre_bsdfs.get(t.name) or _default_fibre_bsdf() for t in desc.yarn_types]
     cb = [(cover_bsdfs.get(t.name) or _default_cover_bsdf()) if t.has_cover else None for t in desc.yarn_types]
     inst = FabricInstance(desc, fb, cb, to_world)
-    # a margin so that cut yarn ends lie strictly inside the box
-    # a margin so that cut yarn ends lie strictly inside the box (and hit points accepted up to the
-    # hit threshold above a yarn top stay inside it: a thinner box changes secondary rays there)
-    inst.margin = 1e-3 * max(desc.half_extents())
+    inst.margin = PROXY_MARGIN * max(desc.half_extents())
     hx, hy, hz = inst.box_half_extents
     cube = create_plugin("cube", to_world=to_world @ mi.ScalarTransform4f().scale([hx, hy, hz]),
                          bsdf={"type": "diffuse"})
     if props.id():
         cube.set_id(props.id())
     inst.proxy = cube
-    _REGISTRY[_shape_key(cube)] = inst
+    register(inst)
     return cube

@@ -16,8 +16,10 @@ import drjit as dr
 import mitsuba as mi
 
 from .sphere_trace import slab_interval, sphere_trace
-from ..field.yarn import COMPONENT_COVER, COMPONENT_NONE
-from ..plugins.shape import _shape_key
+from ..model.yarn_type import COMPONENT_COVER, COMPONENT_NONE
+from ..model.settings import TracerSettings
+from ..variant import variant_class
+from .registry import fabrics_in, shape_key
 
 
 class FabricTarget:
@@ -26,7 +28,7 @@ class FabricTarget:
     def __init__(self, inst, hit_threshold):
         self.inst = inst
         self.field = inst.field()
-        self.key = _shape_key(inst.proxy)
+        self.key = shape_key(inst.proxy)
         self.to_world = mi.Transform4f(inst.to_world)
         self.to_local = mi.Transform4f(inst.to_world.inverse())
         self.half = inst.box_half_extents
@@ -47,9 +49,6 @@ class FabricTarget:
         self.any_cover = any(c is not None for c in inst.cover_bsdfs)
 
 
-_HIT_INFO_TYPES: dict = {}
-
-
 def FabricHitInfo(*args, **kwargs):
     """What ``intersect`` reports beside the surface interaction: a Dr.Jit struct (one class per
     Mitsuba variant) with fields is_yarn, bsdf, component, yarn_index, steps, distance (world
@@ -58,55 +57,65 @@ def FabricHitInfo(*args, **kwargs):
 
 
 def hit_info_type():
-    variant = mi.variant()
-    cls = _HIT_INFO_TYPES.get(variant)
-    if cls is None:
-        class _FabricHitInfo:
-            DRJIT_STRUCT = {"is_yarn": mi.Bool, "bsdf": mi.BSDFPtr, "component": mi.UInt32,
-                            "yarn_index": mi.UInt32, "steps": mi.UInt32, "distance": mi.Float,
-                            "offset": mi.Float}
+    return variant_class("FabricHitInfo", _build_hit_info_type)
 
-            def __init__(self, is_yarn=None, bsdf=None, component=None, yarn_index=None, steps=None,
-                         distance=None, offset=None):
-                self.is_yarn = mi.Bool(False) if is_yarn is None else is_yarn
-                self.bsdf = mi.BSDFPtr(None) if bsdf is None else bsdf
-                self.component = mi.UInt32(0) if component is None else component
-                self.yarn_index = mi.UInt32(0) if yarn_index is None else yarn_index
-                self.steps = mi.UInt32(0) if steps is None else steps
-                self.distance = mi.Float(0.0) if distance is None else distance
-                self.offset = mi.Float(0.0) if offset is None else offset
 
-            def spawn_ray(self, si, d):
-                """Ray leaving interaction ``si`` along ``d``; yarn hits use their own offset."""
-                ray = si.spawn_ray(d)
-                side = dr.select(dr.dot(si.n, d) >= 0.0, 1.0, -1.0)
-                ray.o = dr.select(self.is_yarn, si.p + si.n * (side * self.offset), ray.o)
-                return ray
+def _build_hit_info_type():
+    class _FabricHitInfo:
+        DRJIT_STRUCT = {"is_yarn": mi.Bool, "bsdf": mi.BSDFPtr, "component": mi.UInt32,
+                        "yarn_index": mi.UInt32, "steps": mi.UInt32, "distance": mi.Float,
+                        "offset": mi.Float}
 
-            def spawn_ray_to(self, si, target):
-                """Shadow ray from ``si`` to ``target`` (excluded); yarn hits use their own offset."""
-                ray = si.spawn_ray_to(target)
-                d = target - si.p
-                side = dr.select(dr.dot(si.n, d) >= 0.0, 1.0, -1.0)
-                o = si.p + si.n * (side * self.offset)
-                dist = dr.norm(target - o)
-                ray.o = dr.select(self.is_yarn, o, ray.o)
-                ray.d = dr.select(self.is_yarn, (target - o) / dist, ray.d)
-                ray.maxt = dr.select(self.is_yarn, dist * (1.0 - mi.math.ShadowEpsilon), ray.maxt)
-                return ray
+        def __init__(self, is_yarn=None, bsdf=None, component=None, yarn_index=None, steps=None,
+                     distance=None, offset=None):
+            self.is_yarn = mi.Bool(False) if is_yarn is None else is_yarn
+            self.bsdf = mi.BSDFPtr(None) if bsdf is None else bsdf
+            self.component = mi.UInt32(0) if component is None else component
+            self.yarn_index = mi.UInt32(0) if yarn_index is None else yarn_index
+            self.steps = mi.UInt32(0) if steps is None else steps
+            self.distance = mi.Float(0.0) if distance is None else distance
+            self.offset = mi.Float(0.0) if offset is None else offset
 
-        cls = _HIT_INFO_TYPES[variant] = _FabricHitInfo
-    return cls
+        def spawn_ray(self, si, d):
+            """Ray leaving interaction ``si`` along ``d``; yarn hits use their own offset."""
+            ray = si.spawn_ray(d)
+            side = dr.select(dr.dot(si.n, d) >= 0.0, 1.0, -1.0)
+            ray.o = dr.select(self.is_yarn, si.p + si.n * (side * self.offset), ray.o)
+            return ray
+
+        def spawn_ray_to(self, si, target):
+            """Shadow ray from ``si`` to ``target`` (excluded); yarn hits use their own offset."""
+            ray = si.spawn_ray_to(target)
+            d = target - si.p
+            side = dr.select(dr.dot(si.n, d) >= 0.0, 1.0, -1.0)
+            o = si.p + si.n * (side * self.offset)
+            dist = dr.norm(target - o)
+            ray.o = dr.select(self.is_yarn, o, ray.o)
+            ray.d = dr.select(self.is_yarn, (target - o) / dist, ray.d)
+            ray.maxt = dr.select(self.is_yarn, dist * (1.0 - mi.math.ShadowEpsilon), ray.maxt)
+            return ray
+
+    return _FabricHitInfo
 
 
 class SceneTracer:
-    def __init__(self, fabrics, hit_threshold=1e-3, footprint=0.5, max_steps=512, relaxation=0.95,
-                 max_crossings=8):
-        self.targets = [FabricTarget(f, hit_threshold) for f in fabrics]
-        self.footprint = footprint
-        self.max_steps = max_steps
-        self.relaxation = relaxation
-        self.max_crossings = max_crossings
+    def __init__(self, fabrics, settings: TracerSettings | None = None):
+        settings = TracerSettings() if settings is None else settings
+        self.settings = settings
+        self.targets = [FabricTarget(f, settings.hit_threshold) for f in fabrics]
+        self.footprint = settings.footprint
+        self.max_steps = settings.max_steps
+        self.relaxation = settings.relaxation
+        self.max_crossings = settings.max_crossings
+
+    @classmethod
+    def for_scene(cls, scene, settings: TracerSettings | None = None) -> "SceneTracer":
+        """A tracer for the fabrics of ``scene`` (registered by their proxies)."""
+        return cls(fabrics_in(scene), settings)
+
+    def uses(self, fabrics) -> bool:
+        """Whether this tracer was built for exactly these fabric instances."""
+        return len(fabrics) == len(self.targets) and all(t.inst is f for t, f in zip(self.targets, fabrics))
 
     # ---- one fabric, one segment -----------------------------------------------------------
     def _trace_segment(self, f, ray, t_limit, cone, active):

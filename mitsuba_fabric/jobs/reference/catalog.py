@@ -65,13 +65,11 @@ def file_sha256(path) -> str:
 
 def renderer_sources_sha256() -> str:
     """Hash of the renderer's Python sources (geometry, tracer, integrator, BSDFs): a reference
-    made with other sources may be stale. Excludes this package, the oracle and the CLI."""
+    made with other sources may be stale. Excludes the jobs, the oracle, image I/O and the CLI."""
     pkg = REPO_ROOT / "mitsuba_fabric"
-    files = []
-    for sub in ("", "sdf", "plugins", "bsdfs", "weave"):
-        d = pkg / sub
-        if d.is_dir():
-            files += sorted(p for p in d.glob("*.py"))
+    files = sorted(pkg.glob("*.py"))
+    for sub in ("model", "field", "tracing", "plugins"):
+        files += sorted((pkg / sub).rglob("*.py"))
     skip = {"cli.py", "imageio.py"}
     h = hashlib.sha256()
     for p in files:

@@ -33,18 +33,22 @@ from pathlib import Path
 import numpy as np
 
 from ...model.errors import FabricError
+from ...model.settings import TracerSettings
 from . import catalog as C
+from ..arguments import resolution as resolution_arg
 from .scene_edit import SceneDoc
 
 RELMSE_EPS = 0.01
-CONSERVATIVE = {"hit_threshold": 1e-4, "relaxation": 0.5, "max_steps": 8192, "footprint": 0.5}
+# the reference: smaller hit threshold and steps, a large budget; the default pixel footprint
+# (part of the model: cone tracing)
+CONSERVATIVE = {"hit_threshold": 1e-4, "relaxation": 0.5, "max_steps": 8192, "footprint": TracerSettings().footprint}
 SWEEP = {
     "hit_threshold": [3e-4, 1e-3, 3e-3, 1e-2, 3e-2],
     "max_steps": [16, 32, 64, 128, 512],
     "relaxation": [0.6, 0.8, 0.95, 1.0],
     "footprint": [0.0, 0.25, 0.5, 1.0],
 }
-DEFAULTS = {"hit_threshold": 1e-3, "max_steps": 512, "relaxation": 0.95, "footprint": 0.5}
+DEFAULTS = {k: v for k, v in TracerSettings().as_dict().items() if k in SWEEP}
 
 
 def relmse(c, r, var_r=None, var_c=None, eps=RELMSE_EPS) -> float:
@@ -251,11 +255,6 @@ def sweep(doc, name, *, resolution, spp=16, passes=8, ref_spp=None, seed=1, out_
     return summary
 
 
-def _res(text):
-    from ...cli import _resolution
-    return _resolution(text)
-
-
 def add_subparser(sub):
     p = sub.add_parser("convergence", help="relMSE/FLIP against render time, and a tracer-settings sweep",
                        description="Render SCENE (a reference-catalogue name or an XML file) progressively "
@@ -265,7 +264,7 @@ def add_subparser(sub):
     p.add_argument("scene")
     p.add_argument("--out", default="convergence", help="output folder (default: ./convergence)")
     p.add_argument("--max-spp", type=int, default=64, help="largest spp (a power of two; default 64)")
-    p.add_argument("--resolution", type=_res, help="WxH (default: the catalogue's, else the scene's)")
+    p.add_argument("--resolution", type=resolution_arg, help="WxH (default: the catalogue's, else the scene's)")
     p.add_argument("--reference", help="reference EXR (rgb + variance); default: the committed reference if the "
                    "resolution matches, else one rendered at --reference-spp")
     p.add_argument("--reference-spp", type=int, help="render a fresh reference with this many spp (16 passes)")

@@ -1,41 +1,30 @@
 """Edits of a scene XML before loading: resolution, crop window, integrator settings, and the
 *planted defects* of the regression tests (each models a bug a real-time port might have).
 
-:class:`SceneDoc` wraps the parsed XML; :meth:`SceneDoc.load` loads it with Mitsuba, resolving
-relative paths (weave files, masks) against the original scene's folder, exactly like
-:func:`mitsuba_fabric.jobs.render.load_scene`.
+:class:`SceneDoc` wraps the parsed XML; it is a :class:`~mitsuba_fabric.jobs.render.SceneXML`, so
+it loads through the one scene loader (relative paths against the scene's folder, errors at the
+user's lines).
 """
 from __future__ import annotations
 
-import copy
 import os
 import xml.etree.ElementTree as ET
 
 import numpy as np
 
 from ...model.errors import FabricError
+from ..render import SceneXML
 
 TWIST_KEYS = ("ply_twist", "fibre_twist", "cover_twist")
 COVER_KEYS = ("cover_bandwidth", "cover_thickness", "cover_twist", "cover_bsdf")
 
 
-class SceneDoc:
-    def __init__(self, path, root=None):
-        self.path = os.path.abspath(str(path))
-        if root is None:
-            if not os.path.isfile(self.path):
-                raise FabricError(f"scene file not found: {self.path}")
-            try:
-                root = ET.parse(self.path).getroot()
-            except ET.ParseError as e:
-                raise FabricError(f"{self.path}: malformed XML: {e}") from e
-        self.root = root
-        self.notes: list[str] = []
+class SceneDoc(SceneXML):
+    """A scene XML with the edits of the reference tools; ``notes`` lists the edits applied."""
 
-    def copy(self) -> "SceneDoc":
-        d = SceneDoc(self.path, copy.deepcopy(self.root))
-        d.notes = list(self.notes)
-        return d
+    def __init__(self, path, root=None, lines=None):
+        super().__init__(path, root, lines)
+        self.notes: list[str] = []
 
     # ---- generic helpers ------------------------------------------------------------------
     def defaults(self) -> dict[str, str]:
@@ -45,20 +34,6 @@ class SceneDoc:
         if text is not None and text.startswith("$"):
             return self.defaults().get(text[1:], text)
         return text
-
-    @staticmethod
-    def _set(parent, tag, name, value):
-        for el in parent.findall(tag):
-            if el.get("name") == name:
-                el.set("value", str(value))
-                return el
-        return ET.SubElement(parent, tag, {"name": name, "value": str(value)})
-
-    def films(self):
-        films = list(self.root.iter("film"))
-        if not films:
-            raise FabricError(f"{self.path}: the scene has no <film>")
-        return films
 
     def sensors(self):
         s = list(self.root.iter("sensor"))
@@ -92,17 +67,6 @@ class SceneDoc:
         return {el.get("name"): el for el in shape if el.get("name")}
 
     # ---- render settings ------------------------------------------------------------------
-    def set_resolution(self, width: int, height: int) -> "SceneDoc":
-        for film in self.films():
-            self._set(film, "integer", "width", width)
-            self._set(film, "integer", "height", height)
-        for d in self.root.findall("default"):
-            if d.get("name") in ("resx", "width"):
-                d.set("value", str(width))
-            elif d.get("name") in ("resy", "height"):
-                d.set("value", str(height))
-        return self
-
     def set_crop(self, x: int, y: int, w: int, h: int) -> "SceneDoc":
         """Render only the window [x, x + w) x [y, y + h) of the film; pixels are identical to
         the same pixels of the full-frame render (same rays, same filter)."""
@@ -208,28 +172,6 @@ class SceneDoc:
             self._set(s, "float", "principal_point_offset_y", repr(dy_pixels / h))
         self.notes.append(f"shift_camera: ({dx_pixels}, {dy_pixels}) px")
         return self
-
-    # ---- loading --------------------------------------------------------------------------
-    def to_string(self) -> str:
-        return ET.tostring(self.root, encoding="unicode")
-
-    def load(self, **defaults):
-        import mitsuba as mi
-
-        from ..render import clean_error
-        resolver = mi.file_resolver()
-        saved = [str(p) for p in resolver]
-        resolver.prepend(os.path.dirname(self.path))
-        try:
-            params = {k: str(v) for k, v in defaults.items() if v is not None}
-            return mi.load_string(self.to_string(), **params)
-        except Exception as e:
-            raise FabricError(f"{self.path}: {clean_error(str(e))}") from e
-        finally:
-            resolver.clear()
-            for p in saved:
-                resolver.append(p)
-
 
 def image_colour_shift(rgb: np.ndarray, factors=(1.05, 1.0, 1.0)) -> np.ndarray:
     """A 5 % colour shift (default: red channel x 1.05), e.g. a wrong white balance or albedo."""

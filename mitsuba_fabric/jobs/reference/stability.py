@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...model.errors import FabricError
+from ...model.settings import SETTINGS
 
 BIG = (8192, 5346)
 #: The conservative reference tracer: quarter steps, a huge budget, no pixel footprint and a tiny
@@ -199,46 +200,20 @@ def scene_xml(case: Case, fabric: str, cameras: list[tuple], max_depth=3, tracer
 
 
 def load(xml: str):
-    import mitsuba as mi
-    from ..render import clean_error
-    try:
-        return mi.load_string(xml)
-    except Exception as e:
-        raise FabricError(clean_error(str(e))) from e
+    from ..render import load_scene_string
+    return load_scene_string(xml, source="stability case")
 
 
 def trace_aovs(scene, sensor_index=0, **tracer):
     """Pixel-centre AOVs (depth, normal, yarn_index, component, sdf_steps) through sensor
-    ``sensor_index``, with tracer settings from the integrator overridden by ``tracer``."""
-    import drjit as dr
-    import mitsuba as mi
-
-    from ...tracing.scene_tracer import SceneTracer
-    from ...plugins.shape import fabrics_in
-    sensor = scene.sensors()[sensor_index]
-    w, h = sensor.film().crop_size()
-    idx = dr.arange(mi.UInt32, w * h)
-    pos = mi.Point2f((mi.Float(idx % w) + 0.5) / w, (mi.Float(idx // w) + 0.5) / h)
-    ray, _ = sensor.sample_ray_differential(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
-    integrator = scene.integrator()
-    kw = {n: getattr(integrator, n) for n in ("hit_threshold", "footprint", "max_steps", "relaxation",
-                                              "max_crossings") if hasattr(integrator, n)}
-    kw.update(tracer)
-    tr = SceneTracer(fabrics_in(scene), **kw)
-    cone = dr.select(ray.has_differentials, kw.get("footprint", 0.5) * dr.norm(ray.d_x - ray.d), 0.0)
-    si, hit = tr.intersect(scene, mi.Ray3f(ray), mi.Bool(True), cone, coherent=True)
-    valid = si.is_valid() & hit.is_yarn
-    depth = dr.select(valid, hit.distance, 0.0)
-    n = dr.select(valid, si.sh_frame.n, 0.0)
-    yarn = dr.select(valid, mi.Float(hit.yarn_index), -1.0)
-    comp = dr.select(valid, mi.Float(hit.component), 0.0)
-    steps = mi.Float(hit.steps)
-    dr.eval(depth, n, yarn, comp, steps)
-
-    def img(x):
-        return np.array(x, dtype=np.float64).reshape(h, w)
-    return {"depth": img(depth), "normal": np.stack([img(n.x), img(n.y), img(n.z)], -1),
-            "yarn_index": img(yarn), "component": img(comp), "sdf_steps": img(steps)}
+    ``sensor_index``, with tracer settings from the integrator changed by ``tracer``; depth and
+    normal are those of yarn hits only (0 elsewhere)."""
+    from ..render import pixel_centre_aovs
+    aovs = {k: np.asarray(v, np.float64) for k, v in pixel_centre_aovs(scene, sensor_index, **tracer).items()}
+    off = aovs["yarn_index"] < 0
+    aovs["depth"][off] = 0.0
+    aovs["normal"][off] = 0.0
+    return aovs
 
 
 def render_rgb(scene, spp=4, seed=3, sensor_index=0):
@@ -279,7 +254,8 @@ def compare_aovs(a: dict, b: dict, *, index_offsets=None) -> dict:
     return out
 
 
-def missed_hits(default: dict, conservative: dict, feature_world: float, max_steps: int = 512) -> dict:
+def missed_hits(default: dict, conservative: dict, feature_world: float,
+                max_steps: int = SETTINGS["max_steps"].default) -> dict:
     cd, cc = default["component"] > 0, conservative["component"] > 0
     missed_px = cc & ~cd
     both = cd & cc
@@ -340,7 +316,8 @@ def check_finite_and_missed(case: Case, log=None) -> dict:
     c = trace_aovs(scene, **CONSERVATIVE_TRACER)
     t_cons = time.perf_counter() - t0
     nonfinite = int((~np.isfinite(rgb)).sum()) + sum(int((~np.isfinite(v)).sum()) for v in d.values())
-    m = missed_hits(d, c, feature, scene.integrator().max_steps)
+    from ...plugins.integrator import tracer_settings
+    m = missed_hits(d, c, feature, tracer_settings(scene).max_steps)
     ok = nonfinite == 0 and m["missed"] + m["stepped_through"] <= TOL["missed_max"]
     return {"passed": bool(ok), "nonfinite": nonfinite, "coverage": float((d["component"] > 0).mean()),
             "rgb_mean": float(rgb.mean()), "render_seconds": t_render, "conservative_seconds": t_cons,
@@ -348,7 +325,7 @@ def check_finite_and_missed(case: Case, log=None) -> dict:
 
 
 def _desc_from(scene):
-    from ...plugins.shape import fabrics_in
+    from ...tracing.registry import fabrics_in
     return fabrics_in(scene)[0]
 
 

@@ -23,15 +23,6 @@ ROUGHNESS_MAX = 1.0
 INV_PI = 1.0 / math.pi
 
 
-def subclass(name: str, impl: type, base: type) -> type:
-    """Subclass the variant-specific nanobind class ``base`` with the methods of ``impl``
-    (nanobind allows a single base, so the methods are copied rather than mixed in)."""
-    ns = {k: v for k, v in impl.__dict__.items() if k not in ("__dict__", "__weakref__")}
-    ns["_base"] = base
-    ns["__qualname__"] = name
-    return type(name, (base,), ns)
-
-
 # --------------------------------------------------------------------------------------
 # Parameter parsing
 # --------------------------------------------------------------------------------------

@@ -29,6 +29,7 @@ import mitsuba as mi
 from . import lobes as L
 from ..create import create_plugin
 from .ior import CONDUCTORS, GILT_SILVER_DEFAULT_GOLD_COVERAGE, METAL_PRESETS
+from ...variant import subclass, variant_class
 
 ALLOWED = {
     "material", "gold_coverage", "roughness", "roughness_along", "roughness_across",
@@ -42,6 +43,59 @@ DEFAULT_DIELECTRIC_ETA = 1.5
 
 
 class _MetalCoverImpl:
+    """``<bsdf type="metal_cover">``: the flat gilt / silver / copper strip wound around a core
+    yarn, f = m f_conductor + (1 - m) f_dielectric (see the module docstring). BSDF-local x is the
+    strip direction (``sh_frame.s``).
+
+    .. pluginparameters::
+
+     * - material
+       - |string|
+       - ``gold``, ``silver``, ``copper``, ``gilt_silver``
+       - ``gold``
+       - conductor preset (Mitsuba's own spectral IOR data ``Au``, ``Ag``, ``Cu``)
+     * - gold_coverage
+       - |float|
+       - [0, 1]
+       - 0.85
+       - ``gilt_silver`` only: area fraction of the strip where the gold layer is intact
+     * - roughness_along, alpha_u
+       - |float|
+       - [0.001, 1]
+       - 0.05
+       - GGX alpha along the strip (local x)
+     * - roughness_across, alpha_v
+       - |float|
+       - [0.001, 1]
+       - 0.15
+       - GGX alpha across the strip
+     * - roughness
+       - |float|
+       - [0.001, 1]
+       - --
+       - isotropic shorthand: sets both
+     * - tint
+       - |spectrum|
+       - [0, 1]
+       - 1
+       - multiplies the conductor reflectance (``specular_reflectance``); an sRGB string is accepted
+     * - metallicity
+       - |float|
+       - [0, 1]
+       - 1
+       - 1 = bare metal; lower values blend towards a dielectric (tarnish, lost gilding, a membrane substrate)
+     * - dielectric_reflectance
+       - |spectrum|
+       - [0, 1]
+       - 0.5
+       - diffuse colour of the dielectric part
+     * - dielectric_eta
+       - |float|
+       - (1, 3]
+       - 1.5
+       - IOR of the dielectric part
+    """
+
     def __init__(self, props):
         self._base.__init__(self, props)
         p = L.Params(props, "metal_cover", ALLOWED)
@@ -182,16 +236,9 @@ class _MetalCoverImpl:
                 f"dielectric_eta={self.dielectric_eta:g}, tint={self.tint}]")
 
 
-_CLASSES: dict = {}
-
-
 def bsdf_class():
     """The ``metal_cover`` BSDF class for the current variant (mi.BSDF is variant-specific)."""
-    key = mi.variant()
-    if key not in _CLASSES:
-        base = mi.BSDF
-        _CLASSES[key] = L.subclass("MetalCoverBSDF", _MetalCoverImpl, base)
-    return _CLASSES[key]
+    return variant_class("MetalCoverBSDF", lambda: subclass("MetalCoverBSDF", _MetalCoverImpl, mi.BSDF))
 
 
 def register():

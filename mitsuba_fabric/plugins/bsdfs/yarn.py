@@ -45,8 +45,8 @@ import mitsuba as mi
 
 from . import lobes as L
 from ..create import create_plugin
-from .lobes import subclass
 from .ior import FIBRE_IOR, YARN_PRESETS
+from ...variant import subclass, variant_class
 
 MODES = ("surface", "fibre")
 
@@ -109,6 +109,70 @@ def from_hair(v):
 
 
 class _YarnImpl:
+    """``<bsdf type="yarn">``: silk, cotton, wool and linen fibres; one parameter set for two models,
+    ``mode="surface"`` (an energy-conserving anisotropic microfacet model of the real-time yarn
+    shader) and ``mode="fibre"`` (Mitsuba's ``hair`` blended with a metallic GGX lobe); see the
+    module docstring for the formulas. BSDF-local x is the fibre tangent (``sh_frame.s``).
+
+    .. pluginparameters::
+
+     * - mode
+       - |string|
+       - ``surface``, ``fibre``
+       - ``surface``
+       - scattering model
+     * - preset
+       - |string|
+       - ``none``, ``silk``, ``cotton``, ``wool``, ``linen``
+       - ``none``
+       - default ``eta``, ``roughness``, ``anisotropy``, ``scale_tilt`` (explicit values win)
+     * - reflectance, color
+       - |spectrum|
+       - [0, 1]
+       - 0.5
+       - yarn colour; the base colour of the metallic lobe. Floats, rgb, spectra and textures are linear; a string (``"#c8a050"``, ``"0.78, 0.63, 0.31"``) or a plain 3-tuple is display-referred sRGB
+     * - metallicity
+       - |float|
+       - [0, 1]
+       - 0
+       - blend from dielectric (0) to metal (1)
+     * - roughness
+       - |float|
+       - [0.001, 1]
+       - 0.3 (presets: silk 0.15, cotton 0.6, wool 0.4, linen 0.35)
+       - surface mode: GGX alpha (RMS slope). Fibre mode: Chiang longitudinal roughness of the ``hair`` lobes (raised to at least 0.01) and GGX alpha of the metallic lobe
+     * - smoothness
+       - |float|
+       - [0, 1]
+       - --
+       - real-time alternative to ``roughness``: roughness = max(0.001, (1 - smoothness)^2)
+     * - anisotropy
+       - |float|
+       - [0, 1)
+       - 0 (silk 0.7, cotton 0.3, wool 0.4, linen 0.5)
+       - alpha_along = r (1 - a), alpha_across = r (1 + a), clamped to [1e-4, 2]: the fibres stretch the highlight across themselves
+     * - eta
+       - |float|
+       - (1, 3] or a fibre name
+       - 1.55
+       - relative IOR of the fibre: ``silk`` 1.55, ``wool`` 1.55, ``cotton`` 1.55, ``linen`` 1.56
+     * - azimuthal_roughness
+       - |float|
+       - [0.001, 1]
+       - = ``roughness``
+       - fibre mode only: Chiang azimuthal roughness
+     * - scale_tilt
+       - |float|
+       - [-10, 10] degrees
+       - 0 (wool 3)
+       - fibre mode only: cuticle scale angle
+     * - sigma_a
+       - |spectrum|
+       - [0, 10000] per fibre radius
+       - from ``reflectance``
+       - fibre mode only: absorption coefficient; replaces the one derived from the colour
+    """
+
     def __init__(self, props):
         self._base.__init__(self, props)
         p = L.Params(props, "yarn", ALLOWED)
@@ -409,25 +473,13 @@ class _YarnImpl:
                 f"eta={self.eta:g}{extra}, reflectance={self.reflectance}]")
 
 
-_CLASSES: dict = {}
-
-
-def _variant_class(name, impl, base_name):
-    # mi.BSDF / mi.Texture resolve to the *current* variant's class, so subclass per variant.
-    key = (name, mi.variant())
-    if key not in _CLASSES:
-        base = getattr(mi, base_name)
-        _CLASSES[key] = subclass(name, impl, base)
-    return _CLASSES[key]
-
-
 def bsdf_class():
     """The ``yarn`` BSDF class for the current variant."""
-    return _variant_class("YarnBSDF", _YarnImpl, "BSDF")
+    return variant_class("YarnBSDF", lambda: subclass("YarnBSDF", _YarnImpl, mi.BSDF))
 
 
 def sigma_a_texture_class():
-    return _variant_class("SigmaAFromReflectance", _SigmaAImpl, "Texture")
+    return variant_class("SigmaAFromReflectance", lambda: subclass("SigmaAFromReflectance", _SigmaAImpl, mi.Texture))
 
 
 def register():

@@ -1,0 +1,133 @@
+"""Plain-data description of a fabric: warp and weft layers of yarn types interlaced by a weave
+matrix, optional technique data (a :class:`~mitsuba_fabric.model.pattern.FabricPattern`), and the
+centre-line levels derived from them. The frame and conventions are described in
+:mod:`mitsuba_fabric.field.fabric`, which evaluates the distance field of a description.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .pattern import STATE_BACK, STATE_FACE, STATE_TIE_BACK, STATE_TIE_FACE, FabricPattern
+from .yarn_type import YarnType
+
+
+@dataclass(frozen=True)
+class Layer:
+    """One yarn layer (warp or weft)."""
+
+    count: int                    # number of yarns
+    spacing: float                # mm between neighbouring yarn centres
+    yarns: tuple[int, ...]        # repeating sequence of yarn-type indices (warping plan / weft order)
+    offset: float = 0.0           # z offset of the layer's mid-plane (mm); the gap splits symmetrically
+    visible: bool = True
+    crimp: float | None = None    # crimp amplitude of this layer (mm); None: the fabric's ``crimp``
+    compression: float = 0.0      # [0, 1): flattening at interlacing points
+    z_offset: float = 0.0         # rigid z displacement of the whole layer (mm, exploded views)
+
+
+@dataclass(frozen=True)
+class Levels:
+    """Centre-line heights (mm, before ``z_offset``) of the technique geometry."""
+
+    warp_over: float
+    warp_under: float
+    weft_over: float
+    weft_under: float
+    top: float                    # top of the ground (highest yarn surface)
+    bottom: float
+    zone_half_height: float
+    zone_face: float              # a supplementary weft on the face lies on the ground
+    zone_tie_face: float          # ... at a tie: pressed onto the ground weft, under the binding end
+    warp_tie_face: float          # the binding end over it
+    zone_back: tuple[float, ...]  # per slot, under the ground
+    warp_tie_back: float          # the binding end under every back slot
+
+
+@dataclass(frozen=True, eq=False)
+class FabricDescription:
+    """Everything needed to evaluate a fabric: plain parameters, a weave matrix and optional
+    technique data (``pattern``)."""
+
+    yarn_types: tuple[YarnType, ...]
+    warp: Layer
+    weft: Layer
+    weave: np.ndarray = field(default_factory=lambda: np.array([[1, 0], [0, 1]], np.uint8))
+    crimp: float = 0.0            # crimp amplitude (mm): centre-line offset from the layer plane
+    pattern: FabricPattern | None = None
+
+    @property
+    def size(self) -> tuple[float, float]:
+        return self.warp.count * self.warp.spacing, self.weft.count * self.weft.spacing
+
+    def layer_types(self, layer: Layer) -> list[YarnType]:
+        return [self.yarn_types[t] for t in sorted(set(layer.yarns))]
+
+    def layer_crimp(self, layer: Layer) -> float:
+        return self.crimp if layer.crimp is None else layer.crimp
+
+    def zone_types(self) -> list[YarnType]:
+        if self.pattern is None:
+            return []
+        return [self.yarn_types[t] for t in sorted({z.type_id for z in self.pattern.zones})]
+
+    def levels(self) -> Levels:
+        hw = max(t.half_height for t in self.layer_types(self.warp))
+        hf = max(t.half_height for t in self.layer_types(self.weft))
+        cw, cf = self.layer_crimp(self.warp), self.layer_crimp(self.weft)
+        wo, wu = self.warp.offset + cw, self.warp.offset - cw
+        fo, fu = self.weft.offset + cf, self.weft.offset - cf
+        top = max(wo + hw, fo + hf)
+        bottom = min(wu - hw, fu - hf)
+        zt = self.zone_types()
+        hz = max((t.half_height for t in zt), default=0.0)
+        n_slots = len(self.pattern.slots) if self.pattern is not None else 0
+        back = tuple(bottom - (2 * s + 1) * hz for s in range(n_slots))
+        zone_tie = fu + hf + hz
+        return Levels(wo, wu, fo, fu, top, bottom, hz, top + hz, zone_tie, zone_tie + hz + hw, back,
+                      (back[-1] if back else bottom) - hz - hw)
+
+    def zone_height(self, slot: int, state: int) -> float:
+        lv = self.levels()
+        return {STATE_FACE: lv.zone_face, STATE_TIE_FACE: lv.zone_tie_face,
+                STATE_BACK: lv.zone_back[slot], STATE_TIE_BACK: lv.zone_back[slot]}[state]
+
+    def warp_heights(self) -> list[float]:
+        """Centre-line heights the warp can take at a crossing (before z_offset)."""
+        lv = self.levels()
+        h = [lv.warp_over, lv.warp_under]
+        if self.pattern is not None and self.pattern.face_ties:
+            h.append(lv.warp_tie_face)
+        if self.pattern is not None and self.pattern.back_ties:
+            h.append(lv.warp_tie_back)
+        return h
+
+    def half_extents(self) -> tuple[float, float, float]:
+        """Half extents of the fabric's bounding box (mm), yarn ends and crimp included."""
+        X, Y = self.size
+        lv = self.levels()
+        hw = max(t.half_height for t in self.layer_types(self.warp))
+        hf = max(t.half_height for t in self.layer_types(self.weft))
+        zs = [max(self.warp_heights()) + hw + self.warp.z_offset, min(self.warp_heights()) - hw + self.warp.z_offset,
+              lv.weft_over + hf + self.weft.z_offset, lv.weft_under - hf + self.weft.z_offset]
+        if self.pattern is not None and self.pattern.slots:
+            zo, hz = self.pattern.z_offset, lv.zone_half_height
+            zs += [lv.zone_face + hz + zo, lv.zone_back[-1] - hz + zo]
+        return 0.5 * X, 0.5 * Y, max(abs(z) for z in zs)
+
+    def to_dict(self) -> dict:
+        """JSON-friendly plain data (for ports and metadata): everything the field evaluates,
+        including the packed pattern textures."""
+        def layer(lay):
+            return lay.__dict__ | {"yarns": list(lay.yarns), "crimp": self.layer_crimp(lay)}
+        return {
+            "yarn_types": [t.to_dict() for t in self.yarn_types],
+            "warp": layer(self.warp),
+            "weft": layer(self.weft),
+            "weave": self.weave.tolist(),
+            "crimp": self.crimp,
+            "levels": self.levels().__dict__ | {"zone_back": list(self.levels().zone_back)},
+            "pattern": None if self.pattern is None else self.pattern.to_dict(),
+            "yarn_index": "warp j -> j; weft i -> n_ends + i; zone k pick i -> n_ends + n_picks * (1 + k) + i",
+        }

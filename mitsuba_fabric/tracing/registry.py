@@ -1,0 +1,84 @@
+"""Fabric instances of loaded scenes, found from their proxy shapes.
+
+The ``fabric`` shape factory returns a native ``cube`` (the proxy) and records the
+:class:`FabricInstance` here, keyed by the proxy's address. An entry lives as long as something
+besides this registry holds the proxy -- the scene that owns it, a tracer built for it: Mitsuba's
+objects share Python's reference count but cannot be weakly referenced, so entries whose proxy
+only the registry still holds are dropped whenever a fabric is registered or looked up.
+"""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+
+from ..model.description import FabricDescription
+
+_REGISTRY: dict[int, "FabricInstance"] = {}
+
+# references to a proxy that only the registry holds: the instance's ``proxy`` attribute and
+# ``sys.getrefcount``'s own argument
+_REGISTRY_ONLY_REFS = 2
+
+
+@dataclass(eq=False)
+class FabricInstance:
+    """A loaded fabric: its description, BSDFs, placement and proxy."""
+
+    desc: FabricDescription
+    fibre_bsdfs: list          # per yarn type
+    cover_bsdfs: list          # per yarn type (None where the type has no cover)
+    to_world: object           # mi.ScalarTransform4f, fabric frame (mm) -> world
+    proxy: object = None
+    margin: float = 0.0
+    _fields: dict = field(default_factory=dict)
+
+    @property
+    def box_half_extents(self):
+        hx, hy, hz = self.desc.half_extents()
+        return hx + self.margin, hy + self.margin, hz + self.margin
+
+    def field(self):
+        """The distance field for the current variant (built on first use)."""
+        import mitsuba as mi
+
+        from ..field.fabric import FabricField
+        v = mi.variant()
+        if v not in self._fields:
+            self._fields[v] = FabricField(self.desc)
+        return self._fields[v]
+
+
+def shape_key(shape) -> int:
+    """The address of a Mitsuba shape, as the tracer's kernels compare it."""
+    import drjit as dr
+    import mitsuba as mi
+    return int(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shape))[0])
+
+
+def _prune() -> None:
+    dead = [k for k, inst in _REGISTRY.items() if sys.getrefcount(inst.proxy) <= _REGISTRY_ONLY_REFS]
+    for k in dead:
+        del _REGISTRY[k]
+
+
+def register(inst: FabricInstance) -> None:
+    """Record ``inst`` under its proxy (set ``inst.proxy`` first)."""
+    _prune()
+    _REGISTRY[shape_key(inst.proxy)] = inst
+
+
+def fabrics_in(scene) -> list[FabricInstance]:
+    """The fabric instances whose proxies are in ``scene`` (order of scene.shapes())."""
+    _prune()
+    out = []
+    for s in scene.shapes():
+        inst = _REGISTRY.get(shape_key(s))
+        if inst is not None and inst.proxy is not None:
+            out.append(inst)
+    return out
+
+
+def live_count() -> int:
+    """Number of fabric instances whose proxies are still held (by a scene or a tracer)."""
+    _prune()
+    return len(_REGISTRY)
