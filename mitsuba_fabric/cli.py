@@ -2,93 +2,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import re
 import sys
 import time
 
-
-def _resolution(text: str) -> tuple[int, int]:
-    from mitsuba_fabric import FabricError
-    from mitsuba_fabric.render import check_resolution
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
-    if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
-        raise argparse.ArgumentTypeError(f"must look like 640x480 (positive integers), got {text!r}")
-    w, h = int(m.group(1)), int(m.group(2))
-    try:
-        check_resolution(w, h)
-    except FabricError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-    return w, h
-
-
-def int_in(lo: int, hi: int | None = None, what: str = "an integer"):
-    """argparse type: an integer in [lo, hi] (hi None = no upper bound); the message names the range."""
-    rng = f"[{lo}, {hi}]" if hi is not None else f">= {lo}"
-
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {what} {rng}, got {text!r}") from None
-        if v < lo or (hi is not None and v > hi):
-            raise argparse.ArgumentTypeError(f"expected {what} {rng}, got {v}")
-        return v
-    parse.__name__ = "integer"
-    return parse
-
-
-def float_in(lo: float, hi: float, what: str = "a number"):
-    """argparse type: a float in the open interval (lo, hi)."""
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {what} in ({lo:g}, {hi:g}), got {text!r}") from None
-        if not lo < v < hi:
-            raise argparse.ArgumentTypeError(f"expected {what} in ({lo:g}, {hi:g}), got {text}")
-        return v
-    parse.__name__ = "number"
-    return parse
-
-
-def _seed(text: str) -> int:
-    from mitsuba_fabric.render import SEED_MAX
-    return int_in(0, SEED_MAX, "a seed")(text)
-
-
-def _spp(text: str) -> int:
-    from mitsuba_fabric.render import MAX_SPP
-    return int_in(1, MAX_SPP, "a positive integer")(text)
-
-
-_positive = int_in(1, None, "a positive integer")
-
-
-def writable_output(path: str, what: str = "-o") -> str | None:
-    """None if ``path`` can be created (its folder exists and a file can be made there: tried,
-    since permission bits do not tell for root or read-only mounts), else the reason."""
-    import tempfile
-    d = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(d):
-        return f"{what} {path}: output directory does not exist: {d}"
-    if os.path.isdir(path):
-        return f"{what} {path}: is a directory"
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=d)
-        os.close(fd)
-        os.remove(probe)
-    except OSError as e:
-        return f"{what} {path}: output directory is not writable: {d} ({e.strerror or e})"
-    return None
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """Usage errors as one line ``PROG: error: MESSAGE (see PROG -h)``, exit status 2."""
-
-    def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} -h)\n")
+from .jobs.arguments import OneLineParser, positive, resolution, writable_output
+from .jobs.arguments import seed as _seed
+from .jobs.arguments import spp as _spp
 
 
 def _add_render(sub):
@@ -99,9 +19,9 @@ def _add_render(sub):
     p.add_argument("scene", help="Mitsuba scene XML")
     p.add_argument("-o", "--output", default="out", help="output path without extension (default: out)")
     p.add_argument("--spp", type=_spp, help="samples per pixel, 1 to 2^20 (default: the scene's sampler)")
-    p.add_argument("--passes", type=_positive, help="independent passes (default: min(spp, 8), more when one "
+    p.add_argument("--passes", type=positive, help="independent passes (default: min(spp, 8), more when one "
                    "pass would trace over 2^25 samples at once); >= 2 gives a variance layer")
-    p.add_argument("--resolution", type=_resolution, help="film size WxH, each side <= 16384 and at most "
+    p.add_argument("--resolution", type=resolution, help="film size WxH, each side <= 16384 and at most "
                    "4096x4096 pixels (default: the scene's film)")
     p.add_argument("--variant", help="Mitsuba variant (default: cuda_ad_rgb if a GPU is usable, else llvm_ad_rgb)")
     p.add_argument("--seed", type=_seed, default=0, help="random seed in [0, 2^32 - 1] (default 0); pass k "
@@ -124,7 +44,7 @@ def _defines(items):
 
 def cmd_render(args) -> int:
     import mitsuba_fabric as mf
-    from mitsuba_fabric import FabricError
+    from .model.errors import FabricError
     from mitsuba_fabric.imageio import write_exr, write_png_srgb
 
     variant = args.variant or mf.default_variant()
@@ -133,7 +53,7 @@ def cmd_render(args) -> int:
     except (FabricError, RuntimeError) as e:
         print(f"error: --variant {variant}: {e}", file=sys.stderr)
         return 2
-    from mitsuba_fabric import render as R
+    from .jobs import render as R
 
     out = args.output[:-4] if args.output.lower().endswith(".exr") else args.output
     for path in (out + ".exr", out + ".png"):
@@ -204,7 +124,7 @@ def main(argv=None) -> int:
         add_compare(sub)
     except ImportError:
         pass
-    from mitsuba_fabric.reference.cli import add_subparsers as add_reference_commands
+    from .jobs.reference.cli import add_subparsers as add_reference_commands
     add_reference_commands(sub)
     args = parser.parse_args(argv)
     return run_command(args)
@@ -213,7 +133,7 @@ def main(argv=None) -> int:
 def run_command(args) -> int:
     """Run a parsed sub-command; an error it does not handle itself becomes one line and exit 1
     (``MITSUBA_FABRIC_TRACEBACK=1`` shows the traceback instead)."""
-    from mitsuba_fabric import FabricError
+    from .model.errors import FabricError
     try:
         return args.func(args)
     except KeyboardInterrupt:

@@ -60,8 +60,8 @@ def _unwritable_dir(tmp_path):
 
 
 def test_pass_seeds_are_hashed_and_in_range():
-    from mitsuba_fabric.render import SEED_MAX, pass_seed
-    from mitsuba_fabric import FabricError
+    from mitsuba_fabric.jobs.render import SEED_MAX, pass_seed
+    from mitsuba_fabric.model.errors import FabricError
     seeds = [pass_seed(s, k) for s in (0, 1, 2, 42950, 4_000_000_000, SEED_MAX) for k in range(64)]
     assert all(0 <= x < 2 ** 32 for x in seeds)
     assert len(set(seeds)) == len(seeds)                     # no two passes share a seed
@@ -120,7 +120,7 @@ def test_missing_scene_and_too_many_samples_per_pass(tmp_path):
 
 
 def test_default_passes_split_large_renders():
-    from mitsuba_fabric.render import MAX_SAMPLES_PER_PASS, default_passes
+    from mitsuba_fabric.jobs.render import MAX_SAMPLES_PER_PASS, default_passes
     assert default_passes(16, 320 * 240) == 8
     assert default_passes(4, 100) == 4
     p = default_passes(4096, 1920 * 1080)
