@@ -126,7 +126,9 @@ def main(argv=None) -> int:
         pass
     from .jobs.reference.cli import add_subparsers as add_reference_commands
     add_reference_commands(sub)
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
+    args.argv = argv[1:]            # the sub-command's own arguments (reports quote them)
     return run_command(args)
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 import csv
 import json
 
+import pytest
+
 
 from mitsuba_fabric.jobs.reference import catalog as C
 from mitsuba_fabric.jobs.reference import convergence as CV
@@ -15,9 +17,9 @@ ENTRY = {e.name: e for e in C.load_catalog()}["yarn_closeup_direct"]
 def test_convergence_small(mi, tmp_path):
     doc = SceneDoc(ENTRY.path)
     res = (32, 24)
-    ref, var, _, _ = CV.render_reference(doc, res, 128, passes=16)
+    ref, var, _, _ = CV.render_reference(doc, res, 256, passes=16)
     s = CV.convergence(doc, "t", ref_rgb=ref, ref_var=var, resolution=res, max_spp=16, out_dir=tmp_path,
-                       log=lambda *_: None)
+                       ref_spp=256, log=lambda *_: None)
     rows = list(csv.DictReader(open(tmp_path / "t_convergence.csv")))
     assert [int(r["spp"]) for r in rows] == [1, 2, 4, 8, 16]
     assert (tmp_path / "t_convergence.png").stat().st_size > 1000
@@ -25,6 +27,23 @@ def test_convergence_small(mi, tmp_path):
     # Monte Carlo: relMSE ~ 1 / spp  (slope -1 against spp; a loose band for 5 noisy points)
     assert -1.5 < s["slope_relmse_corrected_vs_spp"] < -0.6, s
     assert float(rows[-1]["relmse"]) < float(rows[0]["relmse"])
+    # the time axis is the wall time of each whole render: it grows with spp, not by construction
+    assert all(float(r["seconds"]) > 0 for r in rows) and "compile_seconds" in rows[0]
+    assert s["time_axis"].startswith("wall time of one whole render")
+
+
+def test_convergence_reference_must_have_16x_the_spp(mi):
+    doc = SceneDoc(ENTRY.path)
+    with pytest.raises(Exception, match="needs >= 256"):
+        CV.convergence(doc, "t", ref_rgb=None, ref_var=None, resolution=(8, 6), max_spp=16, ref_spp=64)
+
+
+def test_points_below_the_noise_are_listed_not_dropped():
+    rows = [{"spp": 1, "seconds": 1.0, "v": 0.1}, {"spp": 2, "seconds": 2.0, "v": 0.05},
+            {"spp": 4, "seconds": 4.0, "v": -1e-4}]
+    slope, excluded = CV._fit_with_exclusions(rows, "seconds", "v")
+    assert slope == pytest.approx(-1.0)
+    assert [x["spp"] for x in excluded] == [4] and "below the reference's noise" in excluded[0]["reason"]
 
 
 def test_sweep_sees_a_starved_step_budget(mi, tmp_path):
