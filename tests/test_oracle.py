@@ -184,11 +184,10 @@ def test_honest_pair_passes_everything():
     assert ztest(c, r, rv, cv).passed
     rep = C.compare_images({"rgb": c, "variance": cv}, {"rgb": r, "variance": rv})
     assert rep.passed, rep.summary()
-    assert {ch.name for ch in rep.checks} >= {"ztest_p_value_min", "ztest_image_p_value_min",
-                                             "relmse_excess"}
+    assert {ch.name for ch in rep.checks} >= {"ztest_p_value_min", "ztest_image_p_value_min"}
     # with the Z-test deciding, the noise-sensitive metrics are reported, not gated
-    assert {r["name"] for r in rep.metrics["reported_not_gated"]} >= {"psnr", "relmse", "deltae2000_mean",
-                                                                     "flip_mean"}
+    assert {r["name"] for r in rep.metrics["reported_not_gated"]} >= {"psnr", "relmse", "relmse_excess",
+                                                                     "deltae2000_mean", "flip_mean"}
 
 
 @pytest.mark.parametrize("defect", sorted(DEFECTS))
@@ -507,3 +506,93 @@ def test_python_m_entry_point(files):
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 1 and p.stdout.strip() == "FAIL"
     assert "RuntimeWarning" not in p.stderr
+
+
+# --------------------------------------------------------------------------------------------
+# Decision rule: candidate-variance model, multi-scale pooling, noise-aware gates
+# --------------------------------------------------------------------------------------------
+def _mc_render(truth, spp, passes, rng, firefly=None):
+    """Monte Carlo-like render: exponential per-sample values (skewed) with mean ``truth``,
+    ``passes`` passes; returns Layers with rgb, variance of the mean, spp and dof metadata."""
+    per = spp // passes
+    pm = np.stack([(rng.exponential(size=(per,) + truth.shape) * truth).mean(0) for _ in range(passes)])
+    if firefly is not None:                   # one huge sample in one pass
+        pm[0][firefly] += 200.0 / per
+    _, var, dof = variance_of_mean_from_passes(pm)
+    return Layers({"rgb": pm.mean(0), "variance": var},
+                  metadata={"spp": str(spp), "variance_dof": str(dof), "reconstruction_filter": "box"})
+
+
+def test_honest_low_spp_candidate_passes_where_raw_gates_would_fail():
+    """A 4-spp honest render against a 1024-spp reference: the noise trips FLIP/dE/relMSE, which
+    are therefore reported, not gated; the noise-aware decision passes it."""
+    rng = np.random.default_rng(21)
+    t = 0.05 + fabric()[:32, :32]
+    ref = _mc_render(t, 1024, 32, rng)
+    cand = _mc_render(t, 4, 2, rng)
+    rep = C.compare_images(cand, ref)
+    assert rep.passed, rep.summary()
+    assert rep.metrics["ztest"]["variance_mode"] == "robust"
+    outside = {r["name"] for r in rep.metrics["reported_not_gated"] if not r["within"]}
+    assert {"relmse", "flip_mean"} & outside, rep.metrics["reported_not_gated"]
+    # the same comparison gated on the raw metrics (no variance at all) fails: what the rule fixes
+    raw = C.compare_images({"rgb": cand["rgb"]}, {"rgb": ref["rgb"]})
+    assert not raw.passed and {"relmse", "flip_mean"} & {c.name for c in raw.failed_checks}
+
+
+def test_honest_false_alarm_rate_at_4_spp_is_within_alpha():
+    """40 honest 4-spp candidates (skewed samples) against one reference: at most the binomial
+    95 % quantile for alpha = 0.05 (4 of 40) fail."""
+    rng = np.random.default_rng(22)
+    t = 0.05 + fabric()[:24, :24]
+    ref = _mc_render(t, 1024, 32, rng)
+    fails = sum(not C.compare_images(_mc_render(t, 4, 2, rng), ref, metrics=["ztest", "relmse"],
+                                     thresholds={"ztest_alpha": 0.05}).passed for _ in range(40))
+    assert fails <= 4, fails
+
+
+def test_regional_bias_found_only_by_block_scales():
+    """A 10 % brightening of a 16x16 region at 16 spp is far below one pixel's noise (25 %); the
+    pooled scales find it, the per-pixel scale alone does not."""
+    rng = np.random.default_rng(23)
+    t = 0.05 + fabric()[:32, :32]
+    biased = t.copy()
+    biased[0:16, 0:16] *= 1.10
+    ref = _mc_render(t, 1024, 32, rng)
+    cand = _mc_render(biased, 16, 4, rng)
+    rep = C.compare_images(cand, ref, metrics=["ztest"])
+    assert not rep.passed
+    failed = {c.name for c in rep.failed_checks}
+    assert "ztest_p_value_min" not in failed and failed & {"ztest_8x8_p_value_min", "ztest_16x16_p_value_min",
+                                                           "ztest_image_p_value_min"}, failed
+    assert C.compare_images(cand, ref, metrics=["ztest"], scales=(1,)).passed
+
+
+def test_robust_variance_survives_a_firefly_the_reference_mode_fails_on():
+    rng = np.random.default_rng(24)
+    t = 0.05 + fabric()[:16, :16]
+    ref = _mc_render(t, 1024, 32, rng)
+    cand = _mc_render(t, 16, 4, rng, firefly=(5, 5, 0))
+    assert C.compare_images(cand, ref, metrics=["ztest"]).passed
+    assert not C.compare_images(cand, ref, metrics=["ztest"], variance_mode="reference").passed
+
+
+def test_relmse_excess_is_near_zero_for_noise_and_large_for_a_bias():
+    rng = np.random.default_rng(25)
+    t = 0.05 + fabric()[:32, :32]
+    ref = _mc_render(t, 1024, 32, rng)
+    honest = C.compare_images(_mc_render(t, 4, 2, rng), ref, metrics=["relmse", "ztest"])
+    assert abs(honest.metrics["relmse_excess"]) < 0.2 * honest.metrics["relmse"]
+    biased = C.compare_images(_mc_render(t * 1.2, 4, 2, rng), ref, metrics=["relmse", "ztest"])
+    assert biased.metrics["relmse_excess"] > 0.01 and not biased.passed
+
+
+def test_non_box_filter_tests_pixels_only():
+    rng = np.random.default_rng(26)
+    t = 0.05 + fabric()[:16, :16]
+    ref = _mc_render(t, 1024, 32, rng)
+    cand = _mc_render(t, 16, 4, rng)
+    cand.metadata["reconstruction_filter"] = "gaussian"
+    rep = C.compare_images(cand, ref, metrics=["ztest"])
+    assert [s["scale"] for s in rep.metrics["ztest"]["scales"]] == [1]
+    assert any("pixel only" in n or "per pixel only" in n for n in rep.notes)

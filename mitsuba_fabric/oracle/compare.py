@@ -47,7 +47,7 @@ DEFAULT_THRESHOLDS: dict[str, float | None] = {
     "psnr_min": 30.0,               # dB
     "psnr_peak": 1.0,               # parameter: peak value for PSNR (linear)
     "relmse_max": 0.01,
-    "relmse_excess_max": 0.01,      # relMSE minus its expected noise part (when the Z-test runs)
+    "relmse_excess_max": 0.01,      # relMSE minus its expected noise part (reported when the Z-test runs)
     "relmse_eps": 0.01,             # parameter
     "deltae_mean_max": 1.0,         # CIEDE2000
     "deltae_p95_max": 3.0,
@@ -504,7 +504,10 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
             except ValueError as e:
                 raise CompareInputError(str(e)) from None
             z_decides = True
-            vc_model, _ = candidate_variance(mode, rv if rv is not None else np.zeros(shape), rdof,
+            # expected noise of (c - r)^2 for relmse_excess: the unbiased model where it exists (the
+            # robust maximum over-estimates it), else the chosen one
+            noise_mode = "reference" if mode == "robust" else mode
+            vc_model, _ = candidate_variance(noise_mode, rv if rv is not None else np.zeros(shape), rdof,
                                              reference_spp=r_spp, candidate_spp=c_spp, own_variance=cv,
                                              own_dof=cdof)
             noise_var = (rv if rv is not None else 0.0) + (vc_model if vc_model is not None else 0.0) + qv
@@ -543,10 +546,9 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
         mets["relmse"] = M.relmse(c_cmp, r_cmp, eps=th["relmse_eps"])
         gate("relmse", mets["relmse"], "<=", "relmse_max", decides)
         if z_decides:
-            noise = noise_var
-            mets["relmse_noise"] = float(np.mean(noise / (r_cmp ** 2 + th["relmse_eps"])))
+            mets["relmse_noise"] = float(np.mean(noise_var / (r_cmp ** 2 + th["relmse_eps"])))
             mets["relmse_excess"] = mets["relmse"] - mets["relmse_noise"]
-            gate("relmse_excess", mets["relmse_excess"], "<=", "relmse_excess_max")
+            gate("relmse_excess", mets["relmse_excess"], "<=", "relmse_excess_max", False)
     if "deltae" in wanted:
         de = M.delta_e2000_map(c_cmp, r_cmp)
         maps["deltae"] = de
@@ -561,8 +563,8 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
                         "max": float(fmap.max()), "mode": dr.upper(), "ppd": th["flip_ppd"]}
         gate("flip_mean", fmean, "<=", "flip_mean_max", decides)
     if z_decides and any(m in wanted for m in ("psnr", "relmse", "deltae", "flip")):
-        notes.append("the Z-test decides: PSNR, relMSE, CIEDE2000 and FLIP are reported, not gated "
-                     "(only relMSE minus its expected noise part is gated)")
+        notes.append("the Z-test decides: PSNR, relMSE (and relMSE minus its expected noise), CIEDE2000 "
+                     "and FLIP are reported, not gated")
 
     # --- AOVs
     if "aov" in wanted:

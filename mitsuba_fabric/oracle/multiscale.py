@@ -44,6 +44,15 @@ from .ztest import sidak_alpha, ztest
 DEFAULT_SCALES = (1, 2, 4, 8, 16, 0)
 VARIANCE_MODES = ("robust", "reference", "own", "none")
 
+#: Why the degrees of freedom are capped by the sample count.
+SKEW_NOTE = """Monte Carlo radiance samples are skewed (a mean of few exponential-like samples has a
+long upper tail), and the Sidak levels sit 5 sigma out, where a mean of 4 samples is far from
+Gaussian: with the reference's variance alone (31 dof), 4-spp honest renders with exponential
+samples failed 7 of 40 comparisons at alpha = 0.05. Referring a block mean of N samples to Student's
+t with at most N - 1 dof widens the per-pixel tails at low spp (a heuristic bound: t with n - 1 dof
+has heavier tails than a mean of n exponential samples at these levels) and leaves pooled blocks,
+which hold hundreds of samples, nearly untouched."""
+
 
 def candidate_variance(mode, reference_variance, reference_dof=None, *, reference_spp=None,
                        candidate_spp=None, own_variance=None, own_dof=None):
@@ -81,7 +90,8 @@ def model_ztest(candidate, reference, reference_variance, reference_dof=None, *,
     vc, cdof = candidate_variance(mode, reference_variance, reference_dof, reference_spp=reference_spp,
                                   candidate_spp=candidate_spp, own_variance=own_variance, own_dof=own_dof)
     kw = dict(scales=scales, alpha=alpha, rel_tol=rel_tol, abs_var_floor=abs_var_floor,
-              pixel_max_fail_fraction=pixel_max_fail_fraction)
+              pixel_max_fail_fraction=pixel_max_fail_fraction,
+              sample_count=None if candidate_spp is None or mode == "none" else candidate_spp)
     rv = np.asarray(reference_variance, np.float64)
     if mode in ("reference", "robust"):
         res = multiscale_ztest(candidate, reference, rv + vc, reference_dof, extra_variance, None, **kw)
@@ -124,12 +134,14 @@ def pool(mean, var, dof, b: int):
 def multiscale_ztest(candidate, reference, reference_variance, reference_dof=None,
                      candidate_variance=None, candidate_dof=None, *, scales=DEFAULT_SCALES,
                      alpha: float = 0.01, rel_tol: float = 1e-3, abs_var_floor: float = 1e-10,
-                     pixel_max_fail_fraction: float = 0.0) -> dict:
+                     pixel_max_fail_fraction: float = 0.0, sample_count: float | None = None) -> dict:
     """Z-tests of ``candidate`` against ``reference`` (H x W x C) on pixels and on block means.
 
     Variances are those *of the pixel means*. The candidate passes when every scale passes; the
     family-wise false-alarm probability is at most ``alpha`` (under the Gaussian approximation).
     ``pixel_max_fail_fraction`` tolerates that fraction of failed per-pixel tests (scale 1 only).
+    ``sample_count`` (the candidate's spp): the statistic of a b x b block is referred to Student's
+    t with at most ``b^2 * sample_count - 1`` degrees of freedom (see :data:`SKEW_NOTE`).
     Returns ``{"passed", "alpha", "scales": [{scale, n_tests, n_failed, max_abs_z, worst,
     passed, failed_map}]}``; ``failed_map`` is an H' x W' bool array per scale.
     """
@@ -147,6 +159,12 @@ def multiscale_ztest(candidate, reference, reference_variance, reference_dof=Non
     for b in scales:
         rm, rv, rnu = pool(r, reference_variance, reference_dof, b)
         cm, cv, cnu = pool(c, vc, candidate_dof, b)
+        if sample_count is not None:
+            n = (c.shape[0] * c.shape[1] if b == 0 else b * b) * float(sample_count)
+            cap = max(n - 1.0, 1.0)
+            rnu = np.full(rm.shape, cap) if rnu is None else np.minimum(rnu, cap)
+            if cnu is not None:
+                cnu = np.minimum(cnu, cap)
         res = ztest(cm, rm, rv, cv if candidate_variance is not None else None, alpha=a_scale,
                     reference_dof=None if rnu is None else np.maximum(rnu, 1.0),
                     candidate_dof=None if cnu is None or candidate_variance is None else np.maximum(cnu, 1.0),
