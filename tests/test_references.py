@@ -164,7 +164,31 @@ def test_planted_defect_flagged_full_frame(mi, name):
 
 
 @pytest.mark.slow
-def test_false_alarm_rate_20_trials(mi):
-    fa = RG.false_alarm_rate(ENTRIES, trials=20, seed0=100)
-    # nominal alpha = 1 %; allow the measured rate to be at most 5 % (see docs/references.md)
-    assert fa["rate"] <= 0.05, fa
+def test_false_alarm_rate_50_trials_per_scene_and_every_defect(mi):
+    """The oracle's own validation (docs/validation.md, "Oracle: false alarms and planted
+    defects"): 50 honest re-renders per scene fail at most the binomial 95 % quantile for alpha,
+    and every planted defect is flagged on every scene it changes."""
+    from mitsuba_fabric.jobs.reference import oracle_validation as OV
+    cands = {}
+    fa = OV.false_alarms(ENTRIES, trials=50, candidates=cands)
+    assert fa["passed"], [(r["scene"], r["failures"], r["allowed"]) for r in fa["scenes"]]
+    df = OV.defects(ENTRIES, candidates=cands)
+    assert df["passed"], [(r["defect"], r["scene"]) for r in df["rows"] if r["applicable"] and not r["flagged"]]
+
+
+def test_binomial_allowance():
+    from mitsuba_fabric.jobs.reference.oracle_validation import binomial_upper
+    assert binomial_upper(50, 0.01) == 2          # P[X <= 2] = 0.986 for Binomial(50, 0.01)
+    assert binomial_upper(100, 0.0) == 0
+    assert binomial_upper(10, 0.5) == 8
+
+
+def test_validation_section_is_replaced_not_duplicated(tmp_path):
+    from mitsuba_fabric.jobs.reference.oracle_validation import write_section
+    f = tmp_path / "v.md"
+    f.write_text("# V\n\n## A\n\nold a\n\n## B\n\nb\n")
+    write_section(f, "## A\n\nnew a\n", "A")
+    write_section(f, "## C\n\nc\n", "C")
+    text = f.read_text()
+    assert text.count("## A") == 1 and "new a" in text and "old a" not in text and "## B\n\nb" in text
+    assert text.rstrip().endswith("c")

@@ -247,7 +247,7 @@ def sweep(doc, name, *, resolution, spp=16, passes=8, ref_spp=None, seed=1, out_
             mean_c, mean_r = c.mean(), r.mean()
             var_mean = (cv.sum() + rv.sum()) / c.size ** 2
             z_mean = (mean_c - mean_r) / math.sqrt(var_mean) if var_mean > 0 else 0.0
-            zt = multiscale_ztest(c, r, rv, 15, cv, passes - 1)
+            zt = multiscale_ztest(c, r, rv, 15, cv, passes - 1, sample_count=lv)
             rep = compare_images({"rgb": c} | {k: aov[k] for k in keys}, {"rgb": r} | {k: ref_aov[k] for k in keys},
                                  metrics=["aov"])
             am = rep.metrics["aov"]

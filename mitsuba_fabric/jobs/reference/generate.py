@@ -128,6 +128,46 @@ def write_index(out_dir=C.DEFAULT_OUT) -> dict:
     return index
 
 
+#: What a converged reference is: >= 256 x 192 pixels with a median relative sigma <= 2 % on fabric.
+TARGET_RESOLUTION = (256, 192)
+TARGET_SIGMA = 0.02
+
+
+def cost_markdown(entries, out_dir=C.DEFAULT_OUT) -> str:
+    """Per reference: its settings and measured cost, and the cost of a converged one at
+    TARGET_RESOLUTION and TARGET_SIGMA extrapolated from it (sigma ~ 1/sqrt(spp), time ~ spp x
+    pixels at the same machine load)."""
+    tw, th = TARGET_RESOLUTION
+    rows = ["## Reference images: settings and the cost of converged ones", "",
+            "Written by `mitsuba-fabric references --cost-table FILE.md` from the metadata of the committed "
+            "references (rendered with exact geometry, footprint 0, on a shared 2-core machine: the times "
+            f"include the load of other jobs). *spp for 2 %* = spp x (sigma / 2 %)^2; *time at {tw} x {th}* = "
+            f"render time x (spp for 2 % / spp) x ({tw} x {th}) / pixels.", "",
+            "| reference | resolution | spp | render time [s] | median relative sigma on fabric | "
+            f"spp for 2 % | time at {tw} x {th}, 2 % [min] |", "|---|---|---:|---:|---:|---:|---:|"]
+    total_now = total_target = 0.0
+    missing = []
+    for e in entries:
+        try:
+            m = json.loads(e.meta(out_dir).read_text())
+        except (OSError, json.JSONDecodeError):
+            missing.append(e.name)
+            continue
+        w, h = m["resolution"]
+        s = m["stats"]["median_relative_sigma_on_fabric"]
+        spp2 = m["spp"] * (s / TARGET_SIGMA) ** 2
+        t2 = m["render_seconds"] * max(spp2, m["spp"]) / m["spp"] * (tw * th) / (w * h)
+        total_now += m["render_seconds"]
+        total_target += t2
+        rows.append(f"| {e.name} | {w} x {h} | {m['spp']} | {m['render_seconds']:.0f} | {100 * s:.2f} % | "
+                    f"{spp2:.0f} | {t2 / 60:.0f} |")
+    rows += ["", f"Total render time of these references: {total_now / 60:.0f} min; converged references at "
+             f"{tw} x {th} and 2 %: about {total_target / 3600:.1f} h on this machine."]
+    if missing:
+        rows.append(f"No reference yet: {', '.join(missing)}.")
+    return "\n".join(rows) + "\n"
+
+
 def add_subparser(sub):
     p = sub.add_parser("references", help="(re)render the reference images of scenes/reference/catalog.json",
                        description="Render every reference scene (or --only some) into OUT/NAME.exr "
@@ -138,6 +178,8 @@ def add_subparser(sub):
     p.add_argument("--catalog", default=str(C.DEFAULT_CATALOG), help="scene catalogue JSON")
     p.add_argument("--variant", help="Mitsuba variant (default: cuda_ad_rgb if available, else llvm_ad_rgb)")
     p.add_argument("--list", action="store_true", help="list the scenes and exit")
+    p.add_argument("--cost-table", metavar="FILE.md", help="write the section 'Reference images: settings and "
+                   "the cost of converged ones' of FILE.md from the committed references' metadata, and exit")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_references)
 
@@ -151,6 +193,17 @@ def cmd_references(args) -> int:
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if args.cost_table:
+        from ..arguments import writable_output
+        from .oracle_validation import write_section
+        why = writable_output(args.cost_table, "--cost-table")
+        if why:
+            print(f"error: {why}", file=sys.stderr)
+            return 2
+        text = cost_markdown(entries, args.out)
+        write_section(args.cost_table, text, "Reference images: settings and the cost of converged ones")
+        print(text)
+        return 0
     if args.list:
         for e in entries:
             print(f"{e.name:24s} {e.lighting:6s} {e.resolution[0]}x{e.resolution[1]} {e.spp:5d} spp "
