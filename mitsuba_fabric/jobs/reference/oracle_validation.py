@@ -242,3 +242,64 @@ def write_section(path, text: str, title: str = SECTION) -> None:
     tmp = path.with_suffix(path.suffix + ".part")
     tmp.write_text(new)
     tmp.replace(path)
+
+
+# --------------------------------------------------------------------------------------------
+# CLI: ``mitsuba-fabric regression --validation-report FILE.md``
+# --------------------------------------------------------------------------------------------
+def add_options(p) -> None:
+    """Add --validation-report / --time-budget to the ``regression`` sub-command."""
+    from ..arguments import float_in
+    p.add_argument("--validation-report", metavar="FILE.md",
+                   help="measure the oracle's false-alarm rate (--false-alarm trials per scene, default 50, "
+                        "on small crops at 4/8/16 spp) and every planted defect on every scene, and write the "
+                        f"section '{SECTION}' of FILE.md")
+    p.add_argument("--time-budget", type=float_in(0.0, 1e6, "minutes"), metavar="MINUTES",
+                   help="with --validation-report: start no false-alarm scene after half of it and no defect "
+                        "check after all of it (the report lists what was not measured and the cost)")
+    p.set_defaults(func=cmd_regression_or_report)
+
+
+def cmd_regression_or_report(args) -> int:
+    import sys
+
+    from ..arguments import writable_output
+    if not args.validation_report:
+        return RG.cmd_regression(args)
+    why = writable_output(args.validation_report, "--validation-report") or \
+        (args.json and writable_output(args.json, "--json"))
+    if why:
+        print(f"error: {why}", file=sys.stderr)
+        return 2
+    entries = C.select(C.load_catalog(args.catalog), args.only)
+    return _validation_report(args, entries)
+
+
+def _validation_report(args, entries) -> int:
+    import mitsuba_fabric as mf
+    mf.set_variant(args.variant or mf.default_variant())
+    log = lambda s: print(s, flush=True)  # noqa: E731
+    t0 = time.perf_counter()
+    cands: dict = {}
+    trials = args.false_alarm or 50
+    log(f"false alarms ({trials} honest re-renders per scene, alpha {args.alpha}):")
+    budget = getattr(args, "time_budget", None)
+    start = time.time()
+    fa = false_alarms(entries, trials=trials, alpha=args.alpha, ref_dir=args.refs, log=log, candidates=cands,
+                         deadline=start + 30 * budget if budget else None)
+    log(f"  total {fa['failures']}/{fa['trials']} (allowed {fa['allowed']}): {'PASS' if fa['passed'] else 'FAIL'}")
+    names = None
+    if args.defects not in (None, "default", "all"):
+        names = [n.strip() for n in args.defects.split(",") if n.strip()]
+    log("planted defects (every applicable scene):")
+    df = defects(entries, names=names, alpha=args.alpha, ref_dir=args.refs, log=log, candidates=cands,
+                    deadline=start + 60 * budget if budget else None)
+    log(f"  flagged {df['flagged']}/{df['applicable']}")
+    only = f" --only {','.join(e.name for e in entries)}" if len(entries) < len(C.load_catalog(args.catalog)) else ""
+    cmd = (f"mitsuba-fabric regression --validation-report {args.validation_report} --false-alarm {trials}{only}"
+           + (f" --time-budget {budget:g}" if budget else ""))
+    write_section(args.validation_report, markdown(fa, df, command=cmd, seconds=time.perf_counter() - t0))
+    if args.json:
+        RG._write_json(args.json, {"false_alarms": fa, "defects": df})
+    log(f"wrote {args.validation_report}")
+    return 0 if fa["passed"] and df["passed"] else 1

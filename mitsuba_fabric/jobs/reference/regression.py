@@ -303,15 +303,9 @@ def add_subparser(sub):
     p.add_argument("--seed", type=_seed, default=1, help=f"first candidate seed, below the reference seeds "
                    f"({C.REFERENCE_SEED_MIN})")
     p.add_argument("--json", help="write the full report here")
-    p.add_argument("--validation-report", metavar="FILE.md",
-                   help="measure the oracle's false-alarm rate (--false-alarm trials per scene, default 50, "
-                        "on small crops at 4/8/16 spp) and every planted defect on every scene, and write the "
-                        "section 'Oracle: false alarms and planted defects' of FILE.md")
-    p.add_argument("--time-budget", type=float_in(0.0, 1e6, "minutes"), metavar="MINUTES",
-                   help="with --validation-report: start no false-alarm scene after half of it and no defect "
-                        "check after all of it (the report lists what was not measured and the cost)")
     p.add_argument("--variant")
     p.set_defaults(func=cmd_regression)
+    return p
 
 
 def cmd_regression(args) -> int:
@@ -330,12 +324,6 @@ def cmd_regression(args) -> int:
         print(f"error: --seed {args.seed}: candidate seeds (up to {last_seed}) must stay below the reference "
               f"seeds, i.e. < {C.REFERENCE_SEED_MIN}", file=sys.stderr)
         return 2
-    if args.validation_report:
-        why = writable_output(args.validation_report, "--validation-report")
-        if why:
-            print(f"error: {why}", file=sys.stderr)
-            return 2
-        return _validation_report(args, entries)
     if not (args.honest or args.defects or args.false_alarm):
         args.honest = True
     mf.set_variant(args.variant or mf.default_variant())
@@ -404,37 +392,6 @@ def _write_json(path, obj) -> None:
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
-
-
-def _validation_report(args, entries) -> int:
-    import mitsuba_fabric as mf
-    from . import oracle_validation as OV
-    mf.set_variant(args.variant or mf.default_variant())
-    log = lambda s: print(s, flush=True)  # noqa: E731
-    t0 = time.perf_counter()
-    cands: dict = {}
-    trials = args.false_alarm or 50
-    log(f"false alarms ({trials} honest re-renders per scene, alpha {args.alpha}):")
-    budget = getattr(args, "time_budget", None)
-    start = time.time()
-    fa = OV.false_alarms(entries, trials=trials, alpha=args.alpha, ref_dir=args.refs, log=log, candidates=cands,
-                         deadline=start + 30 * budget if budget else None)
-    log(f"  total {fa['failures']}/{fa['trials']} (allowed {fa['allowed']}): {'PASS' if fa['passed'] else 'FAIL'}")
-    names = None
-    if args.defects not in (None, "default", "all"):
-        names = [n.strip() for n in args.defects.split(",") if n.strip()]
-    log("planted defects (every applicable scene):")
-    df = OV.defects(entries, names=names, alpha=args.alpha, ref_dir=args.refs, log=log, candidates=cands,
-                    deadline=start + 60 * budget if budget else None)
-    log(f"  flagged {df['flagged']}/{df['applicable']}")
-    only = f" --only {','.join(e.name for e in entries)}" if len(entries) < len(C.load_catalog(args.catalog)) else ""
-    cmd = (f"mitsuba-fabric regression --validation-report {args.validation_report} --false-alarm {trials}{only}"
-           + (f" --time-budget {budget:g}" if budget else ""))
-    OV.write_section(args.validation_report, OV.markdown(fa, df, command=cmd, seconds=time.perf_counter() - t0))
-    if args.json:
-        _write_json(args.json, {"false_alarms": fa, "defects": df})
-    log(f"wrote {args.validation_report}")
-    return 0 if fa["passed"] and df["passed"] else 1
 
 
 def _json_default(o):
