@@ -111,8 +111,9 @@ class _FabricPath:
      * - footprint
        - |float|
        - [0, 16]
-       - 0.5
-       - camera rays also stop within this many pixel footprints of a surface
+       - 0
+       - camera rays also stop within this many pixel footprints of a surface (0: exact geometry; > 0 is
+         opt-in, for matching a port's cone tracing)
      * - max_steps
        - |int|
        - [1, 2^20]
