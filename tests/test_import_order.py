@@ -1,0 +1,72 @@
+"""``import mitsuba`` before ``import mitsuba_fabric`` works: the package installs a start-up hook
+(``mitsuba_fabric_llvm.pth``) that points Dr.Jit at a usable LLVM before any user code runs, in an
+editable install (this checkout, as the README installs it) and in a normal wheel install."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import sysconfig
+import zipfile
+from pathlib import Path
+
+from mitsuba_fabric import _llvm
+
+ROOT = Path(__file__).resolve().parents[1]
+PTH = "mitsuba_fabric_llvm.pth"
+CHECK = ("import drjit as dr, mitsuba as mi; import mitsuba_fabric as mf; mf.set_variant('llvm_ad_rgb'); "
+         "print(dr.detail.llvm_version()[0], float(dr.maximum(mi.Float(1.0), 2.0)[0]))")
+
+
+def _env():
+    return {k: v for k, v in os.environ.items() if k != "DRJIT_LIBLLVM_PATH"}
+
+
+def _run(args, **kw):
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True, env=_env(), timeout=600, **kw)
+
+
+def test_both_import_orders_work_in_a_fresh_process():
+    for code in ("import mitsuba, drjit\n" + CHECK, "import mitsuba_fabric\n" + CHECK):
+        r = _run(["-c", code])
+        assert r.returncode == 0, r.stderr[-2000:]
+        major, value = r.stdout.split()[-2:]
+        assert int(major) >= _llvm.MIN_LLVM_MAJOR and value == "2.0"
+
+
+def test_the_editable_install_carries_the_hook():
+    pth = Path(sysconfig.get_paths()["purelib"]) / PTH
+    assert pth.is_file(), f"{pth} missing: reinstall with pip install -e '.[test]'"
+    assert pth.read_text() == _llvm.startup_hook_source()
+
+
+def test_the_hook_sets_the_path_only_when_unset(tmp_path):
+    site_dir = tmp_path / "site"
+    site_dir.mkdir()
+    (site_dir / PTH).write_text(_llvm.startup_hook_source())
+    code = (f"import site, os; site.addsitedir({str(site_dir)!r}); print(os.environ.get('DRJIT_LIBLLVM_PATH'))")
+    r = _run(["-c", code])
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == _llvm.karellen_libllvm()
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       env=_env() | {"DRJIT_LIBLLVM_PATH": "/user/choice/libLLVM.so"})
+    assert r.stdout.strip() == "/user/choice/libLLVM.so"
+
+
+def test_a_wheel_install_carries_the_hook(tmp_path):
+    r = _run(["-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path / "dist"), str(ROOT)])
+    assert r.returncode == 0, r.stderr[-2000:]
+    wheel = next((tmp_path / "dist").glob("mitsuba_fabric-*.whl"))
+    with zipfile.ZipFile(wheel) as z:
+        assert PTH in z.namelist()
+        z.extractall(tmp_path / "target")
+    # a fresh interpreter without this venv's start-up files: this venv's packages on the path (for
+    # mitsuba and the LLVM wheel, which an install puts in the same site-packages), then the wheel's
+    # files as a site dir (its .pth runs)
+    venv_site = sysconfig.get_paths()["purelib"]
+    code = (f"import site, sys; sys.path.append({venv_site!r}); site.addsitedir({str(tmp_path / 'target')!r}); "
+            "import os; print(os.environ.get('DRJIT_LIBLLVM_PATH')); " + CHECK)
+    r = _run(["-S", "-c", code], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = r.stdout.split()
+    assert out[0] != "None" and int(out[-2]) >= _llvm.MIN_LLVM_MAJOR, r.stdout
