@@ -6,8 +6,8 @@ import os
 import numpy as np
 import pytest
 
-OpenEXR = pytest.importorskip("OpenEXR")
-pytest.importorskip("PIL")
+import OpenEXR
+import PIL  # noqa: F401  (hard dependency: fail, do not skip, when missing)
 
 from mitsuba_fabric import imageio as mio  # noqa: E402
 

@@ -10,9 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-pytest.importorskip("OpenEXR")
-pytest.importorskip("flip_evaluator")
-pytest.importorskip("colour")
+import colour  # noqa: F401  (hard dependencies: fail, do not skip, when missing)
+import flip_evaluator  # noqa: F401
+import OpenEXR  # noqa: F401
 
 from mitsuba_fabric import imageio as mio  # noqa: E402
 from mitsuba_fabric.imageio import Layers  # noqa: E402
@@ -72,7 +72,7 @@ def test_sidak_and_critical_values():
 
 
 def test_student_t_pvalues_match_scipy_and_fallback():
-    stats = pytest.importorskip("scipy.stats")
+    from scipy import stats
     t = np.array([0.0, 0.5, 2.0, 5.0, 10.0, 40.0])
     nu = np.array([1.0, 3.0, 7.5, 15.0, 63.0, 200.0])
     ref = 2 * stats.t.sf(t, nu)

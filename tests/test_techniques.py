@@ -10,11 +10,11 @@ from PIL import Image
 from mitsuba_fabric import FabricError
 from mitsuba_fabric.jobs.render import load_scene
 from mitsuba_fabric.model.weave import damask, espolin, lampas, load_mask, parse_weave_spec, tile
-from conftest import SHARED
+from conftest import VIRTUAL_LOOM_ESPOLIN
 from scene_helpers import fabric_xml, scene_xml
 from technique_helpers import ground_top, top_indices, top_view_xml
 
-ESPOLIN_DIR = os.path.join(SHARED, "virtual-loom-espolin")
+ESPOLIN_DIR = str(VIRTUAL_LOOM_ESPOLIN)
 GROUND = {"radius_width": 0.2, "radius_height": 0.12}
 ZONE = {"radius_width": 0.22, "radius_height": 0.1}
 
@@ -49,7 +49,7 @@ def expected_with_zones(W_ground, wefts, n_ends):
 # Espolín on Virtual Loom's real 450 x 300 zone masks
 
 
-@pytest.mark.skipif(not os.path.isdir(ESPOLIN_DIR), reason="shared Virtual Loom espolín data absent")
+@pytest.mark.virtual_loom
 def test_espolin_virtual_loom_zones(mi, tmp_path):
     names = [f"zone{k}" for k in range(1, 9)]
     paths = {n: os.path.abspath(os.path.join(ESPOLIN_DIR, n + ".png")) for n in names}

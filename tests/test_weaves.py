@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import VIRTUAL_LOOM_ESPOLIN
+
 from mitsuba_fabric import FabricError
 from mitsuba_fabric.model.weave import (SATIN_DEFAULT_STEPS, WEAVES, WeaveError, connected_components,
                                         damask, espolin, face_of, float_lengths, format_matrix_text,
@@ -16,11 +18,9 @@ from mitsuba_fabric.model.weave import (SATIN_DEFAULT_STEPS, WEAVES, WeaveError,
                                         satin_valid_steps, save_weave_image, tile, weave_unit)
 
 DATA = Path(__file__).parent / "data"
-# read-only shared data beside the repository checkout (../shared, as in conftest.py), or inside it
-_CANDIDATES = [Path(__file__).resolve().parents[k] / "shared" / "data" / "virtual-loom-espolin" for k in (2, 1)]
-ESPOLIN = next((c for c in _CANDIDATES if c.is_dir()), _CANDIDATES[0])
+ESPOLIN = VIRTUAL_LOOM_ESPOLIN
 
-Image = pytest.importorskip("PIL.Image")
+from PIL import Image
 
 
 # ------------------------------------------------------------------------------------------------
@@ -709,10 +709,10 @@ def test_lampas_synthetic():
 
 
 # ------------------------------------------------------------------------------------------------
-# espolín on the real Virtual Loom masks (read-only shared data; skipped when absent)
+# espolín on the real Virtual Loom masks (external example data; see conftest.py)
 # ------------------------------------------------------------------------------------------------
 
-@pytest.mark.skipif(not ESPOLIN.is_dir(), reason="shared espolín data not present")
+@pytest.mark.virtual_loom
 def test_espolin_real_masks():
     zones = {f"zone{k}": load_mask(ESPOLIN / f"zone{k}.png", shape=(300, 450), resample="error") for k in range(1, 9)}
     bg = load_mask(ESPOLIN / "background.png", shape=(300, 450), resample="error")
