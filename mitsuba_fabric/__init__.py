@@ -2,11 +2,33 @@
 
 Usage::
 
-    import mitsuba_fabric as mf          # import before mitsuba/drjit so a good LLVM is selected
+    import mitsuba as mi                 # in either order: an installed start-up hook selects the LLVM
+    import mitsuba_fabric as mf
     mi = mf.set_variant("llvm_ad_rgb")   # = mi.set_variant(...) + registers every plugin for it
     scene = mi.load_file("scenes/default.xml")
 
 ``set_variant`` may be called again with another variant; plugins are registered once per variant.
+
+Layout, in data-flow order; each layer imports only from the layers above it in this list
+(``tests/test_import_graph.py`` checks it):
+
+* ``_llvm`` -- finds an LLVM >= 16 for Dr.Jit (the start-up hook's code).
+* ``model/`` -- plain data, no Mitsuba or Dr.Jit: ``errors`` (FabricError), ``yarn_type``
+  (YarnType, component codes), ``description`` (Layer, Levels, FabricDescription), ``pattern``
+  (FabricPattern and the technique engine), ``weave/`` (named weaves, weave files, technique data),
+  ``params`` (parse_fabric and the validation helpers), ``settings`` (TracerSettings).
+* ``imageio`` (EXR/PNG), ``oracle/`` (image comparison metrics and Z-tests) -- numpy only.
+* ``variant`` -- the per-variant class factory.
+* ``field/`` -- Dr.Jit distance fields: ``sdf`` (operator catalogue), ``yarn``, ``fabric``.
+* ``tracing/`` -- ``sphere_trace``, ``scene_tracer`` (ray queries through fabric proxies),
+  ``registry`` (fabric instances of loaded scenes).
+* ``plugins/`` -- Mitsuba plugins: ``shape`` (``fabric``), ``integrator`` (``fabric_path``),
+  ``bsdfs/`` (``yarn``, ``metal_cover``, shared lobes, IOR data), ``create`` (plugin instantiation).
+* this package face -- ``set_variant`` / ``register``.
+* ``jobs/`` -- ``render`` (the scene loader, multi-pass rendering, pixel-centre AOVs, versions),
+  ``reference/`` (catalogue, generate, regression, convergence, stability, stats, scene edits),
+  ``bsdf_preview``, ``arguments`` (command-line argument types).
+* ``cli`` -- ``mitsuba-fabric`` and its sub-commands.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Reference images and regression checks (issue 5).
+"""Reference images and regression checks.
 
 Fast (CI) part: the catalogue and the committed reference files; for every reference scene a
 low-spp re-render of its CI crop passes the multi-scale Z-test + AOV checks against the committed

@@ -1,4 +1,4 @@
-"""Stability suite (issue 5): stiff / extreme yarns, views and scales.
+"""Stability suite: stiff / extreme yarns, views and scales.
 
 Fast (CI): a subset of the cases, plus checks that each stability check can fail (an overshooting
 tracer is caught, a translation by a non-period is caught, the S/Z test needs the mirror).

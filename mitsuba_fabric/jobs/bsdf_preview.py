@@ -1,4 +1,4 @@
-"""Preview renders of the BSDF presets (for the README).
+"""Preview renders of the BSDF presets (for docs/bsdfs.md).
 
 ``python -m mitsuba_fabric.jobs.bsdf_preview docs/images`` renders every preset on a sphere with
 Mitsuba's native ``path`` integrator (128x128, 64 spp) and writes ``bsdf_<name>.png``.

@@ -15,6 +15,10 @@ import numpy as np
 
 from ..model.errors import FabricError
 
+# pass k of a render with seed s uses sampler seed s * PASS_SEED_STRIDE + k: passes of one render
+# never share a seed, and renders with different seeds do not either while passes < the stride
+PASS_SEED_STRIDE = 100003
+
 
 class SceneXML:
     """A scene file parsed for editing before loading. Mitsuba only sees the edited text, so every
@@ -228,7 +232,7 @@ def render_passes(scene, spp: int, passes: int | None = None, seed: int = 0, pro
     times = []
     for k, n in enumerate(per_pass):
         tp = time.perf_counter()
-        img = mi.render(scene, spp=n, seed=seed * 100003 + k)
+        img = mi.render(scene, spp=n, seed=seed * PASS_SEED_STRIDE + k)
         a = np.array(img, dtype=np.float64)
         times.append(time.perf_counter() - tp)
         w = n / spp

@@ -31,7 +31,7 @@ Supplementary-weft slots (one grid per slot)
     crossing; each slot is rendered as one extra weft-like layer and its back passes lie at their
     own depth below the ground (slot 0 nearest to the ground).
 
-Rules (documented in docs/fabric.md)
+Rules (documented in docs/weaves_and_techniques.md)
     * A crossing inside several zones shows the **last** zone listed (its weft is on the face); the
       others pass on the back there.
     * Face tie: where the face weft is tied, the ground warp end is over the ground weft too (the

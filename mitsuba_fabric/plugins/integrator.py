@@ -38,6 +38,11 @@ PARAMS = {
 }
 # consumed by mi.SamplingIntegrator itself
 MITSUBA_PARAMS = ("samples_per_pass", "timeout", "hide_emitters")
+# Russian roulette survival probability cap (as Mitsuba's ``path``): a path is never certain to go on
+RR_MAX_SURVIVAL = 0.95
+# hide_emitters: how many directly visible area emitters a camera ray passes through at most
+# (stacked emitter surfaces; more is a degenerate scene, not worth an unbounded loop)
+MAX_HIDDEN_EMITTER_SKIPS = 16
 
 
 def mis_weight(pdf_a, pdf_b):
@@ -240,7 +245,7 @@ class _FabricPath:
             # ---------------------- Stopping criterion ----------------------
             beta_max = dr.max(mi.unpolarized_spectrum(beta))
             active_next &= beta_max != 0.0
-            rr_prob = dr.minimum(beta_max * dr.square(eta), 0.95)
+            rr_prob = dr.minimum(beta_max * dr.square(eta), RR_MAX_SURVIVAL)
             rr_active = depth >= self.rr_depth
             beta[rr_active] *= dr.rcp(rr_prob)
             rr_continue = sampler.next_1d() < rr_prob
@@ -268,6 +273,6 @@ class _FabricPath:
             si_out = dr.select(todo, s2, si_out)
             hit_out = dr.select(todo, h2, hit_out)
             it += 1
-            todo &= si_out.is_valid() & (si_out.emitter(scene) != None) & ~h2.is_yarn & (it < 16)  # noqa: E711
+            todo &= si_out.is_valid() & (si_out.emitter(scene) != None) & ~h2.is_yarn & (it < MAX_HIDDEN_EMITTER_SKIPS)  # noqa: E711
         return si_out, hit_out
 

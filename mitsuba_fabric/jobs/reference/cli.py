@@ -1,4 +1,4 @@
-"""Sub-commands of issue 5 for ``mitsuba-fabric``: references, regression, convergence, stability."""
+"""The reference-image sub-commands of ``mitsuba-fabric``: references, regression, convergence, stability."""
 from __future__ import annotations
 
 

@@ -4,7 +4,7 @@ Convention (the contract with the renderer): a weave unit ``W`` is a ``uint8`` a
 ``(n_picks, n_ends)``; ``W[i, j] = 1`` when warp end ``j`` is over (on the face of) weft pick ``i``,
 ``0`` when the weft is over. ``i`` increases in +y, ``j`` in +x, seen from the face (+z); the renderer
 tiles ``W`` with modulo indexing. Text and images are written top row first (row 0 = highest pick)
-and are flipped vertically on reading. See ``docs/weaves.md``.
+and are flipped vertically on reading. See ``docs/weaves_and_techniques.md``.
 """
 from __future__ import annotations
 
