@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from .errors import FabricError
+from .weave.techniques import tie_positions, weft_runs
 
 STATE_BACK, STATE_FACE, STATE_TIE_FACE, STATE_TIE_BACK = 0, 1, 2, 3
 TIE_NONE, TIE_FACE, TIE_BACK = 0, 1, 2
@@ -263,42 +264,15 @@ def _tile_unit(W: np.ndarray, shape) -> np.ndarray:
     return W[np.ix_(ii, jj)]
 
 
-def _spans(zone: np.ndarray, runs: str, margin: int, min_length: int):
-    """first (H,), last (H,) crossing of one zone's weft on each pick row (-1: none)."""
-    H, W = zone.shape
-    if runs == "continuous":
-        return np.zeros(H, np.int64), np.full(H, W - 1, np.int64)
-    has = zone.any(axis=1)
-    first = np.where(has, zone.argmax(axis=1), -1)
-    last = np.where(has, W - 1 - zone[:, ::-1].argmax(axis=1), -1)
-    first = np.where(has, np.maximum(first - margin, 0), -1)
-    last = np.where(has, np.minimum(last + margin, W - 1), -1)
-    short = has & (last - first + 1 < min_length)
-    first[short] = -1
-    last[short] = -1
-    return first.astype(np.int64), last.astype(np.int64)
-
-
 def _tie_positions(rows: np.ndarray, W: int, opts: dict):
-    """(face tie positions, back tie positions) on pick rows ``rows`` (bool (len(rows), W)), or None."""
-    binding = opts["binding"]
-    if binding == "none":
-        return None, None
-    i = rows[:, None]
-    j = np.arange(W)[None, :]
-    if binding == "diagonal":
-        pos = (j - opts["binding_offset"] - opts["binding_shift"] * i) % opts["binding_step"] == 0
-        return pos, (pos if opts["tie_faces"] == "both" else None)
-    from .weave import resolve_weave
-    B = resolve_weave(opts["binding_weave"]) if isinstance(opts["binding_weave"], str) else opts["binding_weave"]
-    every = opts["binding_every"]
-    off = opts["binding_offset"] % every
-    bend = (j - off) % every == 0
-    b = (j - off) // every
-    Bij = B[i % B.shape[0], b % B.shape[1]] == 1               # binding warp over the weft
-    face = bend & Bij
-    back = (bend & ~Bij) if opts["tie_faces"] == "both" else None
-    return face, back
+    """(face tie positions, back tie positions) on pick rows ``rows``, or None (the zone options)."""
+    B = opts["binding_weave"]
+    if opts["binding"] == "binding_warp" and isinstance(B, str):
+        from .weave import resolve_weave
+        B = resolve_weave(B)
+    return tie_positions(rows, W, opts["binding"], binding_step=opts["binding_step"],
+                         binding_shift=opts["binding_shift"], binding_offset=opts["binding_offset"],
+                         binding_every=opts["binding_every"], binding_weave=B, tie_faces=opts["tie_faces"])
 
 
 def _pack_rows(words: np.ndarray, codes: np.ndarray, r0: int, bits: int):
@@ -353,7 +327,7 @@ def build_pattern(fabric_shape: tuple[int, int], *, technique: str, fit: str = "
     K = len(items)
 
     # ---- runs and slots (interval colouring of the runs of each row) ------------------------
-    spans = [_spans(m, opts["runs"], opts["margin"], opts["min_length"]) for _, m in items]
+    spans = [weft_runs(m, opts["runs"], opts["margin"], opts["min_length"]) for _, m in items]
     F = np.stack([f for f, _ in spans]) if K else np.zeros((0, H), np.int64)
     L = np.stack([l for _, l in spans]) if K else np.zeros((0, H), np.int64)
     slot_of = np.full((K, H), -1, np.int64)

@@ -183,8 +183,16 @@ class SupplementaryWeft:
     last: np.ndarray
 
 
-def _spans(zone: np.ndarray, margin: int, min_length: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def weft_runs(zone: np.ndarray, runs: str = "brocaded", margin: int = 0, min_length: int = 1
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """First and last crossing ``(n_picks,)`` of one supplementary weft on each pick row (-1 in both
+    where the row has none). ``continuous``: selvage to selvage on every row. ``brocaded``: from the
+    zone's first to its last crossing of the row, widened by ``margin`` ends each side (clipped to the
+    fabric); rows whose run is shorter than ``min_length`` crossings get none. The one run rule of
+    every technique (:func:`espolin`, :func:`lampas` and the renderer's pattern builder)."""
     n_picks, n_ends = zone.shape
+    if runs == "continuous":
+        return np.zeros(n_picks, np.int64), np.full(n_picks, n_ends - 1, np.int64)
     has = zone.any(axis=1)
     first = np.where(has, zone.argmax(axis=1), -1)
     last = np.where(has, n_ends - 1 - zone[:, ::-1].argmax(axis=1), -1)
@@ -193,9 +201,39 @@ def _spans(zone: np.ndarray, margin: int, min_length: int) -> tuple[np.ndarray, 
     short = has & (last - first + 1 < min_length)
     first[short] = -1
     last[short] = -1
+    return first.astype(np.int64), last.astype(np.int64)
+
+
+def run_mask(first: np.ndarray, last: np.ndarray, n_ends: int) -> np.ndarray:
+    """``present`` ``(len(first), n_ends)``: the weft exists at the crossing (inside its row's run)."""
     j = np.arange(n_ends)[None, :]
-    present = (j >= first[:, None]) & (j <= last[:, None]) & (first[:, None] >= 0)
-    return present, first, last
+    return (j >= first[:, None]) & (j <= last[:, None]) & (first[:, None] >= 0)
+
+
+def tie_positions(rows: np.ndarray, n_ends: int, binding: str, *, binding_step: int = 6, binding_shift: int = 2,
+                  binding_offset: int = 0, binding_every: int = 4, binding_weave: np.ndarray | None = None,
+                  tie_faces: str = "face") -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Where supplementary wefts of pick rows ``rows`` are tied: (face ties, back ties), bool
+    ``(len(rows), n_ends)`` or None. The one tie rule of every technique.
+
+    ``diagonal``: ``(j - offset - shift i) mod step == 0`` on both faces (back only with
+    ``tie_faces = "both"``). ``binding_warp``: every ``binding_every``-th end (from ``binding_offset``)
+    is a binding end; binding end ``b`` interlaces with pick ``i`` in ``binding_weave``
+    (``B[i mod p, b mod e] = 1``: binding warp over the weft, a face tie; under it, a back tie).
+    ``none``: no ties."""
+    if binding == "none":
+        return None, None
+    i = np.asarray(rows)[:, None]
+    j = np.arange(n_ends)[None, :]
+    if binding == "diagonal":
+        pos = (j - binding_offset - binding_shift * i) % binding_step == 0
+        return pos, (pos if tie_faces == "both" else None)
+    off = binding_offset % binding_every
+    bend = (j - off) % binding_every == 0
+    b = (j - off) // binding_every
+    B = binding_weave
+    over = B[i % B.shape[0], b % B.shape[1]] == 1               # binding warp over the weft
+    return bend & over, ((bend & ~over) if tie_faces == "both" else None)
 
 
 def espolin(zones: Any, *, binding_step: int = 6, binding_shift: int = 2, binding_offset: int = 0,
@@ -236,10 +274,10 @@ def espolin(zones: Any, *, binding_step: int = 6, binding_shift: int = 2, bindin
     out = []
     for name, z in items:
         n_picks, n_ends = z.shape
-        present, first, last = _spans(z, int(margin), int(min_length))
-        i = np.arange(n_picks)[:, None]
-        j = np.arange(n_ends)[None, :]
-        tie_pos = (j - int(binding_offset) - int(binding_shift) * i) % step == 0
+        first, last = weft_runs(z, "brocaded", int(margin), int(min_length))
+        present = run_mask(first, last, n_ends)
+        tie_pos, _ = tie_positions(np.arange(n_picks), n_ends, "diagonal", binding_step=step,
+                                   binding_shift=int(binding_shift), binding_offset=int(binding_offset))
         on = present & z
         tie = on & tie_pos
         face = on & ~tie
@@ -299,20 +337,13 @@ def lampas(zones: Any, *, binding_weave: Any = "tabby", binding_every: int = 4, 
     out = []
     for name, z in _zones(zones):
         n_picks, n_ends = z.shape
-        j = np.arange(n_ends)
-        off = int(binding_offset) % int(every)
-        bend = (j - off) % int(every) == 0
-        b = (j - off) // int(every)
-        i = np.arange(n_picks)
-        Bij = B[(i % B.shape[0])[:, None], (b % B.shape[1])[None, :]] == 1  # binding warp over weft
-        if continuous:
-            present = np.ones_like(z)
-            first = np.zeros(n_picks, dtype=np.int64)
-            last = np.full(n_picks, n_ends - 1, dtype=np.int64)
-        else:
-            present, first, last = _spans(z, 0, 1)
-        over = np.where(bend[None, :], ~Bij, z) & present
+        face_tie, back_tie = tie_positions(np.arange(n_picks), n_ends, "binding_warp", binding_every=int(every),
+                                           binding_offset=int(binding_offset), binding_weave=B, tie_faces="both")
+        bend = (face_tie | back_tie)[0]                             # binding ends: the same on every row
+        first, last = weft_runs(z, "continuous" if continuous else "brocaded")
+        present = run_mask(first, last, n_ends)
+        over = np.where(bend[None, :], ~face_tie, z) & present
         face = z & over & present
-        tie = bend[None, :] & present & np.where(z, Bij, ~Bij)
+        tie = present & np.where(z, face_tie, back_tie)
         out.append(LampasWeft(name, z, bend, present, over, face, tie, first, last))
     return out
