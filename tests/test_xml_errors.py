@@ -17,7 +17,7 @@ def load(mi, tmp_path, fabric):
 @pytest.mark.parametrize("params,yarn,expect", [
     ({}, Y | {"radius_width": -0.1}, "'a.radius_width' = -0.1 is out of range; allowed (0"),
     ({}, Y | {"radius_height": 0.0}, "'a.radius_height' = 0.0 is out of range"),
-    ({}, Y | {"cover_bandwidth": 1.5}, "'a.cover_bandwidth' = 1.5 is out of range; allowed [0.0, 1.0]"),
+    ({}, Y | {"cover_bandwidth": 1.5}, "'a.cover_bandwidth' = 1.5 is out of range; allowed [0, 1]"),
     ({}, Y | {"cover_bandwidth": -0.2}, "'a.cover_bandwidth' = -0.2"),
     ({}, Y | {"fibres": 0}, "'a.fibres' = 0 is out of range; allowed [1, 1024]"),
     ({}, Y | {"plies": 0}, "'a.plies' = 0 is out of range; allowed [1, 64]"),

@@ -38,13 +38,19 @@ MIN_TRANSFORM_DETERMINANT = 1e-30
 # Validation helpers (``owner`` is the plugin name that starts every message)
 
 
-def _range_text(lo, hi, lo_open=False, hi_open=False) -> str:
-    return (f"{'(' if lo_open else '['}{'-inf' if lo is None else lo}, "
-            f"{'inf' if hi is None else hi}{')' if hi_open else ']'}")
+def _bound(x) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
 
 
-def number(v, key, kind=float, lo=None, hi=None, lo_open=False, hi_open=False, owner="fabric"):
-    """``v`` as ``kind`` (int or float), finite and inside the range, else FabricError."""
+def range_text(lo, hi, lo_open=False, hi_open=False) -> str:
+    """``[lo, hi]`` / ``(lo, hi]`` ... as every error message writes a range (None: unbounded)."""
+    return (f"{'(' if lo_open else '['}{'-inf' if lo is None else _bound(lo)}, "
+            f"{'inf' if hi is None else _bound(hi)}{')' if hi_open else ']'}")
+
+
+def number(v, key, kind=float, lo=None, hi=None, lo_open=False, hi_open=False, owner="fabric", unit=""):
+    """``v`` as ``kind`` (int or float), finite and inside the range, else FabricError
+    ``owner: 'key' = v is out of range; allowed [lo, hi]unit``."""
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise FabricError(f"{owner}: '{key}' must be {'an integer' if kind is int else 'a number'}, got {v!r}")
     if kind is int:
@@ -58,7 +64,7 @@ def number(v, key, kind=float, lo=None, hi=None, lo_open=False, hi_open=False, o
     bad = (lo is not None and (v < lo or (lo_open and v == lo))) or \
           (hi is not None and (v > hi or (hi_open and v == hi)))
     if bad:
-        raise FabricError(f"{owner}: '{key}' = {v} is out of range; allowed {_range_text(lo, hi, lo_open, hi_open)}")
+        raise FabricError(f"{owner}: '{key}' = {v} is out of range; allowed {range_text(lo, hi, lo_open, hi_open)}{unit}")
     return v
 
 

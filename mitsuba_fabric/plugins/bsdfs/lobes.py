@@ -17,6 +17,7 @@ import numpy as np
 from ..create import create_plugin
 
 from ...model.errors import FabricError
+from ...model.params import choice, number, range_text, unknown_keys
 
 ROUGHNESS_MIN = 1e-3
 ROUGHNESS_MAX = 1.0
@@ -27,12 +28,9 @@ INV_PI = 1.0 / math.pi
 # Parameter parsing
 # --------------------------------------------------------------------------------------
 
-def _fmt_range(lo, hi, lo_open, hi_open):
-    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
-
-
 class Params:
-    """Validating wrapper around ``mi.Properties``.
+    """Validating wrapper around ``mi.Properties`` (the value checks and messages are
+    :mod:`mitsuba_fabric.model.params`', as for every plugin).
 
     Every key is checked against ``allowed`` up front (a typo raises a ``FabricError`` that
     lists the allowed names) and then marked as queried, so Mitsuba never complains about
@@ -43,12 +41,7 @@ class Params:
         self.props = props
         self.plugin = plugin
         keys = list(props.keys())
-        unknown = [k for k in keys if k not in allowed]
-        if unknown:
-            s = "s" if len(unknown) > 1 else ""
-            raise FabricError(
-                f"{plugin}: unknown parameter{s} {', '.join(repr(k) for k in unknown)}; "
-                f"allowed parameters: {', '.join(sorted(allowed))}")
+        unknown_keys(keys, allowed, plugin)
         for k in keys:
             props.mark_queried(k)
 
@@ -66,19 +59,15 @@ class Params:
         if name in self.props:
             T = mi.Properties.Type
             if self._type(name) not in (T.Float, T.Integer):
-                raise self.error(f"parameter '{name}' must be a number in "
-                                 f"{_fmt_range(lo, hi, lo_open, hi_open)}{unit}, "
+                raise self.error(f"'{name}' must be a number in "
+                                 f"{range_text(lo, hi, lo_open, hi_open)}{unit}, "
                                  f"got {self.props.as_string(name)!r}")
             v = float(self.props[name])
         else:
             v = default
         if v is None:
             return None
-        ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
-        if not ok:
-            raise self.error(f"parameter '{name}' = {v:g} is outside the allowed range "
-                             f"{_fmt_range(lo, hi, lo_open, hi_open)}{unit}")
-        return v
+        return number(v, name, float, lo, hi, lo_open, hi_open, owner=self.plugin, unit=unit)
 
     def string(self, name: str, default: str, choices=None) -> str:
         if name in self.props:
@@ -89,11 +78,7 @@ class Params:
         else:
             v = default
         if choices is not None:
-            key = v.strip().lower()
-            if key not in choices:
-                raise self.error(f"parameter '{name}' = {v!r} is not allowed; "
-                                 f"choose one of: {', '.join(choices)}")
-            return key
+            return choice(v, name, choices, owner=self.plugin)
         return v
 
     def raw(self, name: str):
