@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import colour  # noqa: F401  (hard dependencies: fail, do not skip, when missing)
-import flip_evaluator  # noqa: F401
+import flip_evaluator
 import OpenEXR  # noqa: F401
 
 from mitsuba_fabric import imageio as mio  # noqa: E402
@@ -273,7 +273,6 @@ def test_flip_zero_iff_identical_and_black_reference_safe():
     assert M.flip_map(black, black, "HDR")[1] == 0.0
     assert M.flip_map(r, black, "HDR")[1] > 0.0
     # matches flip-evaluator's own exposure selection on an ordinary image
-    import flip_evaluator
     _, auto_mean, _ = flip_evaluator.evaluate(r.astype(np.float32), (r * 1.05).astype(np.float32),
                                               "HDR", applyMagma=False)
     assert M.flip_map(r * 1.05, r, "HDR")[1] == pytest.approx(auto_mean, rel=1e-4)
