@@ -154,23 +154,28 @@ def _small_scene_text(text: str, size: int, spp: int) -> str:
     return text
 
 
+def load_technique_scene(mi, fname: str, subs, size: int, spp: int):
+    """The technique's example scene, edited: small, direct light only, plus ``subs``."""
+    text = _small_scene_text((SCENES / fname).read_text(), size, spp)
+    for pattern, repl in subs:
+        text, n = re.subn(pattern, repl, text)
+        if n == 0:
+            raise SystemExit(f"gallery: {fname} no longer contains {pattern!r}")
+    # The scenes name their masks relative to scenes/: load the edited copy from beside them.
+    fd, tmp = tempfile.mkstemp(dir=SCENES, prefix=".gallery_", suffix=".xml")
+    try:
+        with open(fd, "w") as f:
+            f.write(text)
+        return mi.load_file(tmp)
+    finally:
+        Path(tmp).unlink()
+
+
 def render_techniques(mi, size: int, spp: int, log) -> list[tuple[str, np.ndarray]]:
     tiles = []
     for label, fname, subs in TECHNIQUES:
         t0 = time.perf_counter()
-        text = _small_scene_text((SCENES / fname).read_text(), size, spp)
-        for pattern, repl in subs:
-            text, n = re.subn(pattern, repl, text)
-            if n == 0:
-                raise SystemExit(f"gallery: {fname} no longer contains {pattern!r}")
-        # The scenes name their masks relative to scenes/: load the edited copy from beside them.
-        fd, tmp = tempfile.mkstemp(dir=SCENES, prefix=".gallery_", suffix=".xml")
-        try:
-            with open(fd, "w") as f:
-                f.write(text)
-            scene = mi.load_file(tmp)
-        finally:
-            Path(tmp).unlink()
+        scene = load_technique_scene(mi, fname, subs, size, spp)
         tiles.append((label, _render(mi, scene, spp)))
         log(f"technique {label}: {time.perf_counter() - t0:.1f} s")
     return tiles

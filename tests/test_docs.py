@@ -282,3 +282,20 @@ def test_gallery_check_flags_missing_tile(tmp_path):
     assert gallery_missing(png, ["tabby", "twill"]) == []
     assert gallery_missing(png, ["tabby", "satin", "twill"]) == ["satin"]
     assert gallery_missing(tmp_path / "absent.png", ["tabby"]) == ["tabby"]
+
+
+def test_gallery_scenes_load():
+    """Every gallery scene still loads (no rendering): the script follows the scene format."""
+    import mitsuba_fabric as mf
+    from mitsuba_fabric.jobs.reference.stability import CASES
+    from mitsuba_fabric.model.weave import weave_names
+    mi = mf.set_variant("llvm_ad_rgb")
+    g = _gallery()
+    for name in weave_names():
+        mi.load_string(g.WEAVE_TEMPLATE.format(weave=g.WEAVE_EXAMPLES.get(name, name), size=16, spp=1,
+                                               max_depth=g.GALLERY_MAX_DEPTH))
+    for _, fname, subs in g.TECHNIQUES:
+        g.load_technique_scene(mi, fname, subs, 16, 1)
+    for case in CASES:
+        mi.load_string(g.stiff_scene_xml(case, 16, 1))
+    assert not list(g.SCENES.glob(".gallery_*"))
