@@ -115,7 +115,7 @@ def child(args):
     n_ends, n_picks = args.size
     import mitsuba_fabric as mf
     mi = mf.set_variant(args.variant or mf.default_variant())
-    from mitsuba_fabric.plugins.shape import fabrics_in
+    from mitsuba_fabric.tracing.registry import fabrics_in
     from mitsuba_fabric.jobs.render import load_scene
     base = rss_mb()
     out = {"ends": n_ends, "picks": n_picks, "config": args.config, "base_mb": base}
