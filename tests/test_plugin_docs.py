@@ -74,3 +74,27 @@ def test_bsdf_tables_list_exactly_the_accepted_parameters(mi):
     from mitsuba_fabric.plugins.bsdfs import metal_cover, yarn
     assert _documented("mitsuba_fabric/plugins/bsdfs/yarn.py", "_YarnImpl") == yarn.ALLOWED
     assert _documented("mitsuba_fabric/plugins/bsdfs/metal_cover.py", "_MetalCoverImpl") == metal_cover.ALLOWED
+
+
+def _value(text: str) -> float:
+    return float(eval(text.replace("^", "**"), {"__builtins__": {}}))
+
+
+def _row_matches(row, setting) -> bool:
+    _, _, rng, default, _ = row
+    lo, hi = (_value(x) for x in rng.strip("[]").split(","))
+    return (lo, hi) == (setting.lo, setting.hi) and _value(default) == setting.default
+
+
+def test_tracer_settings_rows_match_their_defaults_and_ranges():
+    """The integrator's table states each tracer setting's default and range as model/settings.py
+    has them (change a default there and this fails until the docstring and the docs follow)."""
+    from mitsuba_fabric.model.settings import SETTINGS, Setting
+    rows = {PD.names(r)[0]: r for r in PD.table(PD.docstring(ROOT / "mitsuba_fabric/plugins/integrator.py",
+                                                              "_FabricPath"))}
+    for name, s in SETTINGS.items():
+        assert _row_matches(rows[name], s), (name, rows[name])
+    # planted drift: a changed default or range is caught
+    fp = SETTINGS["footprint"]
+    assert not _row_matches(rows["footprint"], Setting(fp.default + 0.25, fp.kind, fp.lo, fp.hi, fp.reason))
+    assert not _row_matches(rows["footprint"], Setting(fp.default, fp.kind, fp.lo, fp.hi * 2, fp.reason))
