@@ -34,6 +34,26 @@ def test_absent_data_fails_under_ci(tmp_path):
     assert "CI must have it" in r.stdout
 
 
-def test_ci_script_fails_on_a_virtual_loom_skip():
-    text = (HERE.parent / ".ci" / "run").read_text()
-    assert "export CI=true" in text and "Virtual Loom example data absent" in text and "fast suite:" in text
+def _ci_run(tmp_path, pytest_output: str, pytest_status: int):
+    """.ci/run with its set-up lines removed and a stand-in for the test run."""
+    script = (HERE.parent / ".ci" / "run").read_text()
+    assert "python3 -m venv .venv" in script and ".venv/bin/pip install" in script
+    script = script.replace("python3 -m venv .venv", "true")
+    script = "\n".join("true" if ln.startswith(".venv/bin/pip install") else ln for ln in script.splitlines())
+    (tmp_path / ".ci").mkdir(parents=True)
+    (tmp_path / ".ci" / "run").write_text(script)
+    fake = tmp_path / ".venv" / "bin" / "python"
+    fake.parent.mkdir(parents=True)
+    fake.write_text(f"#!/usr/bin/env bash\ncat <<'OUT'\n{pytest_output}\nOUT\nexit {pytest_status}\n")
+    fake.chmod(0o755)
+    return subprocess.run(["bash", str(tmp_path / ".ci" / "run")], capture_output=True, text=True, timeout=60)
+
+
+def test_ci_script_reports_the_duration_and_fails_on_a_virtual_loom_skip(tmp_path):
+    ok = _ci_run(tmp_path / "ok", "12 passed", 0)
+    assert ok.returncode == 0 and "fast suite:" in ok.stdout
+    skipped = _ci_run(tmp_path / "skip", "SKIPPED [1] tests/t.py:3: Virtual Loom example data absent: x\n"
+                                         "11 passed, 1 skipped", 0)
+    assert skipped.returncode == 1 and "were skipped" in skipped.stderr
+    failed = _ci_run(tmp_path / "fail", "1 failed", 1)
+    assert failed.returncode == 1
