@@ -52,7 +52,7 @@ def _ci_run(tmp_path, pytest_output: str, pytest_status: int):
 def test_ci_script_reports_the_duration_and_fails_on_a_virtual_loom_skip(tmp_path):
     ok = _ci_run(tmp_path / "ok", "12 passed", 0)
     assert ok.returncode == 0 and "fast suite:" in ok.stdout
-    skipped = _ci_run(tmp_path / "skip", "SKIPPED [1] tests/t.py:3: Virtual Loom example data absent: x\n"
+    skipped = _ci_run(tmp_path / "skip", "SKIPPED [1] t.py:3: Virtual Loom example data absent: x\n"
                                          "11 passed, 1 skipped", 0)
     assert skipped.returncode == 1 and "were skipped" in skipped.stderr
     failed = _ci_run(tmp_path / "fail", "1 failed", 1)

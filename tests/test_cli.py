@@ -41,7 +41,7 @@ def test_bad_parameter_fails_cleanly(tmp_path):
     out = tmp_path / "never"
     r = cli("render", str(scene), "-o", str(out), "--variant", "llvm_ad_rgb", "--no-progress")
     assert r.returncode == 1
-    assert "a.cover_bandwidth" in r.stderr and "[0.0, 1.0]" in r.stderr
+    assert "a.cover_bandwidth" in r.stderr and "[0, 1]" in r.stderr
     assert "Traceback" not in r.stderr
     assert not any(p.name.startswith("never") for p in tmp_path.iterdir())
 

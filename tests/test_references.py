@@ -166,5 +166,5 @@ def test_planted_defect_flagged_full_frame(mi, name):
 @pytest.mark.slow
 def test_false_alarm_rate_20_trials(mi):
     fa = RG.false_alarm_rate(ENTRIES, trials=20, seed0=100)
-    # nominal alpha = 1 %; allow the measured rate to be at most 5 % (see docs/references.md)
+    # nominal alpha = 1 %; allow the measured rate to be at most 5 % (see docs/validation.md)
     assert fa["rate"] <= 0.05, fa

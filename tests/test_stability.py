@@ -16,7 +16,7 @@ FAST = {"fibres_1": ("finite_missed", "translation"),          # mirror: test_mi
         "cover_bandwidth_1": ("finite_missed",),
         "far_corner": ("finite_missed", "translation"),
         "scale_tiny": ("scale",)}
-# Cases that fail on the current core; each reason is a finding reported in docs/references.md.
+# Cases that fail on the current core; each reason is a finding reported in docs/validation.md.
 KNOWN = {
     "twist_radius_10": "translation: float32 twist phase at ~2000 mm from the fabric centre",
     "flat_ribbon": "translation: field differs by up to 20 % of R2 at the far corner",

@@ -243,7 +243,7 @@ Z = {"a": GROUND, "z": ZONE}
     ({"zones.visible": False}, None, "'zones.visible' given but no 'zones'"),
     ({"technique": "espolin", "zones": "z", "z.mask": "m.png"}, {"a": GROUND, "z": {"radius_width": 0.6}},
      "supplementary wefts of 'zones' are 1.2 mm wide"),
-    ({"compression": 1.0}, None, "'compression' = 1.0 is out of range; allowed [0.0, 1.0)"),
+    ({"compression": 1.0}, None, "'compression' = 1.0 is out of range; allowed [0, 1)"),
     ({"warp.compression": -0.1}, None, "'warp.compression' = -0.1 is out of range"),
     ({"weft.crimp": -0.1}, None, "'weft.crimp' = -0.1 is out of range"),
     ({"weave_convention": "inverted"}, None, "'weave_convention' = 'inverted'; allowed: point_paper, virtual_loom"),
