@@ -205,7 +205,7 @@ def markdown(fa: dict | None, df: dict | None, *, command: str, seconds: float) 
                 f"{fa['alpha']}: {fa['allowed']} → **{'PASS' if fa['passed'] else 'FAIL'}**.", ""]
     if df:
         out += [f"### Planted defects ({DEFECT_SPP} spp in {PASSES} passes, {CROP_SIZE} x {CROP_SIZE} crop, one seed)", "",
-                "Every defect of `mitsuba_fabric.reference.regression.DEFECTS` on every reference scene it "
+                "Every defect of `mitsuba_fabric.jobs.reference.regression.DEFECTS` on every reference scene it "
                 "changes (n/a: the scene has nothing the defect acts on, e.g. no metallic cover to remove). "
                 "*max abs z*: the largest |z| over the Z-test scales (and the scale); the per-test critical "
                 "value is about 5.", "",
