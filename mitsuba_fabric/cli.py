@@ -93,12 +93,16 @@ def cmd_render(args) -> int:
             "seed": args.seed, "variant": variant, "resolution": f"{w}x{h}",
             "render_seconds": f"{result.seconds:.3f}", "wall_seconds": f"{wall:.3f}",
             "mean_sdf_steps_per_camera_ray": f"{mean_steps:.3f}",
-            "variance_dof": str(result.passes - 1)} | R.versions()
+            "variance_dof": str(result.passes - 1),
+            "unresolved_rays": " ".join(f"{k}={v}" for k, v in result.budget_exhausted.items())} | R.versions()
     write_exr(out + ".exr", layers, {k: str(v) for k, v in meta.items()})
     write_png_srgb(out + ".png", result.rgb)
     print(f"wrote {out}.exr and {out}.png ({w}x{h}, {result.spp} spp in {result.passes} passes, {variant})")
     print(f"render time {result.seconds:.2f} s (wall time {wall:.2f} s incl. loading and compilation); "
           f"mean SDF steps per camera ray {mean_steps:.2f}")
+    ex = result.budget_exhausted
+    print(f"rays out of step budget (unresolved, taken as passing through the fabric): camera {ex['camera']}, "
+          f"bounce {ex['bounce']}, shadow {ex['shadow']}")
     return 0
 
 

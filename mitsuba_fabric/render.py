@@ -79,6 +79,8 @@ class RenderResult:
     passes: int
     seconds: float
     pass_seconds: list[float] = field(default_factory=list)
+    #: rays that met an unresolved fabric segment (both step budgets spent), by kind
+    budget_exhausted: dict = field(default_factory=lambda: {"camera": 0, "bounce": 0, "shadow": 0})
 
     def layer(self, name: str) -> np.ndarray:
         return self.mean[..., self.channels.index(name)]
@@ -120,6 +122,10 @@ def render_passes(scene, spp: int, passes: int | None = None, seed: int = 0, pro
         from tqdm import tqdm
         bar = tqdm(total=spp, unit="spp", desc="rendering", leave=True, dynamic_ncols=True)
     acc = acc1 = acc2 = None
+    integrator = scene.integrator()
+    counts = hasattr(integrator, "budget_exhausted")
+    if counts:
+        integrator.reset_budget_counts()
     t0 = time.perf_counter()
     times = []
     for k, n in enumerate(per_pass):
@@ -144,17 +150,19 @@ def render_passes(scene, spp: int, passes: int | None = None, seed: int = 0, pro
     channels = film_channels(scene)
     if len(channels) != acc.shape[-1]:
         channels = [f"C{i}" for i in range(acc.shape[-1])]
+    exhausted = integrator.budget_exhausted if counts else {"camera": 0, "bounce": 0, "shadow": 0}
     return RenderResult(acc.astype(np.float32), None if variance is None else variance.astype(np.float32),
-                        channels, spp, passes, seconds, times)
+                        channels, spp, passes, seconds, times, exhausted)
 
 
 def pixel_centre_aovs(scene) -> dict[str, np.ndarray]:
     """One ray through each pixel centre: crisp ``depth``, ``normal``, ``yarn_index``,
-    ``component`` and ``sdf_steps`` (no filtering, so ids are never blended)."""
+    ``component`` (3 where the ray met an unresolved fabric segment) and ``sdf_steps`` (no
+    filtering, so ids are never blended)."""
     import drjit as dr
     import mitsuba as mi
 
-    from .plugins.scene_trace import SceneTracer
+    from .plugins.scene_trace import COMPONENT_UNRESOLVED, SceneTracer
     from .plugins.shape import fabrics_in
 
     sensor = scene.sensors()[0]
@@ -172,13 +180,13 @@ def pixel_centre_aovs(scene) -> dict[str, np.ndarray]:
         if hasattr(integrator, name):
             kw[name] = getattr(integrator, name)
     tracer = SceneTracer(fabrics_in(scene), **kw)
-    cone = dr.select(ray.has_differentials, kw.get("footprint", 0.5) * dr.norm(ray.d_x - ray.d), 0.0)
+    cone = dr.select(ray.has_differentials, tracer.footprint * dr.norm(ray.d_x - ray.d), 0.0)
     si, hit = tracer.intersect(scene, mi.Ray3f(ray), mi.Bool(True), cone, coherent=True)
     valid = si.is_valid()
     depth = dr.select(valid, hit.distance, 0.0)
     n = dr.select(valid, si.sh_frame.n, 0.0)
     yarn = dr.select(hit.is_yarn, mi.Float(hit.yarn_index), -1.0)
-    comp = mi.Float(hit.component)
+    comp = dr.select(hit.exhausted, float(COMPONENT_UNRESOLVED), mi.Float(hit.component))
     steps = mi.Float(hit.steps)
     dr.eval(depth, n, yarn, comp, steps)
 

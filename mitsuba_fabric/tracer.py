@@ -1,21 +1,42 @@
-"""Sphere tracing of a fabric's distance field, in the fabric frame (mm).
+"""Ray/field intersection in the fabric frame (mm): sphere tracing with a sign-march fallback.
 
 The tracer marches ``t <- t + relaxation * |f(o + t d)|`` inside ``[t_start, t_end]`` (the ray's
-span inside the fabric's bounding box, from a slab test). Because every field in this package is a
-lower bound of the true distance (Lipschitz factors divided out), a step never crosses a surface.
+span inside the fabric's bounding box, from a slab test). Every field in this package is a lower
+bound of the true distance (its Lipschitz factor L divided out), so a step never crosses a surface.
 
-* Hit test: ``|f| < eps(t) = eps_abs + cone * t``: a geometric floor (a fraction of the finest
-  feature, never below a few float ulps of the fabric's extent) plus the pixel footprint.
+* Hit test: ``|f| < eps(t) = eps_abs + cone * t / L``. ``eps_abs`` is a geometric floor (a fraction
+  of the finest feature over L, never below a few float ulps of the fabric's extent). ``cone * t``
+  is an optional pixel-footprint band (cone tracing, for matching a real-time port; 0 by default):
+  it is divided by the same L as ``f`` so that the *true* stopping distance, not the bound, stays
+  within ``cone * t``.
 * Rays that start on or inside a surface (secondary rays, transmission through a fibre) trace
   ``s * f`` with ``s`` the sign at the origin, so they find the surface that bounds their side; hits
   only count once the ray has *escaped* the origin's threshold band (no self-intersection); rays
   entering the box from outside start escaped.
-* Step budget: a ray that exhausts ``max_steps`` is declared a hit where it stands (it has been
-  creeping along a surface: grazing incidence) -- the ``sdf_steps`` AOV shows where that happens.
+* Exact hits (no footprint band): a ray that comes within the hit floor switches to the sign march
+  described next, so a hit is a sign change of the field, bisected, and a ray that only grazes a
+  yarn within the floor goes on.
+* Step budget: a ray that spends ``max_steps`` sphere-tracing steps (it creeps along a surface at
+  grazing incidence, or through a stiff field whose bound is far below the distance) is not a hit.
+  It continues with a *sign march*: steps of ``max(march_step, relaxation * |f|)`` -- never shorter
+  than a fixed fraction of the finest feature, never longer than the safe sphere step -- until the
+  sign of the field (exact, unlike its magnitude) flips; the crossing is then bisected. A ray that
+  also spends the sign march's budget (``SIGN_MARCH_BUDGET`` steps) is *unresolved*: reported as
+  such (``exhausted``), never as a hit.
 """
 from __future__ import annotations
 
 import drjit as dr
+
+#: Sign-march steps allowed after the sphere-tracing budget. At a step of 1/16 of the finest feature
+#: this crosses 512 features (a 9-fibre yarn seen edge-on is ~40), and a ray far from every surface
+#: takes the longer sphere step, so only rays that creep along a surface for hundreds of fibre
+#: widths exhaust it.
+SIGN_MARCH_BUDGET = 8192
+#: Bisection of a bracketed crossing stops at this fraction of the march step (~6e-5 of the finest
+#: feature: far below any pixel) or after BISECTION_STEPS halvings (float ulps).
+BISECTION_TOLERANCE = 2.0 ** -12
+BISECTION_STEPS = 24
 
 
 def slab_interval(o, d, half_extents):
@@ -31,30 +52,72 @@ def slab_interval(o, d, half_extents):
 
 
 @dr.syntax
-def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relaxation, active):
+def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relaxation, active,
+                 lipschitz=1.0, march_step=0.0):
     """March along ``o + t d`` (``d`` unit) from ``t_start`` to ``t_end``.
 
-    Returns ``(hit, t, steps)``; ``distance`` is a callable ``Point -> Float`` (a lower bound)."""
-    t = type(t_start)(t_start)
-    steps = dr.zeros(dr.uint32_array_t(type(t)), dr.width(t))
-    hit = dr.zeros(dr.mask_t(type(t)), dr.width(t))
+    ``distance`` is a callable ``Point -> Float``: a lower bound of the distance, divided by
+    ``lipschitz``. ``march_step`` > 0 enables the sign-march fallback after ``max_steps``.
+    Returns ``(hit, t, steps, exhausted)``: ``steps`` counts sphere and sign-march steps;
+    ``exhausted`` marks rays that spent every budget without a resolved answer (never hits)."""
+    Float = type(t_start)
+    Bool = dr.mask_t(Float)
+    t = Float(t_start)
+    steps = dr.zeros(dr.uint32_array_t(Float), dr.width(t))
+    hit = dr.zeros(Bool, dr.width(t))
+    exhausted = dr.zeros(Bool, dr.width(t))
+    cone_l = cone / lipschitz                     # footprint band on the bound: true band = cone * t
     f0 = distance(o + d * t)
     side = dr.select(f0 < 0.0, -1.0, 1.0)
     # only a ray that starts inside the box (t_start = 0) can start on a surface
-    escaped = (t_start > 0.0) | (dr.abs(f0) > 2.0 * (eps_abs + cone * t))
-    active = dr.mask_t(type(t))(active) & (t_start <= t_end)
+    escaped = (t_start > 0.0) | (dr.abs(f0) > 2.0 * (eps_abs + cone_l * t))
+    active = Bool(active) & (t_start <= t_end)
+    marching = dr.zeros(Bool, dr.width(t))
+    t_out = Float(t)                              # last point on the origin's side
+    t_in = Float(t_end)                           # first point past a crossing (sign march)
+    bracketed = dr.zeros(Bool, dr.width(t))
+    band = dr.zeros(Bool, dr.width(t)) | (cone_l > 0.0)   # footprint band: stop in it, no confirming
     while active:
         f = side * distance(o + d * t)
-        eps = eps_abs + cone * t
+        eps = eps_abs + cone_l * t
         escaped |= f > 2.0 * eps
-        close = (f < eps) & escaped
-        hit |= close
+        close = ~marching & (f < eps) & escaped
+        if march_step > 0.0:
+            # without a footprint band, a ray within the hit floor confirms the surface by the
+            # sign march (a graze that does not enter the yarn goes on): hits are sign changes
+            hit |= close & band
+            marching |= close & ~band
+            close &= band
+        else:
+            hit |= close
+        crossed = marching & (f < 0.0)            # the sign march went through a surface
+        bracketed |= crossed
+        t_in = dr.select(crossed, t, t_in)
+        t_out = dr.select(crossed, t_out, t)
         # before escaping, creep out at least eps per step (the band is 2 eps thick)
         step = dr.select(escaped, relaxation * f, dr.maximum(f, eps))
-        t = dr.select(close, t, t + step)
+        step = dr.select(marching, dr.maximum(step, march_step), step)
+        t = dr.select(close | crossed, t, t + step)
         steps += 1
-        active &= ~close & (t <= t_end)
-        budget_spent = active & (steps >= max_steps)
-        hit |= budget_spent
-        active &= ~budget_spent
-    return hit, t, steps
+        active &= ~close & ~crossed & (t <= t_end)
+        spent = active & ~marching & (steps >= max_steps)
+        if march_step > 0.0:
+            marching |= spent
+        else:
+            exhausted |= spent
+            active &= ~spent
+        out_of_march = active & (steps >= max_steps + SIGN_MARCH_BUDGET)
+        exhausted |= out_of_march
+        active &= ~out_of_march
+    # bisect the bracketed crossings, t_out (origin's side) < root <= t_in, to 2^-12 march steps
+    it = dr.zeros(dr.uint32_array_t(Float), dr.width(t))
+    tol = march_step * BISECTION_TOLERANCE
+    while bracketed & (it < BISECTION_STEPS) & (t_in - t_out > tol):
+        mid = 0.5 * (t_out + t_in)
+        past = side * distance(o + d * mid) < 0.0
+        t_in = dr.select(past, mid, t_in)
+        t_out = dr.select(past, t_out, mid)
+        it += 1
+    t = dr.select(bracketed, t_out, t)
+    hit |= bracketed
+    return hit, t, steps, exhausted

@@ -103,7 +103,7 @@ def top_z(mi, F, x, y, z0=2.0):
     """Height of the first surface under (x, y) (vertical sphere trace)."""
     o = mi.Point3f(mi.Float(np.float32(x)), mi.Float(np.float32(y)), z0)
     d = mi.Vector3f(0.0, 0.0, -1.0)
-    hit, t, _ = sphere_trace(F.distance, o, d, mi.Float(0.0), mi.Float(2 * z0), 1e-6, 0.0, 4096, 0.95, True)
+    hit, t, _, _ = sphere_trace(F.distance, o, d, mi.Float(0.0), mi.Float(2 * z0), 1e-6, 0.0, 4096, 0.95, True)
     assert bool(np.array(hit).all())
     return z0 - np.array(t)
 

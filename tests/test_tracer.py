@@ -37,7 +37,7 @@ def test_no_missed_hits_against_dense_march(mi, case):
     o, d = vec(mi, O, mi.Point3f), vec(mi, D)
     t0, t1 = slab_interval(o, d, half)
     eps = 1e-5
-    hit, t_hit, steps = sphere_trace(F.distance, o, d, dr.maximum(t0, 0.0), t1, eps, 0.0, 4096, 0.95, True)
+    hit, t_hit, steps, _ = sphere_trace(F.distance, o, d, dr.maximum(t0, 0.0), t1, eps, 0.0, 4096, 0.95, True)
     hit, t_hit, t0n, t1n = (np.array(x) for x in (hit, t_hit, t0, t1))
 
     # dense march: first sign change at a step far below the finest feature
@@ -89,7 +89,7 @@ def test_rays_starting_inside_find_the_exit(mi):
     F.layers = F.layers[:1]                       # warp only: a cylinder along y through the origin
     o = mi.Point3f(0.0, 0.0, 0.0)
     d = mi.Vector3f(1.0, 0.0, 0.0)
-    hit, t, _ = sphere_trace(F.distance, o, d, mi.Float(0.0), mi.Float(1.0), 1e-6, 0.0, 1000, 0.95, True)
+    hit, t, _, _ = sphere_trace(F.distance, o, d, mi.Float(0.0), mi.Float(1.0), 1e-6, 0.0, 1000, 0.95, True)
     assert bool(hit[0]) and abs(float(t[0]) - 0.2) < 1e-4
 
 
@@ -103,5 +103,176 @@ def test_no_self_intersection_leaving_a_surface(mi):
     ang = np.radians(np.linspace(0, 88, 45))       # leaving at up to 88 degrees from the normal
     o = mi.Point3f(0.2 + 2e-6, 0.0, 0.0)
     d = mi.Vector3f(mi.Float(np.cos(ang).astype(np.float32)), 0.0, mi.Float(np.sin(ang).astype(np.float32)))
-    hit, t, _ = sphere_trace(F.distance, o, d, mi.Float(0.0), mi.Float(0.5), 1e-6, 0.0, 4096, 0.95, True)
+    hit, t, _, _ = sphere_trace(F.distance, o, d, mi.Float(0.0), mi.Float(0.5), 1e-6, 0.0, 4096, 0.95, True)
     assert not np.array(hit).any()
+
+
+# ---- exact geometry: footprint bound, sign-march fallback, projection onto the surface --------
+def _ellipse_field(mi, a=0.3, b=0.1):
+    """One straight, untwisted warp yarn of elliptical section (R1 = a, R2 = b) along y through the
+    origin: its field is the circle's distance after compressing z by a / b, divided by L = a / b."""
+    yarn = YarnType("y", a, b)
+    desc = FabricDescription((yarn,), Layer(1, 1.0, (0,)), Layer(1, 1.0, (0,), visible=False), crimp=0.0)
+    F = FabricField(desc)
+    assert abs(F.lipschitz - a / b) < 1e-9
+    return F, desc
+
+
+def _ellipse_distance(x, z, a, b, n=200001):
+    """True (Euclidean) distance of section points (x, z) to the ellipse x^2/a^2 + z^2/b^2 = 1, by
+    dense sampling of the boundary (independent of the field)."""
+    th = np.linspace(0.0, 2.0 * np.pi, n)
+    ex, ez = a * np.cos(th), b * np.sin(th)
+    out = np.empty(len(x))
+    for i in range(len(x)):
+        out[i] = np.sqrt(np.min((ex - x[i]) ** 2 + (ez - z[i]) ** 2))
+    return out
+
+
+def _rays_at_ellipse(mi, rng, n, a, b, dist=3.0):
+    # aim at points in and around the section (many rays graze the silhouette), from every side above
+    target = np.stack([rng.uniform(-1.3 * a, 1.3 * a, n), rng.uniform(-0.3, 0.3, n),
+                       rng.uniform(-1.3 * b, 1.3 * b, n)], 1)
+    theta = np.radians(rng.uniform(0, 85, n))
+    phi = rng.uniform(0, 2 * np.pi, n)
+    D = -np.stack([np.sin(theta) * np.cos(phi), 0.2 * np.sin(theta) * np.sin(phi), np.cos(theta)], 1)
+    D /= np.linalg.norm(D, axis=1)[:, None]
+    return target - dist * D, D
+
+
+def _footprint_stops(mi, F, desc, O, D, cone, lipschitz):
+    import drjit as dr
+    o, d = vec(mi, O, mi.Point3f), vec(mi, D)
+    t0, t1 = slab_interval(o, d, desc.half_extents())
+    hit, t, _, exhausted = sphere_trace(F.distance, o, d, dr.maximum(t0, 0.0), t1, 1e-6, cone, 4096, 0.95,
+                                        True, lipschitz=lipschitz)
+    return np.array(hit), np.array(t, dtype=np.float64), np.array(exhausted)
+
+
+def test_footprint_bounds_the_true_stopping_distance(mi):
+    """With a footprint band, the true distance of the stop point to the surface is at most
+    footprint * cone * t (+ the hit floor): the band is divided by the field's Lipschitz factor.
+    Planted defect: the band not divided by L (lipschitz=1) stops rays up to L = 3 times too far."""
+    a, b = 0.3, 0.1
+    F, desc = _ellipse_field(mi, a, b)
+    rng = np.random.default_rng(11)
+    O, D = _rays_at_ellipse(mi, rng, 300, a, b)
+    cone = 0.01                                      # band 0.03 mm at t = 3 mm: 30 % of R2
+    floor = 1e-6 * F.lipschitz + 2e-5                # hit floor (on the bound) + boundary sampling
+
+    def excess(lipschitz):
+        hit, t, exhausted = _footprint_stops(mi, F, desc, O, D, cone, lipschitz)
+        assert not exhausted.any()
+        P = O + t[:, None] * D
+        true = _ellipse_distance(P[hit, 0], P[hit, 2], a, b)
+        inside = (P[hit, 0] / a) ** 2 + (P[hit, 2] / b) ** 2 < 1.0
+        assert not inside.any(), "a stop point lies inside the yarn"
+        return hit.sum(), true / (cone * t[hit] + floor)
+    n_hit, ratio = excess(F.lipschitz)
+    assert n_hit > 100
+    assert ratio.max() <= 1.0, f"true stopping distance up to {ratio.max():.3f} x footprint * cone * t"
+    assert ratio.max() > 0.5, "no ray stopped in the band: the test would not see a bad band"
+    _, bad = excess(1.0)
+    assert bad.max() > 1.5, f"planted defect (band not divided by L) not caught: max ratio {bad.max():.3f}"
+
+
+def _dense_first_crossing(mi, F, O, D, t0n, t1n, dt):
+    """Brute force: first sign change of the field along each ray at a fixed step dt (numpy loop
+    over chunks), independent of step budgets and Lipschitz factors."""
+    n = len(O)
+    m = int(np.ceil((t1n - t0n).max() / dt)) + 1
+    first = np.full(n, np.inf)
+    for k0 in range(0, m, 400):
+        ks = np.arange(k0, min(m, k0 + 400))
+        T = t0n[:, None] + ks[None] * dt
+        P = O[:, None, :] + T[..., None] * D[:, None, :]
+        f = np.array(F.distance(vec(mi, P.reshape(-1, 3), mi.Point3f))).reshape(n, -1)
+        f[T > t1n[:, None]] = 1.0
+        inside = f < 0
+        idx = np.where(inside.any(1), inside.argmax(1), -1)
+        new = (idx >= 0) & ~np.isfinite(first)
+        first[new] = T[new, idx[new]]
+    return first
+
+
+def test_budget_exhausted_rays_are_resolved_by_the_sign_march_never_silent_hits(mi):
+    """A stiff yarn (ply twist 4, fibre twist -20 turns/mm: L ~ 170) spends small sphere-tracing
+    budgets on most rays. Without the sign march those rays are reported *exhausted*, never hits;
+    with it they are resolved, and agree with a dense brute-force march."""
+    import drjit as dr
+    yarn = YarnType("y", 0.2, 0.12, plies=2, ply_twist=4.0, fibres=9, fibre_twist=-20.0)
+    desc = FabricDescription((yarn,), Layer(3, 0.45, (0,)), Layer(3, 0.45, (0,)), crimp=yarn.half_height)
+    F = FabricField(desc)
+    half = tuple(h * 1.01 for h in desc.half_extents())
+    rng = np.random.default_rng(5)
+    n = 256
+    target = rng.uniform([-0.5, -0.5, -0.05], [0.5, 0.5, 0.05], (n, 3))
+    theta = np.radians(rng.uniform(0, 70, n))
+    phi = rng.uniform(0, 2 * np.pi, n)
+    D = -np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], 1)
+    O = target - 3.0 * D
+    o, d = vec(mi, O, mi.Point3f), vec(mi, D)
+    t0, t1 = slab_interval(o, d, half)
+    t0 = dr.maximum(t0, 0.0)
+    budget = 32
+    # fallback off: spent rays are exhausted and not hits
+    hit, t, steps, ex = (np.array(x) for x in sphere_trace(F.distance, o, d, t0, t1, 1e-5, 0.0, budget, 0.95,
+                                                           True))
+    assert ex.sum() > 0.3 * n, ex.sum()
+    assert not (hit & ex).any()
+    # fallback on: every ray resolved, matching the dense march
+    from mitsuba_fabric.plugins.scene_trace import MARCH_STEP_FRACTION
+    march = MARCH_STEP_FRACTION * F.feature_size
+    hit, t, steps, ex = (np.array(x) for x in sphere_trace(F.distance, o, d, t0, t1, 1e-5, 0.0, budget, 0.95,
+                                                           True, lipschitz=F.lipschitz, march_step=march))
+    assert ex.sum() == 0
+    dt = 0.02 * yarn.fibre_r
+    first = _dense_first_crossing(mi, F, O, D, np.array(t0), np.array(t1), dt)
+    dense = np.isfinite(first)
+    assert dense.sum() > 0.5 * n
+    # a sign march of step 1/16 feature can step over a sheet thinner than that: allow 1 % of rays
+    assert (dense & ~hit).sum() <= 0.01 * n, (dense & ~hit).sum()
+    both = dense & hit
+    err = np.abs(t[both] - first[both])
+    assert np.percentile(err, 99) <= dt + 1e-4, np.percentile(err, 99)
+
+
+def test_normals_at_footprint_hits_are_those_of_the_true_surface(mi):
+    """Hits of a straight elliptical yarn with a 4-pixel footprint band (stop points far off the
+    surface): the interaction point lies on the ellipse and its normal is the analytic one.
+    Planted defect: the former projection (two unit steps along the normalised gradient, which
+    under-shoot by up to L = 3) leaves points off the surface and normals off by degrees."""
+    from mitsuba_fabric.plugins.scene_trace import SceneTracer
+    from mitsuba_fabric.reference import stability as S
+
+    a, b = 0.3, 0.1
+    case = S.Case("ellipse", "", {"radius_width": a, "radius_height": b}, S.View(eye=(0.4, -0.6, 0.5)),
+                  spacing=1.0, res=(40, 30))
+    fab = S._set_prop(S.fabric_xml(case, (1, 1), weft_visible=False, crimp=0.0), "weft.spacing", 4.0)
+    scene = S.load(S.scene_xml(case, fab, [S._cam(case.view, (0.0, 0.0, 0.0))]))
+
+    def errors():
+        r = S.trace_aovs(scene, footprint=4.0, hit_threshold=1e-4, keep_points=True)
+        m = r["component"] > 0
+        P, n = r["position"][m], r["normal"][m]
+        level = np.abs(np.sqrt((P[:, 0] / a) ** 2 + (P[:, 2] / b) ** 2) - 1.0) * b
+        na = np.stack([P[:, 0] / a ** 2, np.zeros(len(P)), P[:, 2] / b ** 2], 1)
+        ang = S._angle_deg(n, na)
+        return m.sum(), level.max(), np.percentile(ang, 99)
+    n_px, off, ang = errors()
+    assert n_px > 200
+    assert off < 1e-4 and ang < 0.2, (off, ang)
+
+    def old_projection(self, f, p, active):
+        g = f.field.gradient(p, f.grad_h)
+        for _ in range(2):
+            p = p - dr.normalize(g) * f.field.distance(p)
+        return p
+    import drjit as dr
+    orig = SceneTracer._project
+    SceneTracer._project = old_projection
+    try:
+        _, off_bad, ang_bad = errors()
+    finally:
+        SceneTracer._project = orig
+    assert off_bad > 1e-3 or ang_bad > 1.0, (off_bad, ang_bad)

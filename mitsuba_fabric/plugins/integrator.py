@@ -14,7 +14,14 @@ against yarns and native shapes but not against the proxies (``SceneTracer.occlu
 
 AOVs (first camera-ray hit): ``depth`` (world distance, 0 on a miss), ``normal`` (world shading
 normal), ``yarn_index`` (-1 off yarns; warp j -> j, weft i -> n_ends + i), ``component``
-(0 none / native, 1 fibre, 2 metal cover), ``sdf_steps`` (sphere-tracing steps of the camera ray).
+(0 none / native, 1 fibre, 2 metal cover, 3 unresolved: the camera ray crossed a fabric whose trace
+spent both step budgets), ``sdf_steps`` (sphere-tracing and sign-march steps of the camera ray).
+
+Unresolved rays (sphere-tracing budget ``max_steps`` and the sign-march budget after it both spent,
+see ``mitsuba_fabric.tracer``) take that fabric segment as empty and continue past it: a camera or
+bounce ray finds what lies behind, a shadow ray is not blocked there. They are never shaded as a
+surface where they stopped. ``budget_exhausted`` (after a render: camera, bounce, shadow) counts
+them, and the render summary prints the counts.
 """
 from __future__ import annotations
 
@@ -22,7 +29,7 @@ import drjit as dr
 import mitsuba as mi
 
 from ..model.errors import FabricError
-from .scene_trace import FabricHitInfo, SceneTracer
+from .scene_trace import COMPONENT_UNRESOLVED, FabricHitInfo, SceneTracer
 from .shape import fabrics_in
 
 AOV_NAMES = ["depth.Y", "normal.X", "normal.Y", "normal.Z", "yarn_index.Y", "component.Y", "sdf_steps.Y"]
@@ -31,7 +38,7 @@ PARAMS = {  # name: (default, kind, lo, hi)
     "max_depth": (-1, int, -1, None),
     "rr_depth": (5, int, 1, None),
     "hit_threshold": (1e-3, float, 1e-7, 0.5),
-    "footprint": (0.5, float, 0.0, 16.0),
+    "footprint": (0.0, float, 0.0, 16.0),
     "max_steps": (512, int, 1, 1 << 20),
     "relaxation": (0.95, float, 0.05, 1.0),
     "max_crossings": (8, int, 1, 1024),
@@ -91,6 +98,18 @@ class _FabricPath:
         self.max_depth = self.max_depth if self.max_depth > 0 else 0xFFFFFFFF
         self.hide_emitters = props.get("hide_emitters", False)
         self._tracers = {}
+        self._exhausted = None
+
+    @property
+    def budget_exhausted(self) -> dict:
+        """Rays of the last render that met an unresolved fabric segment, by kind."""
+        if self._exhausted is None:
+            return {"camera": 0, "bounce": 0, "shadow": 0}
+        c = [int(x) for x in self._exhausted]
+        return {"camera": c[0], "bounce": c[1], "shadow": c[2]}
+
+    def reset_budget_counts(self):
+        self._exhausted = None
 
     def aov_names(self):
         return list(AOV_NAMES) if self.aovs else []
@@ -121,6 +140,8 @@ class _FabricPath:
                              self.footprint * spp_scale * dr.norm(ray.d_x - ray.d), 0.0)
 
         ray = mi.Ray3f(ray)
+        # unresolved rays by kind (0 camera, 1 bounce, 2 shadow), added up over render calls
+        exhausted = dr.zeros(mi.UInt32, 3)
         L = mi.Spectrum(0.0)                      # radiance estimate
         beta = mi.Spectrum(1.0)                   # path throughput
         eta = mi.Float(1.0)                       # relative IOR along the path
@@ -142,7 +163,8 @@ class _FabricPath:
         aov_depth = dr.select(si.is_valid(), hit.distance, 0.0)
         aov_normal = dr.select(si.is_valid(), si.sh_frame.n, 0.0)
         aov_yarn = dr.select(hit.is_yarn, mi.Float(hit.yarn_index), -1.0)
-        aov_comp = mi.Float(hit.component)
+        aov_comp = dr.select(hit.exhausted, float(COMPONENT_UNRESOLVED), mi.Float(hit.component))
+        dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(0), active & hit.exhausted)
         aov_steps = mi.Float(hit.steps)
 
         while dr.hint(active, max_iterations=-1, label="fabric_path"):
@@ -165,7 +187,9 @@ class _FabricPath:
             ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), False, active_em)
             active_em &= ds.pdf != 0.0
             shadow = hit.spawn_ray_to(si, ds.p)
-            active_em &= ~tracer.occluded(scene, shadow, active_em)
+            blocked, lost = tracer.occluded(scene, shadow, active_em, with_exhausted=True)
+            dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(2), active_em & lost)
+            active_em &= ~blocked
             wo = si.to_local(ds.d)
             bsdf_val, bsdf_pdf = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
             mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf))
@@ -192,7 +216,9 @@ class _FabricPath:
             depth[si.is_valid()] += 1
             active = active_next
             si, hit = tracer.intersect(scene, ray, active)
+            dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(1), active & hit.exhausted)
 
+        self._exhausted = exhausted if self._exhausted is None else self._exhausted + exhausted
         aovs = [aov_depth, aov_normal.x, aov_normal.y, aov_normal.z, aov_yarn, aov_comp, aov_steps] \
             if self.aovs else []
         return L, valid_ray, aovs

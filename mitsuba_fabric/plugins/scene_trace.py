@@ -19,6 +19,17 @@ from ..tracer import slab_interval, sphere_trace
 from ..yarn import COMPONENT_COVER, COMPONENT_NONE
 from .shape import _shape_key
 
+#: ``component`` AOV code of a camera ray that met an unresolved fabric segment (see the tracer).
+COMPONENT_UNRESOLVED = 3
+#: Newton iterations of the projection onto the surface: from inside the hit floor one or two
+#: suffice; from a footprint band of a few pixels at most ~6 on the stiffest fields measured.
+PROJECTION_STEPS = 8
+#: Sign-march step (after the sphere-tracing budget, and to confirm a hit), in units of the finest
+#: feature. Stiff twisted yarns have sheets thinner than a fibre radius along many rays: against a
+#: dense march, 1/4 stepped over the first crossing on 10 % of rays of a ply-4 / fibre-(-20) yarn,
+#: 1/8 on 3 %, 1/16 on 0.4 %.
+MARCH_STEP_FRACTION = 1.0 / 16.0
+
 
 class FabricTarget:
     """Per-fabric constants baked into the kernel (placement, field, BSDF tables)."""
@@ -41,6 +52,8 @@ class FabricTarget:
         # secondary rays leave a yarn hit from this far off the surface (local mm), not from
         # Mitsuba's |p|-relative ray epsilon, which in a metre-scale scene exceeds a fibre
         self.spawn_offset = 2.0 * self.grad_h
+        # sign-march step once the sphere-tracing budget is spent: a fraction of the finest feature
+        self.march_step = MARCH_STEP_FRACTION * self.field.feature_size
         self.fibre_bsdfs = mi.BSDFPtr(inst.fibre_bsdfs)
         self.cover_bsdfs = mi.BSDFPtr([c if c is not None else inst.fibre_bsdfs[i]
                                        for i, c in enumerate(inst.cover_bsdfs)])
@@ -53,7 +66,8 @@ _HIT_INFO_TYPES: dict = {}
 def FabricHitInfo(*args, **kwargs):
     """What ``intersect`` reports beside the surface interaction: a Dr.Jit struct (one class per
     Mitsuba variant) with fields is_yarn, bsdf, component, yarn_index, steps, distance (world
-    distance from the original ray origin)."""
+    distance from the original ray origin), offset (spawn offset) and exhausted (the ray crossed a
+    fabric whose trace spent every step budget unresolved: that segment was taken as empty)."""
     return hit_info_type()(*args, **kwargs)
 
 
@@ -64,10 +78,10 @@ def hit_info_type():
         class _FabricHitInfo:
             DRJIT_STRUCT = {"is_yarn": mi.Bool, "bsdf": mi.BSDFPtr, "component": mi.UInt32,
                             "yarn_index": mi.UInt32, "steps": mi.UInt32, "distance": mi.Float,
-                            "offset": mi.Float}
+                            "offset": mi.Float, "exhausted": mi.Bool}
 
             def __init__(self, is_yarn=None, bsdf=None, component=None, yarn_index=None, steps=None,
-                         distance=None, offset=None):
+                         distance=None, offset=None, exhausted=None):
                 self.is_yarn = mi.Bool(False) if is_yarn is None else is_yarn
                 self.bsdf = mi.BSDFPtr(None) if bsdf is None else bsdf
                 self.component = mi.UInt32(0) if component is None else component
@@ -75,6 +89,7 @@ def hit_info_type():
                 self.steps = mi.UInt32(0) if steps is None else steps
                 self.distance = mi.Float(0.0) if distance is None else distance
                 self.offset = mi.Float(0.0) if offset is None else offset
+                self.exhausted = mi.Bool(False) if exhausted is None else exhausted
 
             def spawn_ray(self, si, d):
                 """Ray leaving interaction ``si`` along ``d``; yarn hits use their own offset."""
@@ -100,7 +115,7 @@ def hit_info_type():
 
 
 class SceneTracer:
-    def __init__(self, fabrics, hit_threshold=1e-3, footprint=0.5, max_steps=512, relaxation=0.95,
+    def __init__(self, fabrics, hit_threshold=1e-3, footprint=0.0, max_steps=512, relaxation=0.95,
                  max_crossings=8):
         self.targets = [FabricTarget(f, hit_threshold) for f in fabrics]
         self.footprint = footprint
@@ -111,7 +126,7 @@ class SceneTracer:
     # ---- one fabric, one segment -----------------------------------------------------------
     def _trace_segment(self, f, ray, t_limit, cone, active):
         """Sphere-trace fabric f along ``ray`` up to world distance ``t_limit``.
-        Returns (hit, t_world, steps, local hit point). ``cone`` (footprint radians) needs no
+        Returns (hit, t_world, steps, local hit point, exhausted). ``cone`` (footprint radians) needs no
         conversion: a footprint of cone * t is the same angle in local and world units."""
         o = f.to_local @ ray.o
         d = f.to_local @ ray.d
@@ -120,18 +135,44 @@ class SceneTracer:
         t0, t1 = slab_interval(o, d, f.half)
         t0 = dr.maximum(t0, 0.0)
         t1 = dr.minimum(t1, t_limit * scale)
-        hit, t, steps = sphere_trace(f.field.distance, o, d, t0, t1, f.eps_abs, cone,
-                                     self.max_steps, self.relaxation, active & (t0 <= t1))
-        return hit, t / scale, steps, o + d * t
+        hit, t, steps, exhausted = sphere_trace(
+            f.field.distance, o, d, t0, t1, f.eps_abs, cone, self.max_steps, self.relaxation,
+            active & (t0 <= t1), lipschitz=f.field.lipschitz, march_step=f.march_step)
+        return hit, t / scale, steps, o + d * t, exhausted
+
+    @dr.syntax
+    def _project(self, f, p, active):
+        """Move a stop point onto the surface by Newton steps ``p -= f grad / |grad|^2`` on the
+        field, with the gradient's magnitude: on a field divided by its Lipschitz factor L a unit
+        step along the normalised gradient under-shoots by up to L. Iterates until ``|f|`` is below
+        a tenth of the hit floor; each step is clamped to ``L^2 |f|``, the bound on the true
+        distance, so that a flat gradient cannot throw the point onto another yarn."""
+        field = f.field
+        l2 = field.lipschitz * field.lipschitz
+        tol = 0.1 * f.eps_abs
+        it = mi.UInt32(0)
+        d = field.distance(p)
+        todo = mi.Bool(active) & (dr.abs(d) > tol)
+        while todo:
+            g = field.gradient(p, f.grad_h) / (4.0 * f.grad_h)
+            g2 = dr.maximum(dr.squared_norm(g), 1e-30)
+            step = g * (d / g2)
+            limit = l2 * dr.abs(d)
+            n = dr.norm(step)
+            step = dr.select(n > limit, step * (limit / dr.maximum(n, 1e-30)), step)
+            p = dr.select(todo, p - step, p)
+            d = dr.select(todo, field.distance(p), d)
+            it += 1
+            todo &= (dr.abs(d) > tol) & (it < PROJECTION_STEPS)
+        return p
 
     def _yarn_interaction(self, f, ray, t_world, p_local, active):
-        """Build the surface interaction at a yarn hit (world frame). The tracer stops up to
-        eps (+ pixel footprint) off the surface; two Newton steps along the gradient put the
-        point on it, so that transmitted rays do not meet the same surface twice."""
+        """Build the surface interaction at a yarn hit (world frame): the stop point (up to the hit
+        floor, or the optional footprint band, off the surface) is projected onto the surface first,
+        so that position and normal are those of the geometry and transmitted rays do not meet the
+        same surface twice."""
         field = f.field
-        g = field.gradient(p_local, f.grad_h)
-        for _ in range(2):
-            p_local = p_local - dr.normalize(g) * field.distance(p_local)
+        p_local = self._project(f, p_local, active)
         _, comp, yarn_index, type_id, tangent = field.surface(p_local)
         g = field.gradient(p_local, f.grad_h)
         n = dr.normalize(f.to_world @ mi.Normal3f(g))
@@ -180,6 +221,7 @@ class SceneTracer:
         yarn_index = mi.UInt32(0)
         steps = mi.UInt32(0)
         offset = mi.Float(0.0)
+        exhausted = mi.Bool(False)
         shape_key = dr.reinterpret_array(mi.UInt32, si.shape)
         in_proxy = active & si.is_valid() & self._is_proxy(shape_key)
         while in_proxy:
@@ -191,8 +233,9 @@ class SceneTracer:
             hit_any = mi.Bool(False)
             for f in self.targets:
                 mine = in_proxy & (shape_key == f.key)
-                hit, t_hit, n_steps, p_local = self._trace_segment(f, ray, inner.t, cone, mine)
+                hit, t_hit, n_steps, p_local, lost = self._trace_segment(f, ray, inner.t, cone, mine)
                 steps += dr.select(mine, n_steps, 0)
+                exhausted |= lost & mine
                 hit &= mine
                 si_y, bsdf_y, comp_y, idx_y, off_y = self._yarn_interaction(f, ray, t_hit, p_local, hit)
                 si = dr.select(hit, si_y, si)
@@ -221,7 +264,8 @@ class SceneTracer:
         # a lane that ran out of crossings while still on a proxy must not shade the proxy's box
         stuck = ~is_yarn & si.is_valid() & self._is_proxy(dr.reinterpret_array(mi.UInt32, si.shape))
         si = dr.select(stuck, dr.zeros(mi.SurfaceInteraction3f), si)
-        return si, FabricHitInfo(is_yarn, bsdf, component, yarn_index, steps, travelled + si.t, offset)
+        return si, FabricHitInfo(is_yarn, bsdf, component, yarn_index, steps, travelled + si.t, offset,
+                                 exhausted)
 
     def _is_proxy(self, shape_key):
         m = mi.Bool(False)
@@ -229,15 +273,20 @@ class SceneTracer:
             m |= shape_key == f.key
         return m
 
-    def occluded(self, scene, ray, active):
-        """Shadow ray: is anything (native shape or yarn) within ``ray.maxt``?"""
+    def occluded(self, scene, ray, active, with_exhausted=False):
+        """Shadow ray: is anything (native shape or yarn) within ``ray.maxt``? With
+        ``with_exhausted``, also returns the mask of rays that met an unresolved fabric segment
+        (taken as empty, so such a ray is unoccluded there)."""
         if len(self.targets) == 0:
-            return scene.ray_test(ray, active)
-        return self._occluded_through_proxies(scene, mi.Ray3f(ray), mi.Bool(active))
+            blocked = scene.ray_test(ray, active)
+            return (blocked, mi.Bool(False)) if with_exhausted else blocked
+        blocked, exhausted = self._occluded_through_proxies(scene, mi.Ray3f(ray), mi.Bool(active))
+        return (blocked, exhausted) if with_exhausted else blocked
 
     @dr.syntax
     def _occluded_through_proxies(self, scene, ray, active):
         blocked = mi.Bool(False)
+        exhausted = mi.Bool(False)
         crossing = mi.UInt32(0)
         todo = mi.Bool(active)
         while todo:
@@ -250,8 +299,9 @@ class SceneTracer:
             yarn = mi.Bool(False)
             for f in self.targets:
                 mine = todo & (key == f.key)
-                hit, _, _, _ = self._trace_segment(f, ray, ray.maxt, 0.0, mine)
+                hit, _, _, _, lost = self._trace_segment(f, ray, ray.maxt, 0.0, mine)
                 yarn |= hit & mine
+                exhausted |= lost & mine
             blocked |= yarn
             todo &= ~yarn
             # continue past this proxy: from its far face (or, entering, from the entry face: the
@@ -274,4 +324,4 @@ class SceneTracer:
             ray.maxt = dr.select(todo, new_maxt, ray.maxt)
             crossing += 1
             todo &= crossing < self.max_crossings
-        return blocked
+        return blocked, exhausted

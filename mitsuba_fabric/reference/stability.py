@@ -207,9 +207,10 @@ def load(xml: str):
         raise FabricError(clean_error(str(e))) from e
 
 
-def trace_aovs(scene, sensor_index=0, **tracer):
-    """Pixel-centre AOVs (depth, normal, yarn_index, component, sdf_steps) through sensor
-    ``sensor_index``, with tracer settings from the integrator overridden by ``tracer``."""
+def trace_aovs(scene, sensor_index=0, keep_points=False, **tracer):
+    """Pixel-centre AOVs (depth, normal, yarn_index, component, sdf_steps, exhausted; with
+    ``keep_points`` also the world ``position``) through sensor ``sensor_index``, with tracer
+    settings from the integrator overridden by ``tracer``."""
     import drjit as dr
     import mitsuba as mi
 
@@ -225,20 +226,26 @@ def trace_aovs(scene, sensor_index=0, **tracer):
                                               "max_crossings") if hasattr(integrator, n)}
     kw.update(tracer)
     tr = SceneTracer(fabrics_in(scene), **kw)
-    cone = dr.select(ray.has_differentials, kw.get("footprint", 0.5) * dr.norm(ray.d_x - ray.d), 0.0)
+    cone = dr.select(ray.has_differentials, tr.footprint * dr.norm(ray.d_x - ray.d), 0.0)
     si, hit = tr.intersect(scene, mi.Ray3f(ray), mi.Bool(True), cone, coherent=True)
     valid = si.is_valid() & hit.is_yarn
     depth = dr.select(valid, hit.distance, 0.0)
     n = dr.select(valid, si.sh_frame.n, 0.0)
+    p = dr.select(valid, si.p, 0.0)
     yarn = dr.select(valid, mi.Float(hit.yarn_index), -1.0)
     comp = dr.select(valid, mi.Float(hit.component), 0.0)
     steps = mi.Float(hit.steps)
-    dr.eval(depth, n, yarn, comp, steps)
+    lost = mi.Float(dr.select(hit.exhausted, 1.0, 0.0))
+    dr.eval(depth, n, p, yarn, comp, steps, lost)
 
     def img(x):
         return np.array(x, dtype=np.float64).reshape(h, w)
-    return {"depth": img(depth), "normal": np.stack([img(n.x), img(n.y), img(n.z)], -1),
-            "yarn_index": img(yarn), "component": img(comp), "sdf_steps": img(steps)}
+    out = {"depth": img(depth), "normal": np.stack([img(n.x), img(n.y), img(n.z)], -1),
+           "yarn_index": img(yarn), "component": img(comp), "sdf_steps": img(steps),
+           "exhausted": img(lost) > 0.5}
+    if keep_points:
+        out["position"] = np.stack([img(p.x), img(p.y), img(p.z)], -1)
+    return out
 
 
 def render_rgb(scene, spp=4, seed=3, sensor_index=0):
