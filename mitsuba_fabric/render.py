@@ -162,7 +162,7 @@ def pixel_centre_aovs(scene) -> dict[str, np.ndarray]:
     import drjit as dr
     import mitsuba as mi
 
-    from .plugins.scene_trace import COMPONENT_UNRESOLVED, SceneTracer
+    from .tracing.scene_tracer import COMPONENT_UNRESOLVED, SceneTracer
     from .plugins.shape import fabrics_in
 
     sensor = scene.sensors()[0]

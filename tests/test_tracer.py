@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from mitsuba_fabric.fabric import FabricDescription, FabricField, Layer
-from mitsuba_fabric.tracer import slab_interval, sphere_trace
-from mitsuba_fabric.yarn import YarnType
+from mitsuba_fabric.field.fabric import FabricDescription, FabricField, Layer
+from mitsuba_fabric.tracing.sphere_trace import slab_interval, sphere_trace
+from mitsuba_fabric.field.yarn import YarnType
 
 CASES = {
     # twist * radius >= 10 at the fibre level, and a steep ply twist
@@ -221,7 +221,7 @@ def test_budget_exhausted_rays_are_resolved_by_the_sign_march_never_silent_hits(
     assert ex.sum() > 0.3 * n, ex.sum()
     assert not (hit & ex).any()
     # fallback on: every ray resolved, matching the dense march
-    from mitsuba_fabric.plugins.scene_trace import MARCH_STEP_FRACTION
+    from mitsuba_fabric.tracing.scene_tracer import MARCH_STEP_FRACTION
     march = MARCH_STEP_FRACTION * F.feature_size
     hit, t, steps, ex = (np.array(x) for x in sphere_trace(F.distance, o, d, t0, t1, 1e-5, 0.0, budget, 0.95,
                                                            True, lipschitz=F.lipschitz, march_step=march))
@@ -242,7 +242,7 @@ def test_normals_at_footprint_hits_are_those_of_the_true_surface(mi):
     surface): the interaction point lies on the ellipse and its normal is the analytic one.
     Planted defect: the former projection (two unit steps along the normalised gradient, which
     under-shoot by up to L = 3) leaves points off the surface and normals off by degrees."""
-    from mitsuba_fabric.plugins.scene_trace import SceneTracer
+    from mitsuba_fabric.tracing.scene_tracer import SceneTracer
     from mitsuba_fabric.reference import stability as S
 
     a, b = 0.3, 0.1

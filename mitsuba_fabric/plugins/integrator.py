@@ -18,7 +18,7 @@ normal), ``yarn_index`` (-1 off yarns; warp j -> j, weft i -> n_ends + i), ``com
 spent both step budgets), ``sdf_steps`` (sphere-tracing and sign-march steps of the camera ray).
 
 Unresolved rays (sphere-tracing budget ``max_steps`` and the sign-march budget after it both spent,
-see ``mitsuba_fabric.tracer``) take that fabric segment as empty and continue past it: a camera or
+see ``mitsuba_fabric.tracing.sphere_trace``) take that fabric segment as empty and continue past it: a camera or
 bounce ray finds what lies behind, a shadow ray is not blocked there. They are never shaded as a
 surface where they stopped. ``budget_exhausted`` (after a render: camera, bounce, shadow) counts
 them, and the render summary prints the counts.
@@ -29,7 +29,7 @@ import drjit as dr
 import mitsuba as mi
 
 from ..model.errors import FabricError
-from .scene_trace import COMPONENT_UNRESOLVED, FabricHitInfo, SceneTracer
+from ..tracing.scene_tracer import COMPONENT_UNRESOLVED, FabricHitInfo, SceneTracer
 from .shape import fabrics_in
 
 AOV_NAMES = ["depth.Y", "normal.X", "normal.Y", "normal.Z", "yarn_index.Y", "component.Y", "sdf_steps.Y"]
