@@ -226,11 +226,11 @@ def test_budget_exhausted_rays_are_resolved_by_the_sign_march_never_silent_hits(
     hit, t, steps, ex = (np.array(x) for x in sphere_trace(F.distance, o, d, t0, t1, 1e-5, 0.0, budget, 0.95,
                                                            True, lipschitz=F.lipschitz, march_step=march))
     assert ex.sum() == 0
-    dt = 0.02 * yarn.fibre_r
+    dt = F.feature_size / 1024.0
     first = _dense_first_crossing(mi, F, O, D, np.array(t0), np.array(t1), dt)
     dense = np.isfinite(first)
     assert dense.sum() > 0.5 * n
-    # a sign march of step 1/16 feature can step over a sheet thinner than that: allow 1 % of rays
+    # a sign march of step 1/256 feature can step over a fin thinner than that: allow 1 % of rays
     assert (dense & ~hit).sum() <= 0.01 * n, (dense & ~hit).sum()
     both = dense & hit
     err = np.abs(t[both] - first[both])

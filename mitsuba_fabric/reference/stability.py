@@ -35,14 +35,12 @@ import sys
 import time
 from dataclasses import dataclass, field
 
+import drjit as dr
 import numpy as np
 
 from ..model.errors import FabricError
 
 BIG = (8192, 5346)
-#: The conservative reference tracer: quarter steps, a huge budget, no pixel footprint and a tiny
-#: hit threshold, so it stops (practically) on the true first surface crossing.
-CONSERVATIVE_TRACER = {"relaxation": 0.25, "max_steps": 65536, "footprint": 0.0, "hit_threshold": 1e-5}
 #: The invariance checks compare *geometry*: default steps and budget, but no pixel footprint and a
 #: tiny hit threshold. (With the default footprint the hit band is up to half a pixel thick; which
 #: step of a ray that grazes a silhouette lands in it is chaotic under float rounding, so those
@@ -106,6 +104,11 @@ CASES = [
          "ply radius ~ 7: helix angles above 85 degrees, twist Lipschitz factors ~ 60",
          _yarn(radius_width=0.25, radius_height=0.25, plies=3, ply_twist=40.0, fibres=6,
                fibre_twist=-60.0), CLOSE, spacing=0.6),
+    Case("fibre_twist_radius_10", "fibre twist x ply radius = 10 (50 turns/mm on a 0.2 mm single-ply yarn, "
+         "9 fibres): fibre helix angle 85 degrees",
+         _yarn(radius_width=0.2, radius_height=0.2, plies=1, ply_twist=None, fibres=9, fibre_twist=50.0), CLOSE),
+    Case("ply4_fibre_m20", "2 plies, ply twist 4 and fibre twist -20 turns/mm (twist Lipschitz factor ~ 170)",
+         _yarn(plies=2, ply_twist=4.0, fibres=9, fibre_twist=-20.0), CLOSE),
     Case("fibres_1", "one fibre per ply (solid plies), 3 plies", _yarn(plies=3, fibres=1, fibre_twist=None), CLOSE),
     Case("fibres_64", "64 fibres per ply (fibre radius 4.7 um), fibre-scale view",
          _yarn(plies=2, fibres=64, fibre_twist=-3.0),
@@ -116,6 +119,9 @@ CASES = [
     Case("cover_bandwidth_0", "metallic cover with bandwidth 0 (must equal no cover)",
          _yarn(plies=1, ply_twist=None, fibres=7, fibre_twist=1.0, cover_bandwidth=0.0, cover_twist=2.0),
          CLOSE),
+    Case("cover_bandwidth_0.5", "metallic cover with bandwidth 0.5 (half-open helical strip)",
+         _yarn(plies=1, ply_twist=None, fibres=7, fibre_twist=1.0, cover_bandwidth=0.5, cover_twist=2.0,
+               cover_thickness=0.02), CLOSE),
     Case("cover_bandwidth_1", "metallic cover with bandwidth 1 (a closed tube hiding the core)",
          _yarn(plies=1, ply_twist=None, fibres=7, fibre_twist=1.0, cover_bandwidth=1.0, cover_twist=2.0,
                cover_thickness=0.02), CLOSE),
@@ -286,18 +292,176 @@ def compare_aovs(a: dict, b: dict, *, index_offsets=None) -> dict:
     return out
 
 
-def missed_hits(default: dict, conservative: dict, feature_world: float, max_steps: int = 512) -> dict:
-    cd, cc = default["component"] > 0, conservative["component"] > 0
-    missed_px = cc & ~cd
-    both = cd & cc
-    farther = both & (default["depth"] - conservative["depth"] > 0.5 * feature_world)
-    spurious = cd & ~cc
-    return {"covered_px": int(cc.sum()), "missed": int(missed_px.sum()), "stepped_through": int(farther.sum()),
-            "footprint_only": int(spurious.sum()), "budget_spent": int((default["sdf_steps"] >= max_steps).sum()),
-            "depth_before_true_p50": _pct((conservative["depth"] - default["depth"])[both], 50) if both.any() else 0.0,
-            "default_steps_max": float(default["sdf_steps"].max()),
-            "default_steps_mean": float(default["sdf_steps"].mean()),
-            "conservative_steps_max": float(conservative["sdf_steps"].max())}
+# --------------------------------------------------------------------------------------------
+# Ground truth: a brute-force march on the sign of the field
+# --------------------------------------------------------------------------------------------
+#: Truth step in units of the finest feature: 4x finer than the tracer's sign march (1/256), so a
+#: fin the tracer can see is crossed by several truth samples. (Stiff twisted yarns have fins far
+#: thinner than a fibre: on fibre_twist_radius_10 a 1/256 truth differed from a 1/1024 one in
+#: depth on 10 of 768 pixels.)
+TRUTH_STEP_FRACTION = 1.0 / 1024.0
+#: Bisection halvings of the first sign change: 2^-30 of a truth step is below float32 ulps.
+TRUTH_BISECTIONS = 30
+
+
+def truth_trace(scene, sensor_index=0, step_fraction=TRUTH_STEP_FRACTION):
+    """Ground truth for the pixel-centre rays of sensor ``sensor_index``: march each ray through the
+    fabric's box at a fixed step (``step_fraction`` of the finest feature) on the inside/outside
+    predicate ``f < 0`` only -- exact even where ``|f|`` is only a bound, so independent of Lipschitz
+    factors, relaxation and step budgets -- and bisect the first sign change. The normal is the
+    direction of the field's gradient there (central differences; the zero set's normal for any
+    field scale). Returns ``{"hit", "depth" (world), "normal" (world), "feature_world"}``."""
+    import drjit as dr
+    import mitsuba as mi
+
+    from ..plugins.shape import fabrics_in
+    inst = fabrics_in(scene)[0]
+    field = inst.field()
+    sensor = scene.sensors()[sensor_index]
+    w, h = sensor.film().crop_size()
+    idx = dr.arange(mi.UInt32, w * h)
+    pos = mi.Point2f((mi.Float(idx % w) + 0.5) / w, (mi.Float(idx // w) + 0.5) / h)
+    ray, _ = sensor.sample_ray_differential(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
+    M = np.array(inst.to_world.matrix, dtype=np.float64)
+    Minv = np.linalg.inv(M)
+    O = np.stack([np.array(ray.o.x), np.array(ray.o.y), np.array(ray.o.z)], 1).astype(np.float64)
+    D = np.stack([np.array(ray.d.x), np.array(ray.d.y), np.array(ray.d.z)], 1).astype(np.float64)
+    o = O @ Minv[:3, :3].T + Minv[:3, 3]
+    d = D @ Minv[:3, :3].T
+    world_per_local = 1.0 / np.linalg.norm(d, axis=1)
+    d = d * world_per_local[:, None]
+    # box span in float64 (a plain slab test, written here so the truth shares no tracer code)
+    half = np.asarray(inst.box_half_extents, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ta, tb = (-half - o) / d, (half - o) / d
+    t0 = np.nan_to_num(np.max(np.minimum(ta, tb), 1), nan=np.inf)
+    t1 = np.nan_to_num(np.min(np.maximum(ta, tb), 1), nan=-np.inf)
+    t0 = np.maximum(t0, 0.0)
+    dt = step_fraction * float(field.feature_size)
+    hit, t = _sign_march(field, o, d, t0, t1, dt)
+    p = o + t[:, None] * d
+    n_local = _gradient_direction(field, p, float(field.feature_size), max(np.abs(half)))
+    # normals transform by the inverse transpose
+    n = n_local @ Minv[:3, :3]
+    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-30)[:, None]
+    feature_world = float(field.feature_size) * float(np.median(world_per_local))
+    return {"hit": hit.reshape(h, w), "depth": np.where(hit, t * world_per_local, 0.0).reshape(h, w),
+            "normal": np.where(hit[:, None], n, 0.0).reshape(h, w, 3), "feature_world": feature_world}
+
+
+def _sign_march(field, o, d, t0, t1, dt):
+    import drjit as dr
+    import mitsuba as mi
+
+    def vec(a, T):
+        return T(*[mi.Float(np.ascontiguousarray(a[:, i], dtype=np.float32)) for i in range(3)])
+    O, Dv = vec(o, mi.Point3f), vec(d, mi.Vector3f)
+    T0 = mi.Float(np.where(np.isfinite(t0), t0, 0.0).astype(np.float32))
+    T1 = mi.Float(np.where(np.isfinite(t1), t1, -1.0).astype(np.float32))
+    hit, t_out, t_in = _sign_march_kernel(field, O, Dv, T0, T1, mi.Float(dt))
+    hit = np.array(hit, dtype=bool)
+    t = np.array(t_out, dtype=np.float64)
+    return hit, np.where(hit, t, 0.0)
+
+
+@dr.syntax
+def _sign_march_kernel(field, o, d, t0, t1, dt):
+    import drjit as dr
+    import mitsuba as mi
+    k = mi.UInt32(0)
+    t = mi.Float(t0)
+    t_prev = mi.Float(t0)
+    hit = mi.Bool(False)
+    active = t0 <= t1
+    while active:
+        inside = field.distance(o + d * t) < 0.0
+        hit |= inside
+        active &= ~inside
+        t_prev = dr.select(active, t, t_prev)
+        k += 1
+        t = dr.select(active, t0 + mi.Float(k) * dt, t)   # t0 + k dt: no accumulated rounding
+        active &= t <= t1
+    # t_prev outside (or the entry point), t inside: bisect
+    lo = mi.Float(t_prev)
+    hi = mi.Float(t)
+    i = mi.UInt32(0)
+    while hit & (i < TRUTH_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        inside = field.distance(o + d * mid) < 0.0
+        hi = dr.select(inside, mid, hi)
+        lo = dr.select(inside, lo, mid)
+        i += 1
+    return hit, lo, hi
+
+
+def _gradient_direction(field, p, feature, extent):
+    """Unit gradient of the field at points ``p`` (N, 3) by six-point central differences, with a step
+    small against the finest feature and large against float32 ulps of the fabric's extent."""
+    import mitsuba as mi
+    hstep = max(2e-3 * feature, 32.0 * float(np.spacing(np.float32(extent))))
+    g = np.zeros_like(p)
+    for axis in range(3):
+        e = np.zeros(3)
+        e[axis] = hstep
+        fp = np.array(field.distance(mi.Point3f(*[mi.Float((p + e)[:, i].astype(np.float32)) for i in range(3)])))
+        fm = np.array(field.distance(mi.Point3f(*[mi.Float((p - e)[:, i].astype(np.float32)) for i in range(3)])))
+        g[:, axis] = fp - fm
+    return g / np.maximum(np.linalg.norm(g, axis=1), 1e-30)[:, None]
+
+
+#: Gates of the comparison against the truth, fixed before any case was run (fractions are of the
+#: pixels the truth covers; depth in units of the finest feature).
+TRUTH_TOL = {
+    # the tracer's sign march steps 1/256 of the finest feature, the truth 1/1024: sheets of stiff
+    # twisted yarns thinner than the former can be stepped over; silhouette pixels where the two
+    # differ by float rounding
+    "missed_max_fraction": 0.01,
+    # a hit the truth does not see: the tracer confirms hits by a sign change, so only a sheet caught
+    # between two truth samples (thinner than 1/1024 feature) or float rounding at a silhouette
+    "phantom_max_fraction": 0.005,
+    # both bisect to far below 1e-3 feature; the 1 % tail is left to pixels where the two marches
+    # meet different sheets (a sheet stepped over)
+    "depth_p99_max_features": 0.1,
+    # normals of the same zero set evaluated at points < 1e-3 feature apart with different finite
+    # differences: agreement to a degree; 2 degrees leaves room for float32 ulps at 2000 mm
+    "normal_p95_max_deg": 2.0,
+    # with the sign-march fallback no ray should exhaust both budgets
+    "exhausted_max": 0,
+    "nonfinite_max": 0,
+}
+
+
+def compare_to_truth(tracer: dict, truth: dict, exhausted: int = 0, nonfinite: int = 0, tol=None) -> dict:
+    """Gate the tracer's pixel-centre AOVs against the brute-force truth."""
+    tol = TRUTH_TOL if tol is None else tol
+    th = truth["hit"]
+    hit = tracer["component"] > 0
+    both = th & hit
+    covered = int(th.sum())
+    feature = truth["feature_world"]
+    derr = np.abs(tracer["depth"] - truth["depth"])[both] / feature
+    ang = _angle_deg(tracer["normal"][both], truth["normal"][both])
+    r = {"truth_px": covered, "tracer_px": int(hit.sum()), "missed": int((th & ~hit).sum()),
+         "phantom": int((hit & ~th).sum()), "depth_p99_features": _pct(derr, 99),
+         "depth_max_features": float(derr.max()) if derr.size else 0.0,
+         "normal_p95_deg": _pct(ang, 95), "exhausted": int(exhausted), "nonfinite": int(nonfinite)}
+    n = max(covered, 1)
+    fails = []
+    if r["missed"] > tol["missed_max_fraction"] * n:
+        fails.append("missed")
+    if r["phantom"] > tol["phantom_max_fraction"] * n:
+        fails.append("phantom")
+    if r["depth_p99_features"] > tol["depth_p99_max_features"]:
+        fails.append("depth")
+    if r["normal_p95_deg"] > tol["normal_p95_max_deg"]:
+        fails.append("normal")
+    if r["exhausted"] > tol["exhausted_max"]:
+        fails.append("exhausted")
+    if r["nonfinite"] > tol["nonfinite_max"]:
+        fails.append("nonfinite")
+    r["failed_gates"] = fails
+    r["passed"] = not fails
+    return r
 
 
 # --------------------------------------------------------------------------------------------
@@ -326,32 +490,42 @@ def _crossing_xy(j, i, counts, s):
     return (j + 0.5) * s - 0.5 * X, (i + 0.5) * s - 0.5 * Y
 
 
-def check_finite_and_missed(case: Case, log=None) -> dict:
+def _main_view(case: Case):
     if case.main == "small":
-        counts, centre = case.counts, (0.0, 0.0, 0.0)
-    elif case.main == "big_centre":
-        counts = BIG
-        centre = (*_crossing_xy(BIG[0] // 2, BIG[1] // 2, BIG, case.spacing), 0.0)
-    else:  # the corner of BIG itself
-        counts = BIG
-        centre = (0.5 * BIG[0] * case.spacing, 0.5 * BIG[1] * case.spacing, 0.0)
-    cam = _cam(case.view, centre)
-    scene = load(scene_xml(case, fabric_xml(case, counts), [cam]))
-    inst = _desc_from(scene)
-    feature = _feature(inst) * case.scale
+        return case.counts, (0.0, 0.0, 0.0)
+    if case.main == "big_centre":
+        return BIG, (*_crossing_xy(BIG[0] // 2, BIG[1] // 2, BIG, case.spacing), 0.0)
+    return BIG, (0.5 * BIG[0] * case.spacing, 0.5 * BIG[1] * case.spacing, 0.0)   # BIG's corner
+
+
+def check_truth(case: Case, tracer=None) -> dict:
+    """The default tracer (pixel-centre rays; a direct-lighting render for NaN/Inf and for the
+    camera / bounce / shadow rays that exhaust the step budgets) against the brute-force truth.
+    ``tracer`` overrides integrator settings (planted defects in the tests)."""
+    counts, centre = _main_view(case)
+    scene = load(scene_xml(case, fabric_xml(case, counts), [_cam(case.view, centre)], tracer=tracer))
+    integ = scene.integrator()
     t0 = time.perf_counter()
+    integ.reset_budget_counts()
     rgb = render_rgb(scene)
     t_render = time.perf_counter() - t0
-    d = trace_aovs(scene)
+    rendered = integ.budget_exhausted
     t0 = time.perf_counter()
-    c = trace_aovs(scene, **CONSERVATIVE_TRACER)
-    t_cons = time.perf_counter() - t0
+    d = trace_aovs(scene)
+    t_trace = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    truth = truth_trace(scene)
+    t_truth = time.perf_counter() - t0
     nonfinite = int((~np.isfinite(rgb)).sum()) + sum(int((~np.isfinite(v)).sum()) for v in d.values())
-    m = missed_hits(d, c, feature, scene.integrator().max_steps)
-    ok = nonfinite == 0 and m["missed"] + m["stepped_through"] <= TOL["missed_max"]
-    return {"passed": bool(ok), "nonfinite": nonfinite, "coverage": float((d["component"] > 0).mean()),
-            "rgb_mean": float(rgb.mean()), "render_seconds": t_render, "conservative_seconds": t_cons,
-            **m}
+    exhausted = int(d["exhausted"].sum()) + sum(rendered.values())
+    r = compare_to_truth(d, truth, exhausted, nonfinite)
+    steps = d["sdf_steps"]
+    r.update({"exhausted_render": rendered, "exhausted_pixel_centre": int(d["exhausted"].sum()),
+              "past_sphere_budget": int((steps >= integ.max_steps).sum()),
+              "steps_mean": float(steps.mean()), "steps_max": float(steps.max()),
+              "rgb_mean": float(rgb.mean()), "render_seconds": t_render, "trace_seconds": t_trace,
+              "truth_seconds": t_truth})
+    return r
 
 
 def _desc_from(scene):
@@ -438,10 +612,10 @@ def check_scale(case: Case) -> dict:
     return {"passed": bool(ok), **r}
 
 
-def run_case(case: Case, checks=("finite_missed", "translation", "mirror", "scale"), log=None) -> dict:
+def run_case(case: Case, checks=("truth", "translation", "mirror", "scale"), log=None) -> dict:
     out = {"case": case.name, "description": case.description}
     t0 = time.perf_counter()
-    fns = {"finite_missed": check_finite_and_missed, "translation": check_translation,
+    fns = {"truth": check_truth, "translation": check_translation,
            "mirror": check_mirror, "scale": check_scale}
     for name in checks:
         if name == "scale" and case.scale == 1.0:
@@ -463,10 +637,12 @@ def run_case(case: Case, checks=("finite_missed", "translation", "mirror", "scal
 def _brief(name, r):
     if "error" in r:
         return r["error"]
-    if name == "finite_missed":
-        return (f"nonfinite {r['nonfinite']}, covered {r['covered_px']} px, missed {r['missed']}, stepped "
-                f"through {r['stepped_through']}, footprint-only {r['footprint_only']}, budget spent {r['budget_spent']}, steps mean/max "
-                f"{r['default_steps_mean']:.0f}/{r['default_steps_max']:.0f}")
+    if name == "truth":
+        return (f"truth {r['truth_px']} px, missed {r['missed']}, phantom {r['phantom']}, depth p99 "
+                f"{r['depth_p99_features']:.3g} features, normal p95 {r['normal_p95_deg']:.2f} deg, exhausted "
+                f"{r['exhausted']}, nonfinite {r['nonfinite']}, past sphere budget {r['past_sphere_budget']}, "
+                f"steps mean/max {r['steps_mean']:.0f}/{r['steps_max']:.0f}"
+                + (f" FAILED {','.join(r['failed_gates'])}" if r["failed_gates"] else ""))
     s = (f"IoU {r['iou']:.4f}, component {r['component_agreement']:.4f}, depth rel p99 {r['depth_rel_p99']:.2e}, "
          f"normal p95/p99 {r['normal_deg_p95']:.2f}/{r['normal_deg_p99']:.2f} deg")
     if "default_tracer" in r:
@@ -483,7 +659,7 @@ def run(cases=None, log=print, checks=None) -> dict:
     cases = cases or CASES
     rows = []
     for c in cases:
-        rows.append(run_case(c, checks or ("finite_missed", "translation", "mirror", "scale"), log=log))
+        rows.append(run_case(c, checks or ("truth", "translation", "mirror", "scale"), log=log))
     return {"passed": all(r["passed"] for r in rows), "tolerances": TOL, "cases": rows}
 
 

@@ -25,10 +25,11 @@ COMPONENT_UNRESOLVED = 3
 #: suffice; from a footprint band of a few pixels at most ~6 on the stiffest fields measured.
 PROJECTION_STEPS = 8
 #: Sign-march step (after the sphere-tracing budget, and to confirm a hit), in units of the finest
-#: feature. Stiff twisted yarns have sheets thinner than a fibre radius along many rays: against a
-#: dense march, 1/4 stepped over the first crossing on 10 % of rays of a ply-4 / fibre-(-20) yarn,
-#: 1/8 on 3 %, 1/16 on 0.4 %.
-MARCH_STEP_FRACTION = 1.0 / 16.0
+#: feature. Stiff twisted yarns have fins far thinner than a fibre radius: against a 1/1024
+#: brute-force march, on a fibre twist x ply radius = 10 yarn a step of 1/64 went past the first
+#: crossing on 25 % of the pixels, 1/128 on 7.6 %, 1/256 on 1.6 %. The cost is small (+15 % steps
+#: there): such rays spend most of their steps in the sphere-tracing budget first.
+MARCH_STEP_FRACTION = 1.0 / 256.0
 
 
 class FabricTarget:

@@ -28,11 +28,11 @@ from __future__ import annotations
 
 import drjit as dr
 
-#: Sign-march steps allowed after the sphere-tracing budget. At a step of 1/16 of the finest feature
-#: this crosses 512 features (a 9-fibre yarn seen edge-on is ~40), and a ray far from every surface
-#: takes the longer sphere step, so only rays that creep along a surface for hundreds of fibre
+#: Sign-march steps allowed after the sphere-tracing budget. At a step of 1/256 of the finest
+#: feature this crosses 64 features (a 9-fibre yarn seen edge-on is ~40), and a ray far from every
+#: surface takes the longer sphere step, so only rays that creep along a surface for tens of fibre
 #: widths exhaust it.
-SIGN_MARCH_BUDGET = 8192
+SIGN_MARCH_BUDGET = 16384
 #: Bisection of a bracketed crossing stops at this fraction of the march step (~6e-5 of the finest
 #: feature: far below any pixel) or after BISECTION_STEPS halvings (float ulps).
 BISECTION_TOLERANCE = 2.0 ** -12
