@@ -16,9 +16,8 @@ from mitsuba_fabric.reference import stability as S
 SMALL = (16, 12)
 # fast (CI) cases and the checks run on them (the stiff ply4_fibre_m20 case is the planted-defect
 # fixture below); the slow tests run every check on every case at the case's own image size
-FAST = {"fibres_1": ("truth", "translation"),
-        "cover_bandwidth_1": ("truth",),
-        "scale_tiny": ("scale",)}
+FAST = {"fibres_1": ("truth",),
+        "cover_bandwidth_1": ("truth",)}
 
 
 def small(name, res=SMALL):
@@ -186,6 +185,7 @@ def test_nonfinite_gate_catches_a_degenerate_gradient(stiff, monkeypatch):
 
 
 # ---- the other checks ------------------------------------------------------------------------
+@pytest.mark.slow
 def test_bandwidth_0_cover_is_no_cover(mi):
     case = small("cover_bandwidth_0")
     bare = {k: v for k, v in case.yarn.items() if not k.startswith("cover")}
@@ -196,6 +196,7 @@ def test_bandwidth_0_cover_is_no_cover(mi):
         assert np.array_equal(a[k], b[k]), k
 
 
+@pytest.mark.slow
 def test_translation_check_sees_a_one_yarn_offset(mi):
     """Shifting the far-corner camera by one yarn (not a weave period) must break the agreement."""
     case = small("fibres_1")
@@ -208,6 +209,7 @@ def test_translation_check_sees_a_one_yarn_offset(mi):
     assert r["normal_deg_p95"] > 10 * S.TOL["translation_normal_p95_deg_max"] or r["iou"] < 0.9, r
 
 
+@pytest.mark.slow
 def test_mirror_check_needs_the_mirror(mi):
     r = S.check_mirror(small("fibres_1"))
     assert r["passed"]
