@@ -2,7 +2,7 @@
 
 Fast (CI): a few cases at small images, the truth checked against an analytic surface, and each gate
 of the truth comparison tripped by a planted defect. ``-m slow``: every case of
-``mitsuba_fabric.reference.stability.CASES``, every check, no expected failures.
+``mitsuba_fabric.jobs.reference.stability.CASES``, every check, no expected failures.
 """
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from mitsuba_fabric.reference import stability as S
+from mitsuba_fabric.jobs.reference import stability as S
 
 SMALL = (16, 12)
 # fast (CI) cases and the checks run on them (the stiff ply4_fibre_m20 case is the planted-defect

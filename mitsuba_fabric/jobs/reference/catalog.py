@@ -14,9 +14,9 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..model.errors import FabricError
+from ...model.errors import FabricError
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+REPO_ROOT = Path(__file__).resolve().parents[3]
 DEFAULT_CATALOG = REPO_ROOT / "scenes" / "reference" / "catalog.json"
 DEFAULT_OUT = REPO_ROOT / "reference_images"
 #: Candidate renders must use seeds below this value; reference seeds are >= it, so a candidate
@@ -65,13 +65,11 @@ def file_sha256(path) -> str:
 
 def renderer_sources_sha256() -> str:
     """Hash of the renderer's Python sources (geometry, tracer, integrator, BSDFs): a reference
-    made with other sources may be stale. Excludes this package, the oracle and the CLI."""
+    made with other sources may be stale. Excludes the jobs, the oracle, image I/O and the CLI."""
     pkg = REPO_ROOT / "mitsuba_fabric"
-    files = []
-    for sub in ("", "sdf", "plugins", "bsdfs", "weave"):
-        d = pkg / sub
-        if d.is_dir():
-            files += sorted(p for p in d.glob("*.py"))
+    files = sorted(pkg.glob("*.py"))
+    for sub in ("model", "field", "tracing", "plugins"):
+        files += sorted((pkg / sub).rglob("*.py"))
     skip = {"cli.py", "imageio.py"}
     h = hashlib.sha256()
     for p in files:
@@ -153,7 +151,7 @@ def select(entries: list[SceneEntry], only) -> list[SceneEntry]:
 
 def read_reference(entry: SceneEntry, out_dir=DEFAULT_OUT):
     """The reference layers (``imageio.Layers``) and its JSON metadata dict."""
-    from ..imageio import read_exr
+    from ...imageio import read_exr
     exr, meta = entry.exr(out_dir), entry.meta(out_dir)
     if not exr.is_file() or not meta.is_file():
         raise FabricError(f"reference for '{entry.name}' is missing ({exr}); run: mitsuba-fabric "

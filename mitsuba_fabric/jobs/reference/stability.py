@@ -38,7 +38,8 @@ from dataclasses import dataclass, field
 import drjit as dr
 import numpy as np
 
-from ..model.errors import FabricError
+from ...model.errors import FabricError
+from ...model.settings import SETTINGS
 
 BIG = (8192, 5346)
 #: The invariance checks compare *geometry*: default steps and budget, but no pixel footprint and a
@@ -205,53 +206,23 @@ def scene_xml(case: Case, fabric: str, cameras: list[tuple], max_depth=3, tracer
 
 
 def load(xml: str):
-    import mitsuba as mi
-    from ..render import clean_error
-    try:
-        return mi.load_string(xml)
-    except Exception as e:
-        raise FabricError(clean_error(str(e))) from e
+    from ..render import load_scene_string
+    return load_scene_string(xml, source="stability case")
 
 
 def trace_aovs(scene, sensor_index=0, keep_points=False, **tracer):
     """Pixel-centre AOVs (depth, normal, yarn_index, component, sdf_steps, exhausted; with
-    ``keep_points`` also the world ``position``) through sensor ``sensor_index``, with tracer
-    settings from the integrator overridden by ``tracer``."""
-    import drjit as dr
-    import mitsuba as mi
-
-    from ..tracing.scene_tracer import SceneTracer
-    from ..plugins.shape import fabrics_in
-    sensor = scene.sensors()[sensor_index]
-    w, h = sensor.film().crop_size()
-    idx = dr.arange(mi.UInt32, w * h)
-    pos = mi.Point2f((mi.Float(idx % w) + 0.5) / w, (mi.Float(idx // w) + 0.5) / h)
-    ray, _ = sensor.sample_ray_differential(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
-    integrator = scene.integrator()
-    kw = {n: getattr(integrator, n) for n in ("hit_threshold", "footprint", "max_steps", "relaxation",
-                                              "max_crossings") if hasattr(integrator, n)}
-    kw.update(tracer)
-    tr = SceneTracer(fabrics_in(scene), **kw)
-    cone = dr.select(ray.has_differentials, tr.footprint * dr.norm(ray.d_x - ray.d), 0.0)
-    si, hit = tr.intersect(scene, mi.Ray3f(ray), mi.Bool(True), cone, coherent=True)
-    valid = si.is_valid() & hit.is_yarn
-    depth = dr.select(valid, hit.distance, 0.0)
-    n = dr.select(valid, si.sh_frame.n, 0.0)
-    p = dr.select(valid, si.p, 0.0)
-    yarn = dr.select(valid, mi.Float(hit.yarn_index), -1.0)
-    comp = dr.select(valid, mi.Float(hit.component), 0.0)
-    steps = mi.Float(hit.steps)
-    lost = mi.Float(dr.select(hit.exhausted, 1.0, 0.0))
-    dr.eval(depth, n, p, yarn, comp, steps, lost)
-
-    def img(x):
-        return np.array(x, dtype=np.float64).reshape(h, w)
-    out = {"depth": img(depth), "normal": np.stack([img(n.x), img(n.y), img(n.z)], -1),
-           "yarn_index": img(yarn), "component": img(comp), "sdf_steps": img(steps),
-           "exhausted": img(lost) > 0.5}
-    if keep_points:
-        out["position"] = np.stack([img(p.x), img(p.y), img(p.z)], -1)
-    return out
+    ``keep_points`` the world ``position``) through sensor ``sensor_index``, with tracer settings
+    from the integrator changed by ``tracer``; depth, normal and position are those of yarn hits
+    only (0 elsewhere)."""
+    from ..render import pixel_centre_aovs
+    aovs = {k: (v if v.dtype == bool else np.asarray(v, np.float64))
+            for k, v in pixel_centre_aovs(scene, sensor_index, keep_points, **tracer).items()}
+    off = aovs["yarn_index"] < 0
+    for k in ("depth", "normal", "position"):
+        if k in aovs:
+            aovs[k][off] = 0.0
+    return aovs
 
 
 def render_rgb(scene, spp=4, seed=3, sensor_index=0):
@@ -314,7 +285,7 @@ def truth_trace(scene, sensor_index=0, step_fraction=TRUTH_STEP_FRACTION):
     import drjit as dr
     import mitsuba as mi
 
-    from ..plugins.shape import fabrics_in
+    from ...tracing.registry import fabrics_in
     inst = fabrics_in(scene)[0]
     field = inst.field()
     sensor = scene.sensors()[sensor_index]
@@ -435,7 +406,7 @@ def compare_to_truth(tracer: dict, truth: dict, exhausted: int = 0, nonfinite: i
     """Gate the tracer's pixel-centre AOVs against the brute-force truth."""
     tol = TRUTH_TOL if tol is None else tol
     th = truth["hit"]
-    hit = tracer["component"] > 0
+    hit = tracer["yarn_index"] >= 0
     both = th & hit
     covered = int(th.sum())
     feature = truth["feature_world"]
@@ -502,6 +473,7 @@ def check_truth(case: Case, tracer=None) -> dict:
     """The default tracer (pixel-centre rays; a direct-lighting render for NaN/Inf and for the
     camera / bounce / shadow rays that exhaust the step budgets) against the brute-force truth.
     ``tracer`` overrides integrator settings (planted defects in the tests)."""
+    from ...plugins.integrator import tracer_settings
     counts, centre = _main_view(case)
     scene = load(scene_xml(case, fabric_xml(case, counts), [_cam(case.view, centre)], tracer=tracer))
     integ = scene.integrator()
@@ -521,7 +493,7 @@ def check_truth(case: Case, tracer=None) -> dict:
     r = compare_to_truth(d, truth, exhausted, nonfinite)
     steps = d["sdf_steps"]
     r.update({"exhausted_render": rendered, "exhausted_pixel_centre": int(d["exhausted"].sum()),
-              "past_sphere_budget": int((steps >= integ.max_steps).sum()),
+              "past_sphere_budget": int((steps >= tracer_settings(scene).max_steps).sum()),
               "steps_mean": float(steps.mean()), "steps_max": float(steps.max()),
               "rgb_mean": float(rgb.mean()), "render_seconds": t_render, "trace_seconds": t_trace,
               "truth_seconds": t_truth})
@@ -529,7 +501,7 @@ def check_truth(case: Case, tracer=None) -> dict:
 
 
 def _desc_from(scene):
-    from ..plugins.shape import fabrics_in
+    from ...tracing.registry import fabrics_in
     return fabrics_in(scene)[0]
 
 
