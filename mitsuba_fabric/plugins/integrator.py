@@ -118,13 +118,17 @@ class _FabricPath:
      * - footprint
        - |float|
        - [0, 16]
-       - 0.5
-       - camera rays also stop within this many pixel footprints of a surface
+       - 0
+       - optional cone-tracing band for matching a real-time port: camera rays also stop within this
+         many pixel footprints of a surface (true distance, the band is divided by the field's
+         Lipschitz factor); 0 traces the exact surface
      * - max_steps
        - |int|
        - [1, 2^20]
        - 512
-       - sphere-tracing step budget per ray segment
+       - sphere-tracing step budget per ray segment; a ray that spends it goes on by a sign march
+         (fixed steps of 1/256 of the finest feature, bisected at the crossing); one that also spends
+         the sign march's budget is unresolved: counted, ``component`` 3, never a hit
      * - relaxation
        - |float|
        - [0.05, 1]

@@ -11,7 +11,7 @@ when a bias (or the reference's noise) dominates.
 
 **Sweep** (``--sweep``): tracer settings (``hit_threshold``, ``max_steps``, ``relaxation`` and the
 pixel ``footprint``, one at a time around the defaults) against a *conservative* reference
-(hit_threshold 1e-4, relaxation 0.5, max_steps 8192, the default footprint 0.5 px) at 4x the spp
+(hit_threshold 1e-4, relaxation 0.5, max_steps 8192, the default footprint) at 4x the spp
 (the footprint is part of the model -- cone tracing -- so its rows measure its effect relative to
 0.5 px). Reported per setting: render time, mean sphere-tracing steps of the camera rays, the
 image bias (noise-corrected relMSE, relative difference of the image mean with its z-score, the
