@@ -1,4 +1,7 @@
 """Sphere tracer against a brute-force dense march on stiff fabrics: no missed hits, no early stops."""
+import dataclasses
+import re
+
 import numpy as np
 import pytest
 
@@ -275,3 +278,33 @@ def test_normals_at_footprint_hits_are_those_of_the_true_surface(mi):
     finally:
         SceneTracer._project = orig
     assert off_bad > 1e-3 or ang_bad > 1.0, (off_bad, ang_bad)
+
+
+def test_unresolved_rays_are_counted_in_the_render_summary(mi, tmp_path, monkeypatch, capsys):
+    """With both budgets forced tiny, rays through the fabric are unresolved: counted by kind in the
+    render summary line, ``component`` 3 in the pixel-centre AOVs, and not shaded as yarn. With the
+    default budgets the same scene has none."""
+    from mitsuba_fabric import cli
+    from mitsuba_fabric.jobs.reference import stability as S
+    from mitsuba_fabric.tracing import sphere_trace as ST
+    case = dataclasses.replace(S.CASES_BY_NAME["fibres_1"], res=(12, 9))
+    xml = S.scene_xml(case, S.fabric_xml(case, case.counts), [S._cam(case.view, (0, 0, 0))], max_depth=3)
+    scene_path = tmp_path / "s.xml"
+    scene_path.write_text(xml)
+
+    def render(out):
+        assert cli.main(["render", str(scene_path), "--spp", "2", "--passes", "1", "-o", str(tmp_path / out),
+                         "--no-progress"]) == 0
+        line = [ln for ln in capsys.readouterr().out.splitlines() if "out of step budget" in ln]
+        assert len(line) == 1, line
+        return {k: int(v) for k, v in re.findall(r"(camera|bounce|shadow) (\d+)", line[0])}
+    assert render("ok") == {"camera": 0, "bounce": 0, "shadow": 0}
+    monkeypatch.setattr(ST, "SIGN_MARCH_BUDGET", 0)
+    scene_path.write_text(xml.replace('<integer name="max_depth" value="3"/>',
+                                      '<integer name="max_depth" value="3"/><integer name="max_steps" value="1"/>'))
+    counts = render("lost")
+    assert counts["camera"] > 0, counts
+    aovs = S.trace_aovs(S.load(scene_path.read_text()))
+    assert aovs["exhausted"].any() and (aovs["yarn_index"][aovs["exhausted"]] < 0).all()
+    # every camera ray through the box is unresolved: 2 spp per such pixel
+    assert counts["camera"] == 2 * int(aovs["exhausted"].sum()), (counts, int(aovs["exhausted"].sum()))

@@ -33,6 +33,10 @@ import drjit as dr
 #: surface takes the longer sphere step, so only rays that creep along a surface for tens of fibre
 #: widths exhaust it.
 SIGN_MARCH_BUDGET = 16384
+#: The sign-march step is never below this many float32 ulps of t: far from the origin (a fabric
+#: 800 mm wide seen from 1.5 m) a fraction of a fibre is below t's resolution and t + step == t.
+MARCH_MIN_ULPS = 4.0
+ULP = 2.0 ** -23
 #: Bisection of a bracketed crossing stops at this fraction of the march step (~6e-5 of the finest
 #: feature: far below any pixel) or after BISECTION_STEPS halvings (float ulps).
 BISECTION_TOLERANCE = 2.0 ** -12
@@ -96,7 +100,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         t_out = dr.select(crossed, t_out, t)
         # before escaping, creep out at least eps per step (the band is 2 eps thick)
         step = dr.select(escaped, relaxation * f, dr.maximum(f, eps))
-        step = dr.select(marching, dr.maximum(step, march_step), step)
+        step = dr.select(marching, dr.maximum(step, dr.maximum(march_step, MARCH_MIN_ULPS * ULP * dr.abs(t))), step)
         t = dr.select(close | crossed, t, t + step)
         steps += 1
         active &= ~close & ~crossed & (t <= t_end)

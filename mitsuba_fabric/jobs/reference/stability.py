@@ -643,6 +643,8 @@ def add_subparser(sub):
                        "conservative tracer, translation invariance, S-twist = mirrored Z-twist.")
     p.add_argument("--only", action="append", default=[], metavar="CASE[,CASE]")
     p.add_argument("--list", action="store_true")
+    p.add_argument("--checks", default="truth,translation,mirror,scale",
+                   help="comma-separated subset of truth, translation, mirror, scale (default: all)")
     p.add_argument("--json", help="write the report here")
     p.add_argument("--variant")
     p.set_defaults(func=cmd_stability)
@@ -661,7 +663,12 @@ def cmd_stability(args) -> int:
         return 2
     mf.set_variant(args.variant or mf.default_variant())
     t0 = time.perf_counter()
-    rep = run([CASES_BY_NAME[n] for n in names] if names else None)
+    checks = tuple(c.strip() for c in args.checks.split(",") if c.strip())
+    unknown = [c for c in checks if c not in ("truth", "translation", "mirror", "scale")]
+    if unknown or not checks:
+        print(f"error: --checks {args.checks!r}: allowed truth, translation, mirror, scale", file=sys.stderr)
+        return 2
+    rep = run([CASES_BY_NAME[n] for n in names] if names else None, checks=checks)
     print(f"stability: {'PASS' if rep['passed'] else 'FAIL'} "
           f"({sum(r['passed'] for r in rep['cases'])}/{len(rep['cases'])} cases) in {time.perf_counter() - t0:.0f} s")
     if args.json:
