@@ -14,8 +14,8 @@ images, and what the step-budget fallback resolves.
   geometry: camera rays that spend the 512-step sphere-tracing budget (formerly shaded as a hit
   where they stopped), how many of those the brute-force truth says miss every yarn (the former
   phantom hits), and how many remain unresolved after the sign march (now: never hits).
-* ``--stability-json``: formats the report of ``mitsuba-fabric stability --json FILE`` as the
-  stability table (markdown).
+* ``--stability-json FILE [FILE ...]``: formats the reports of ``mitsuba-fabric stability --json
+  FILE`` (cases in order) as the stability table (markdown).
 """
 from __future__ import annotations
 
@@ -110,8 +110,8 @@ def budget(res=(96, 64)):
               f"{int(d['exhausted'].sum())} | {r['missed']} / {r['phantom']} |")
 
 
-def stability_table(path):
-    rep = json.load(open(path))
+def stability_table(paths):
+    rep = {"cases": [c for p in paths for c in json.load(open(p))["cases"]]}
     print("| case | truth px | missed | phantom | depth p99 (features) | normal p95 (°) | exhausted | "
           "NaN/Inf | past sphere budget | steps mean | truth | other checks |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -131,7 +131,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--only", default="fattening,large,budget")
     ap.add_argument("--large-resolution", default="320x180")
-    ap.add_argument("--stability-json")
+    ap.add_argument("--stability-json", nargs="+", metavar="FILE")
     args = ap.parse_args()
     if args.stability_json:
         stability_table(args.stability_json)

@@ -256,7 +256,7 @@ def render_passes(scene, spp: int, passes: int | None = None, seed: int = 0, pro
         channels = [f"C{i}" for i in range(acc.shape[-1])]
     exhausted = integrator.budget_exhausted if counts else {"camera": 0, "bounce": 0, "shadow": 0}
     return RenderResult(acc.astype(np.float32), None if variance is None else variance.astype(np.float32),
-                        channels, spp, passes, seconds, times)
+                        channels, spp, passes, seconds, times, exhausted)
 
 
 def pixel_centre_aovs(scene, sensor_index: int = 0, keep_points: bool = False, **settings) -> dict[str, np.ndarray]:

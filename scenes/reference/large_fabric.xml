@@ -2,7 +2,7 @@
 <!-- Reference scene "large_fabric": a large fabric seen whole, 300 x 200 yarns at 0.4 mm
      (120 mm x 80 mm), a 2/1 Z twill with a striped warp (3 colours, repeat of 12 ends) and a
      plain weft, seen from 190 mm: a pixel covers about 2.5 yarns, far coarser than a fibre.
-     Exercises: the footprint-based hit threshold (cone tracing) and the limited-repeat layout at
+     Exercises: exact tracing of sub-pixel yarns (no footprint band) and the limited-repeat layout at
      large yarn indices, aliasing of the weave into average colour, a shallow view of the far
      edge, the board's shadow; path traced (max_depth 4) under a constant sky and a large soft
      area light. Units: mm. -->
