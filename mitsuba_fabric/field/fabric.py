@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import drjit as dr
 import numpy as np
 
+from ..model.clip import ClipPlane
 from ..model.pattern import (STATE_BACK, STATE_FACE, STATE_TIE_BACK, STATE_TIE_FACE, TIE_BACK, TIE_FACE,
                              FabricPattern)
 from . import sdf as op
@@ -90,6 +91,7 @@ class FabricDescription:
     weave: np.ndarray = field(default_factory=lambda: np.array([[1, 0], [0, 1]], np.uint8))
     crimp: float = 0.0            # crimp amplitude (mm): centre-line offset from the layer plane
     pattern: FabricPattern | None = None
+    clip: ClipPlane | None = None  # section view: the part beyond this plane is removed
 
     @property
     def size(self) -> tuple[float, float]:
@@ -163,6 +165,7 @@ class FabricDescription:
             "crimp": self.crimp,
             "levels": self.levels().__dict__ | {"zone_back": list(self.levels().zone_back)},
             "pattern": None if self.pattern is None else self.pattern.to_dict(),
+            "clip": None if self.clip is None else self.clip.to_dict(),
             "yarn_index": "warp j -> j; weft i -> n_ends + i; zone k pick i -> n_ends + n_picks * (1 + k) + i",
         }
 
@@ -632,7 +635,15 @@ class FabricField:
             d = dl if d is None else dr.minimum(d, dl)
         if d is None:
             d = self.mi.Float(BIG)
-        return d
+        return self._clipped(p, d)
+
+    def _clipped(self, p, d):
+        """Intersection with the kept half-space of the clip plane: max(d, plane) is a lower bound of
+        the distance to the intersection (exact off the cut edges), Lipschitz 1; on the cut face the
+        yarn whose interior is cut is the one with the lowest d, so surface() names it."""
+        if self.desc.clip is None:
+            return d
+        return dr.maximum(d, self.desc.clip.signed(p.x, p.y, p.z))
 
     def surface(self, p):
         """At a hit point: (distance to the nearest evaluated yarn -- an estimate, not a bound, far
@@ -651,7 +662,7 @@ class FabricField:
             index = dr.select(closer, i, index)
             type_id = dr.select(closer, t, type_id)
             tangent = dr.select(closer, mi.Vector3f(*tan), tangent)
-        return best, comp, index, type_id, tangent
+        return self._clipped(p, best), comp, index, type_id, tangent
 
     def gradient(self, p, h):
         """Central-difference gradient by the tetrahedron technique (4 evaluations)."""

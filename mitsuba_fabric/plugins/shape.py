@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..model.clip import parse_clip
 from ..model.errors import FabricError
 from .create import create_plugin
 from ..field.fabric import FabricDescription, Layer
@@ -30,8 +31,8 @@ YARN_KEYS = {"radius", "radius_width", "radius_height", "plies", "ply_twist", "p
 ZONE_TYPE_KEYS = {"mask"}                          # <zone>.mask, besides the yarn-type keys
 ZONE_LAYER_KEYS = {"visible", "z_offset"} | set(ZONE_OPTIONS)
 FABRIC_KEYS = {"to_world", "gap", "crimp", "weave", "weave_convention", "weave_threshold", "compression",
-               "technique", "background", "figure_weave", "mask_fit", "zones"}
-RESERVED_NAMES = ("warp", "weft", "zones")
+               "technique", "background", "figure_weave", "mask_fit", "zones", "section"}
+RESERVED_NAMES = ("warp", "weft", "zones", "clip")
 MAX_YARNS_PER_LAYER = 1 << 24     # yarn indices stay exact in float32
 MAX_YARN_INDEX = 1 << 24          # n_ends + n_picks * (1 + zones): the yarn_index AOV is float32
 
@@ -213,7 +214,7 @@ def parse_fabric(props) -> tuple[FabricDescription, dict, dict, object]:
                                   "name=\"silk.bsdf\"/> (yarn type 'silk')")
             raise FabricError(f"fabric: unknown parameter '{k}'; allowed: {', '.join(sorted(FABRIC_KEYS))}, "
                               "warp.*/weft.* (" + ", ".join(sorted(LAYER_KEYS)) + "), zones.* ("
-                              + ", ".join(sorted(ZONE_LAYER_KEYS)) + ") and <yarn>.* ("
+                              + ", ".join(sorted(ZONE_LAYER_KEYS)) + "), clip.{normal, point} and <yarn>.* ("
                               + ", ".join(sorted(YARN_KEYS)) + "; zones also mask)")
 
     # ---- layers ---------------------------------------------------------------------------
@@ -368,7 +369,7 @@ def parse_fabric(props) -> tuple[FabricDescription, dict, dict, object]:
     pattern = _parse_technique(props, keys, zone_names, index, (built["weft"][0], built["warp"][0]), weave_args)
     desc = FabricDescription(
         yarn_types=tuple(types), warp=make_layer("warp", 0.5 * gap), weft=make_layer("weft", -0.5 * gap),
-        weave=weave, crimp=crimp, pattern=pattern)
+        weave=weave, crimp=crimp, pattern=pattern, clip=parse_clip(props, keys))
     to_world = mi.ScalarTransform4f()
     if "to_world" in keys:
         m = np.array(props["to_world"].matrix, dtype=np.float64)
