@@ -1,0 +1,53 @@
+"""Yarn interpenetration per technique scene: volume where two different yarns overlap (% of the
+yarn volume) and crossing cells where a yarn passes through another yarn's core, sampled on a grid
+of the cloth volume (see mitsuba_fabric.field.overlap). Prints a Markdown table; exit code 1 when
+a scene misses the goal (<= 1 % overlap, 0 core crossings) and --gate is given.
+
+    python benchmarks/overlap.py [--cells 24] [--gate] [scenes/lampas.xml ...]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+SCENES = ["default.xml", "twill.xml", "satin_damask.xml", "damasse_metallic.xml", "espolin.xml", "lampas.xml"]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenes", nargs="*", help="scene files (default: the technique scenes in scenes/)")
+    ap.add_argument("--cells", type=int, default=24, help="window of N x N crossings at the centre (0: all)")
+    ap.add_argument("--gate", action="store_true", help="exit 1 when a scene misses the goal")
+    args = ap.parse_args(argv)
+    import mitsuba_fabric
+    mitsuba_fabric.set_variant("llvm_ad_rgb")
+    from mitsuba_fabric.field.overlap import format_table, gate, measure
+    from mitsuba_fabric.jobs.render import load_scene
+    from mitsuba_fabric.plugins.shape import fabrics_in
+    paths = args.scenes or [os.path.join(HERE, "..", "scenes", s) for s in SCENES]
+    rows, failed = [], []
+    for path in paths:
+        t0 = time.perf_counter()
+        desc = fabrics_in(load_scene(path))[0].desc
+        r = measure(desc, window_cells=args.cells or None)
+        name = os.path.basename(path)
+        rows.append((name, r))
+        problems = gate(r)
+        if problems:
+            failed.append(name)
+        print(f"{name}: {time.perf_counter() - t0:.1f} s; layers {', '.join(r.layers)}; "
+              + ("; ".join(problems) if problems else "meets the goal"), file=sys.stderr)
+        for (a, b), v in sorted(r.pair_volume.items()):
+            print(f"    {a} / {b}: {v:.4f} mm3", file=sys.stderr)
+        sides = [k for k, v in r.side_overlap.items() if v]
+        if sides:
+            print(f"    parallel neighbours touching side by side in: {', '.join(sides)}", file=sys.stderr)
+    print(format_table(rows))
+    return 1 if (args.gate and failed) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
