@@ -114,6 +114,8 @@ def main(argv=None) -> int:
         pass
     from mitsuba_fabric.reference.cli import add_subparsers as add_reference_commands
     add_reference_commands(sub)
+    from mitsuba_fabric.export import add_subparser as add_export
+    add_export(sub)
     args = parser.parse_args(argv)
     return args.func(args)
 

@@ -411,6 +411,48 @@ class _GroundLayer(_LayerBase):
         mi = self.mi
         return dr.gather(mi.Int32, self.ff.seq_tex(self.seq), mi.UInt32(j) % len(self.seq))
 
+    # ---- centre line ----------------------------------------------------------------------
+    def _flattening(self, t):
+        """Flattening weight cos^2(pi t) of a pressed crossing at t = 0 (and its slope along the
+        yarn), and whether crossing i0 (t < 1/2) or i1 is the nearer."""
+        g0 = 0.5 + 0.5 * dr.cos(2.0 * math.pi * t)
+        dg0 = -math.pi * dr.sin(2.0 * math.pi * t) / self.s_c
+        return g0, dg0, t < 0.5
+
+    def _centre_line(self, j, i0, i1, blend, dblend, g0=None, dg0=None, near0=None):
+        """Centre line of yarn ``j`` between crossings i0 and i1 (``blend`` the half-cosine weight
+        along the cell): (height h, slope dh, section scale sfac, its slope ds, contact side sigma,
+        flattening g and its slope dg); the last five are None without compression. A yarn type's
+        centre line is then ``h - sigma * c * g * half_height`` (the free side moves)."""
+        mi = self.mi
+        c = self.compression
+        sigma = g = dg = None
+        if self.varies or c > 0.0:
+            o0, t0 = self._over(j, i0)
+            o1, t1 = self._over(j, i1)
+        if self.varies:
+            h0, h1 = self._height_of(o0, t0), self._height_of(o1, t1)
+            h = h0 + (h1 - h0) * blend
+            dh = (h1 - h0) * dblend / self.s_c
+        else:
+            h, dh = mi.Float(self.constant_height), mi.Float(0.0)
+        sfac = ds = None
+        if c > 0.0:
+            # pressed: the yarn changes side at this crossing (neighbours clamped to the fabric, the
+            # same for both cells around a crossing, so the flattening is continuous)
+            last = self.n_c - 1.0
+            pressed0 = (o0 != self._over(j, dr.maximum(i0 - 1.0, 0.0))[0]) | \
+                (o0 != self._over(j, dr.minimum(i0 + 1.0, last))[0])
+            pressed1 = (o1 != self._over(j, dr.maximum(i1 - 1.0, 0.0))[0]) | \
+                (o1 != self._over(j, dr.minimum(i1 + 1.0, last))[0])
+            pressed = dr.select(near0, pressed0, pressed1)
+            sigma = dr.select(dr.select(near0, o0, o1), 1.0, -1.0)
+            g = dr.select(pressed, g0, 0.0)
+            dg = dr.select(pressed, dg0, 0.0)
+            sfac = 1.0 - c * g
+            ds = -c * dg
+        return h, dh, sfac, ds, sigma, g, dg
+
     # ---- field ----------------------------------------------------------------------------
     def evaluate(self, p, want_surface=False):
         mi = self.mi
@@ -424,10 +466,9 @@ class _GroundLayer(_LayerBase):
         cut = dr.abs(l) - self.half_len
         blend, dblend = _blend(t)
         c = self.compression
+        g0 = dg0 = near0 = None
         if c > 0.0:
-            g0 = 0.5 + 0.5 * dr.cos(2.0 * math.pi * t)             # cos^2(pi t)
-            dg0 = -math.pi * dr.sin(2.0 * math.pi * t) / self.s_c
-            near0 = t < 0.5
+            g0, dg0, near0 = self._flattening(t)
         cand = mi.Float(BIG)
         comp = mi.UInt32(COMPONENT_NONE)
         index = mi.Float(-1.0)
@@ -435,30 +476,7 @@ class _GroundLayer(_LayerBase):
         type_id = mi.Int32(-1)
         for j, xj in ((j0, x0), (j1, x1)):
             v = a - xj
-            if self.varies or c > 0.0:
-                o0, t0 = self._over(j, i0)
-                o1, t1 = self._over(j, i1)
-            if self.varies:
-                h0, h1 = self._height_of(o0, t0), self._height_of(o1, t1)
-                h = h0 + (h1 - h0) * blend
-                dh = (h1 - h0) * dblend / self.s_c
-            else:
-                h, dh = mi.Float(self.constant_height), mi.Float(0.0)
-            sfac = ds = None
-            if c > 0.0:
-                # pressed: the yarn changes side at this crossing (neighbours clamped to the fabric, the
-                # same for both cells around a crossing, so the flattening is continuous)
-                last = self.n_c - 1.0
-                pressed0 = (o0 != self._over(j, dr.maximum(i0 - 1.0, 0.0))[0]) | \
-                    (o0 != self._over(j, dr.minimum(i0 + 1.0, last))[0])
-                pressed1 = (o1 != self._over(j, dr.maximum(i1 - 1.0, 0.0))[0]) | \
-                    (o1 != self._over(j, dr.minimum(i1 + 1.0, last))[0])
-                pressed = dr.select(near0, pressed0, pressed1)
-                sigma = dr.select(dr.select(near0, o0, o1), 1.0, -1.0)
-                g = dr.select(pressed, g0, 0.0)
-                dg = dr.select(pressed, dg0, 0.0)
-                sfac = 1.0 - c * g
-                ds = -c * dg
+            h, dh, sfac, ds, sigma, g, dg = self._centre_line(j, i0, i1, blend, dblend, g0, dg0, near0)
             t_of_j = self._type_of(j)
             cls_of_j = None
             if len(self.fields) > 1:

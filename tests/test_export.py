@@ -1,0 +1,100 @@
+"""Fibre export: the exported centre lines are the fibre axes of the distance field."""
+import os
+
+import numpy as np
+import pytest
+
+from mitsuba_fabric import export as E
+from mitsuba_fabric.yarn import twist_rate
+
+SCENE = """<scene version="3.0.0">
+    <integrator type="fabric_path"/>
+    <sensor type="perspective"><film type="hdrfilm"><integer name="width" value="8"/>
+        <integer name="height" value="8"/></film></sensor>
+    <shape type="fabric">
+        <integer name="warp.count" value="3"/><float name="warp.spacing" value="1"/>
+        <string name="warp.yarns" value="y"/>
+        <integer name="weft.count" value="2"/><float name="weft.spacing" value="0.9"/>
+        <string name="weft.yarns" value="y z"/>
+        <string name="weave" value="plain"/><float name="crimp" value="0.3"/>
+        <float name="weft.compression" value="{compression}"/>
+        <float name="y.radius_width" value="0.38"/><float name="y.radius_height" value="{r2}"/>
+        <integer name="y.plies" value="3"/><float name="y.ply_radius" value="0.16"/>
+        <float name="y.ply_twist" value="0.5"/><integer name="y.fibres" value="6"/>
+        <float name="y.fibre_radius" value="0.07"/><float name="y.fibre_twist" value="-1.25"/>
+        <float name="z.radius" value="0.3"/><integer name="z.fibres" value="5"/>
+        <float name="z.fibre_twist" value="2.0"/>
+    </shape>
+</scene>"""
+
+
+def _field(mi, tmp_path, compression=0.0, r2=0.38):
+    from mitsuba_fabric import render as R
+    from mitsuba_fabric.plugins.shape import fabrics_in
+    path = tmp_path / "scene.xml"
+    path.write_text(SCENE.format(compression=compression, r2=r2))
+    return fabrics_in(R.load_scene(str(path)))[0].field(), str(path)
+
+
+def _divisor(layer, f):
+    """The Lipschitz factors the field divides the exact fibre distance by at a fibre axis."""
+    div = f.fibres.lipschitz if f.fibres.rate != 0.0 else 1.0
+    if f.plies is not None and f.plies.rate != 0.0:
+        div *= f.plies.lipschitz
+    return div * max(1.0, f.yarn.radius_width / f.yarn.radius_height / layer._min_scale) * layer.slope_l
+
+
+def _axis_values(mi, field):
+    """Field value at the exported curves' points (B-spline at its knots), times the divisor,
+    over the fibre radius: -1 on the fibre axis."""
+    layers = [lay for lay in field.layers if hasattr(lay, "is_warp")]
+    out = []
+    for yarn_index, pts, radii in E.fibre_curves(field):
+        layer = layers[0] if yarn_index < field.desc.warp.count else layers[1]
+        j = yarn_index if yarn_index < field.desc.warp.count else yarn_index - field.desc.warp.count
+        f = layer.fields[layer.class_of[int(layer.seq[j % len(layer.seq)])]]
+        c = E.bspline_points(E._prefilter(pts))[2:-2]          # away from the cut yarn ends
+        p = mi.Point3f(*[mi.Float(c[:, k]) for k in range(3)])
+        d = np.array(field.distance(p))
+        out.append(d * _divisor(layer, f) / f.fibres.child_radius)
+    return np.concatenate(out)
+
+
+@pytest.mark.parametrize("compression,r2", [(0.0, 0.38), (0.3, 0.25)])
+def test_exported_curves_are_fibre_axes(mi, tmp_path, compression, r2):
+    field, _ = _field(mi, tmp_path, compression=compression, r2=r2)
+    v = _axis_values(mi, field)
+    # on a fibre axis the exact distance in the yarn's circular frame is -r_f (the field divides
+    # it by known factors); the curve passes through the axis samples to O(h^4)
+    assert np.all(v < -0.97), v.max()
+    assert np.all(v > -1.0 - 1e-3), v.min()
+
+
+def test_flipped_twist_sign_is_caught(mi, tmp_path, monkeypatch):
+    field, _ = _field(mi, tmp_path)
+    monkeypatch.setattr(E, "twist_rate", lambda turns: -twist_rate(turns))
+    v = _axis_values(mi, field)
+    assert np.mean(v < -0.97) < 0.5
+
+
+def test_cli_writes_loadable_curves_and_mesh(mi, tmp_path):
+    from mitsuba_fabric.cli import main
+    _, scene = _field(mi, tmp_path)
+    out, ply = str(tmp_path / "fibres.txt"), str(tmp_path / "fibres.ply")
+    assert main(["export", scene, "-o", out, "--ply", ply]) == 0
+    field, _ = _field(mi, tmp_path)
+    assert E.count_control_points(field.desc) == sum(1 for line in open(out) if line[:1] not in ("#", "\n"))
+    curves = mi.load_dict({"type": "bsplinecurve", "filename": out})
+    mesh = mi.load_dict({"type": "ply", "filename": ply})
+    assert curves.primitive_count() > 0 and mesh.face_count() > 0
+
+
+def test_cli_refuses_a_fabric_too_big(mi, tmp_path, monkeypatch, capsys):
+    from mitsuba_fabric.cli import main
+    _, scene = _field(mi, tmp_path)
+    monkeypatch.setattr(E, "MAX_CONTROL_POINTS", 100)
+    out = str(tmp_path / "fibres.txt")
+    assert main(["export", scene, "-o", out]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: export:") and "\n" not in err and "allowed at most 100" in err
+    assert not os.path.exists(out)
