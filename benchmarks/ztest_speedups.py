@@ -1,0 +1,107 @@
+"""Image-preservation gate for speed-ups: render a fixed set of small scenes and Z-test them
+against renders saved before a change (the project's oracle, mitsuba_fabric.oracle.ztest).
+
+    python benchmarks/ztest_speedups.py --save DIR        # before the change
+    python benchmarks/ztest_speedups.py --against DIR     # after: exit 1 if any scene fails
+    python benchmarks/ztest_speedups.py --against DIR --planted-defect   # must fail
+
+Each scene is rendered in PASSES independent passes (seed ``--seed``; use another seed after the
+change so that the two estimates are independent); the per-pixel variance of each mean comes
+from the spread of its passes (Student's t with passes - 1 dof, Šidák-corrected over all pixels
+and channels, family-wise alpha 1e-3 per scene). ``--planted-defect`` thickens every fibre by 3 %
+in the candidate renders: a change of that size must be detected.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import tempfile
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+PASSES = 16
+SPP_PER_PASS = 2
+ALPHA = 1e-3
+
+
+def scenes(tmp):
+    """(name, xml path, resolution) of the fixed set."""
+    import vs_native_curves as bench
+    a = argparse.Namespace(spp=SPP_PER_PASS, resolution=40, yarns=24)
+    path = os.path.join(tmp, "plain.xml")
+    with open(path, "w") as f:
+        f.write(bench.scene_text("fabric", a).replace('<boolean name="aovs" value="false"/>', ""))
+    root = os.path.join(HERE, "..", "scenes")
+    return [("plain_3x6", path, (40, 40)),
+            ("default", os.path.join(root, "default.xml"), (48, 36)),
+            ("espolin", os.path.join(root, "espolin.xml"), (48, 36))]
+
+
+def _thicken(xml_path, tmp):
+    """The planted defect: every explicit radius +3 % (yarn radii and fibre radii)."""
+    text = open(xml_path).read()
+
+    def bump(m):
+        return f'{m.group(1)}{float(m.group(2)) * 1.03:.6g}"'
+    text = re.sub(r'(name="[\w]+\.(?:radius|radius_width|radius_height|fibre_radius|ply_radius)" value=")'
+                  r'([0-9.eE+-]+)"', bump, text)
+    out = os.path.join(tmp, "defect_" + os.path.basename(xml_path))
+    with open(out, "w") as f:
+        f.write(text)
+    return out
+
+
+def render(path, res, seed):
+    import mitsuba as mi
+
+    from mitsuba_fabric.render import load_scene
+    scene = load_scene(path, res)
+    imgs = [np.array(mi.render(scene, spp=SPP_PER_PASS, seed=seed * 1000 + k), np.float64)[..., :3]
+            for k in range(PASSES)]
+    p = np.stack(imgs)
+    return p.mean(0), p.var(0, ddof=1) / PASSES
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    g = ap.add_mutually_exclusive_group(required=True)
+    g.add_argument("--save")
+    g.add_argument("--against")
+    ap.add_argument("--seed", type=int)
+    ap.add_argument("--planted-defect", action="store_true")
+    ap.add_argument("--only", help="comma-separated scene names")
+    args = ap.parse_args()
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    from mitsuba_fabric.oracle.ztest import ztest
+    seed = args.seed if args.seed is not None else (0 if args.save else 1)
+    ok = True
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, path, res in scenes(tmp):
+            if args.only and name not in args.only.split(","):
+                continue
+            if args.planted_defect:
+                path = _thicken(path, tmp)
+            mean, var = render(path, res, seed)
+            if args.save:
+                os.makedirs(args.save, exist_ok=True)
+                np.savez(os.path.join(args.save, name + ".npz"), mean=mean, var=var)
+                print(f"{name}: saved (mean {mean.mean():.4f})")
+                continue
+            ref = np.load(os.path.join(args.against, name + ".npz"))
+            r = ztest(mean, ref["mean"], ref["var"], var, alpha=ALPHA,
+                      reference_dof=PASSES - 1, candidate_dof=PASSES - 1)
+            d = r.details
+            print(f"{name}: {'pass' if r.passed else 'FAIL'}  failed {d['n_failed']}/{d['n_tests']}  "
+                  f"max |z| {d['max_abs_z']:.2f}  mean {mean.mean():.4f} vs {ref['mean'].mean():.4f}")
+            ok &= bool(r.passed)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
