@@ -151,6 +151,11 @@ class _Level:
         self.rate = twist_rate(turns_per_mm)
         self.lipschitz = op.twist_lipschitz(self.rate, radius * (1.0 + BOUND_MARGIN))
 
+    def local_lipschitz(self, r, d):
+        """Lipschitz factor of the twist valid for a detailed distance ``d`` (a bound in the
+        untwisted frame) at radius ``r``: see :func:`op.twist_lipschitz_local`."""
+        return op.twist_lipschitz_local(self.rate, r, d, self.radius)
+
     def untwist(self, x, y, z, phase=None):
         if self.rate == 0.0:
             return x, y
@@ -244,8 +249,8 @@ class YarnField:
         cx, cy = lv.child(ux, uy, i)
         d_detail = dr.sqrt(dr.square(cx) + dr.square(cy)) - lv.child_radius   # exact, untwisted
         if lv.rate != 0.0:
-            ring = dr.sqrt(dr.square(x) + dr.square(y)) - lv.radius
-            d = _bounded(ring, d_detail, lv.lipschitz, BOUND_MARGIN * lv.radius)
+            r = dr.sqrt(dr.square(x) + dr.square(y))
+            d = _bounded(r - lv.radius, d_detail, lv.local_lipschitz(r, d_detail), BOUND_MARGIN * lv.radius)
         else:
             d = d_detail
         tangent = None
@@ -267,9 +272,9 @@ class YarnField:
         db, tb = self._ply(bx, by, z, want_tangent, phases[1])
         take_b = db < da
         d_detail = dr.minimum(dr.minimum(da, db), lv.rest_bound(ux, uy, i0))
-        ring = dr.sqrt(dr.square(x) + dr.square(y)) - lv.radius
+        r = dr.sqrt(dr.square(x) + dr.square(y))
         if lv.rate != 0.0:
-            d = _bounded(ring, d_detail, lv.lipschitz, BOUND_MARGIN * lv.radius)
+            d = _bounded(r - lv.radius, d_detail, lv.local_lipschitz(r, d_detail), BOUND_MARGIN * lv.radius)
         else:
             d = d_detail
         tangent = None
@@ -292,7 +297,9 @@ class YarnField:
             r_ = dr.maximum(r, 1e-30)
             delta = dr.abs(dr.atan2(uy, ux)) - self.cover_half_angle
             wedge = dr.sign(delta) * r_ * dr.sin(dr.minimum(dr.abs(delta), 0.5 * math.pi))
-            d = _bounded(shell, dr.maximum(shell, wedge), self.cover_lipschitz, BOUND_MARGIN * self.R)
+            detail = dr.maximum(shell, wedge)
+            lip = op.twist_lipschitz_local(self.cover_rate, r, detail, self.R + self.cover_t)
+            d = _bounded(shell, detail, lip, BOUND_MARGIN * self.R)
         else:
             d = shell
         tangent = None

@@ -36,17 +36,21 @@ def _field(mi, tmp_path, compression=0.0, r2=0.38):
     return fabrics_in(R.load_scene(str(path)))[0].field(), str(path)
 
 
-def _divisor(layer, f):
-    """The Lipschitz factors the field divides the exact fibre distance by at a fibre axis."""
+def _divisors(layer, f):
+    """(largest, smallest) factor the field may divide the exact fibre distance by at a fibre
+    axis: the layer's own factor times the twist factors of the levels (at most their values at
+    the bounding radius, at least 1: the field may use local factors in between)."""
     div = f.fibres.lipschitz if f.fibres.rate != 0.0 else 1.0
     if f.plies is not None and f.plies.rate != 0.0:
         div *= f.plies.lipschitz
-    return div * max(1.0, f.yarn.radius_width / f.yarn.radius_height / layer._min_scale) * layer.slope_l
+    own = max(1.0, f.yarn.radius_width / f.yarn.radius_height / layer._min_scale) * layer.slope_l
+    return div * own, own
 
 
 def _axis_values(mi, field):
-    """Field value at the exported curves' points (B-spline at its knots), times the divisor,
-    over the fibre radius: -1 on the fibre axis."""
+    """Field value at the exported curves' points (B-spline at its knots) over the fibre radius,
+    times the largest and the smallest divisor: on a fibre axis (exact distance -r_f) the first
+    is <= -1 and the second >= -1."""
     layers = [lay for lay in field.layers if hasattr(lay, "is_warp")]
     out = []
     for yarn_index, pts, radii in E.fibre_curves(field):
@@ -56,25 +60,26 @@ def _axis_values(mi, field):
         c = E.bspline_points(E._prefilter(pts))[2:-2]          # away from the cut yarn ends
         p = mi.Point3f(*[mi.Float(c[:, k]) for k in range(3)])
         d = np.array(field.distance(p))
-        out.append(d * _divisor(layer, f) / f.fibres.child_radius)
-    return np.concatenate(out)
+        hi, lo = _divisors(layer, f)
+        out.append(d[None, :] * np.array([[hi], [lo]]) / f.fibres.child_radius)
+    return np.concatenate(out, axis=1)
 
 
 @pytest.mark.parametrize("compression,r2", [(0.0, 0.38), (0.3, 0.25)])
 def test_exported_curves_are_fibre_axes(mi, tmp_path, compression, r2):
     field, _ = _field(mi, tmp_path, compression=compression, r2=r2)
-    v = _axis_values(mi, field)
+    v_hi, v_lo = _axis_values(mi, field)
     # on a fibre axis the exact distance in the yarn's circular frame is -r_f (the field divides
     # it by known factors); the curve passes through the axis samples to O(h^4)
-    assert np.all(v < -0.97), v.max()
-    assert np.all(v > -1.0 - 1e-3), v.min()
+    assert np.all(v_hi < -0.97), v_hi.max()
+    assert np.all(v_lo > -1.0 - 1e-3), v_lo.min()
 
 
 def test_flipped_twist_sign_is_caught(mi, tmp_path, monkeypatch):
     field, _ = _field(mi, tmp_path)
     monkeypatch.setattr(E, "twist_rate", lambda turns: -twist_rate(turns))
-    v = _axis_values(mi, field)
-    assert np.mean(v < -0.97) < 0.5
+    v_hi, _ = _axis_values(mi, field)
+    assert np.mean(v_hi < -0.97) < 0.5
 
 
 def test_cli_writes_loadable_curves_and_mesh(mi, tmp_path):

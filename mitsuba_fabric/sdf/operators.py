@@ -112,6 +112,17 @@ def twist_lipschitz(rate, radius):
     return h + math.sqrt(1.0 + h * h)
 
 
+def twist_lipschitz_local(rate, r, d, radius):
+    """Lipschitz factor of :func:`op_twist` that makes ``d / L`` a bound at a point of radius
+    ``r``, where ``d`` is a bound in the twisted frame of a shape lying within ``radius`` (Dr.Jit
+    arrays; ``rate``, ``radius`` Python floats). A surface point at distance ``delta`` lies within
+    radius ``min(r + delta, max(r, radius))`` along the segment to it, so ``|d| <= L(r + delta) delta``;
+    with ``L`` evaluated at ``r + |d|`` (an upper bound for ``r + delta`` wherever ``delta < |d|``)
+    no surface is nearer than ``|d| / L``. Never larger than ``twist_lipschitz(rate, max(r, radius))``."""
+    h = 0.5 * abs(rate) * dr.minimum(r + dr.abs(d), dr.maximum(r, radius))
+    return h + dr.sqrt(1.0 + h * h)
+
+
 def shear_lipschitz(slope):
     """Lipschitz factor of the shear ``z -> z - h(x)`` with ``|h'| <= slope`` (same form as the twist)."""
     h = 0.5 * abs(slope)
