@@ -56,7 +56,7 @@ def _defines(items):
 
 def cmd_render(args) -> int:
     import mitsuba_fabric as mf
-    from mitsuba_fabric import FabricError
+    from .model.errors import FabricError
     from mitsuba_fabric.imageio import write_exr, write_png_srgb
 
     variant = args.variant or mf.default_variant()
@@ -65,7 +65,7 @@ def cmd_render(args) -> int:
     except (FabricError, RuntimeError) as e:
         print(f"error: --variant {variant}: {e}", file=sys.stderr)
         return 2
-    from mitsuba_fabric import render as R
+    from .jobs import render as R
 
     out = args.output[:-4] if args.output.lower().endswith(".exr") else args.output
     out_dir = os.path.dirname(os.path.abspath(out))
@@ -112,7 +112,7 @@ def main(argv=None) -> int:
         add_compare(sub)
     except ImportError:
         pass
-    from mitsuba_fabric.reference.cli import add_subparsers as add_reference_commands
+    from .jobs.reference.cli import add_subparsers as add_reference_commands
     add_reference_commands(sub)
     from mitsuba_fabric.export import add_subparser as add_export
     add_export(sub)

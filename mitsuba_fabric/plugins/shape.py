@@ -17,11 +17,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import FabricError
-from ..plugin_util import create_plugin
-from ..fabric import FabricDescription, Layer
-from ..pattern import TECHNIQUE_ALIASES, TECHNIQUES, ZONE_OPTIONS, Zone, build_pattern, fit_masks
-from ..yarn import YarnType
+from ..model.errors import FabricError
+from .create import create_plugin
+from ..field.fabric import FabricDescription, Layer
+from ..model.pattern import TECHNIQUE_ALIASES, TECHNIQUES, ZONE_OPTIONS, Zone, build_pattern, fit_masks
+from ..field.yarn import YarnType
 
 LAYER_KEYS = {"count", "spacing", "density", "yarns", "visible", "crimp", "compression", "z_offset"}
 YARN_KEYS = {"radius", "radius_width", "radius_height", "plies", "ply_twist", "ply_radius", "fibres",
@@ -56,7 +56,7 @@ class FabricInstance:
     def field(self):
         """The distance field for the current variant (built on first use)."""
         import mitsuba as mi
-        from ..fabric import FabricField
+        from ..field.fabric import FabricField
         v = mi.variant()
         if v not in self._fields:
             self._fields[v] = FabricField(self.desc)
@@ -154,7 +154,7 @@ def _resolve_file(value, key) -> str:
 
 def _load_mask(props, key) -> np.ndarray:
     """A mask image (8-bit; inside where the grey value > 127; top row = highest pick) at its size."""
-    from ..weave import load_mask
+    from ..model.weave import load_mask
     value = _string(props, key)
     path = _resolve_file(value, key)
     try:
@@ -171,7 +171,7 @@ def parse_weave(value, key="weave", convention="point_paper", threshold=None) ->
     and ``threshold`` (None: pure black/white only)."""
     import mitsuba as mi
 
-    from ..weave import resolve_weave
+    from ..model.weave import resolve_weave
     text = str(value).strip()
     if os.path.splitext(text)[1] and "\n" not in text and ";" not in text:
         resolved = str(mi.file_resolver().resolve(text))
