@@ -8,7 +8,7 @@ diffuse BSDF (reflectance 0.5), constant environment (radiance 1), camera at (0,
 at the centre, fov 40, max_depth 4, rendered
 
 * as ``fabric`` + ``fabric_path`` (footprint 0, AOVs off), and
-* as the fibres exported by ``mitsuba-fabric export`` (:mod:`mitsuba_fabric.export`), native
+* as the fibres exported by ``mitsuba-fabric export`` (:mod:`mitsuba_fabric.jobs.export`), native
   ``bsplinecurve`` + ``path``,
 
 each in its own process (peak RSS is per process), one warm-up render (kernel compilation, BVH)

@@ -59,7 +59,7 @@ def _thicken(xml_path, tmp):
 def render(path, res, seed):
     import mitsuba as mi
 
-    from mitsuba_fabric.render import load_scene
+    from mitsuba_fabric.jobs.render import load_scene
     scene = load_scene(path, res)
     imgs = [np.array(mi.render(scene, spp=SPP_PER_PASS, seed=seed * 1000 + k), np.float64)[..., :3]
             for k in range(PASSES)]

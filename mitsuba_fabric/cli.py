@@ -114,7 +114,7 @@ def main(argv=None) -> int:
         pass
     from .jobs.reference.cli import add_subparsers as add_reference_commands
     add_reference_commands(sub)
-    from mitsuba_fabric.export import add_subparser as add_export
+    from .jobs.export import add_subparser as add_export
     add_export(sub)
     args = parser.parse_args(argv)
     return args.func(args)

@@ -4,8 +4,8 @@ import os
 import numpy as np
 import pytest
 
-from mitsuba_fabric import export as E
-from mitsuba_fabric.yarn import twist_rate
+from mitsuba_fabric.jobs import export as E
+from mitsuba_fabric.field.yarn import twist_rate
 
 SCENE = """<scene version="3.0.0">
     <integrator type="fabric_path"/>
@@ -29,7 +29,7 @@ SCENE = """<scene version="3.0.0">
 
 
 def _field(mi, tmp_path, compression=0.0, r2=0.38):
-    from mitsuba_fabric import render as R
+    from mitsuba_fabric.jobs import render as R
     from mitsuba_fabric.plugins.shape import fabrics_in
     path = tmp_path / "scene.xml"
     path.write_text(SCENE.format(compression=compression, r2=r2))

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from .yarn import twist_rate
+from ..field.yarn import twist_rate
 
 CONTROL_POINTS_PER_MM = 10.0
 # ... and at least this many per radian of the fastest turning of a fibre about the yarn axis:
@@ -94,7 +94,7 @@ def _layer_centre_lines(mi, layer, l):
     (height of the centre line per geometry class, section scale), as numpy arrays."""
     import drjit as dr
 
-    from .fabric import _blend
+    from ..field.fabric import _blend
     n = len(l)
     js = np.repeat(np.arange(layer.n_a, dtype=np.float64), n)
     ls = np.tile(l, layer.n_a)
@@ -252,7 +252,7 @@ def cmd_export(args) -> int:
             print(f"error: output directory does not exist: {d}", file=sys.stderr)
             return 2
     mf.set_variant(mf.default_variant())
-    from mitsuba_fabric import render as R
+    from mitsuba_fabric.jobs import render as R
     from mitsuba_fabric.cli import _defines
     from mitsuba_fabric.plugins.shape import fabrics_in
     try:
