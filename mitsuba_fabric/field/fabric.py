@@ -46,6 +46,9 @@ from . import sdf as op
 from .yarn import BOUND_MARGIN, COMPONENT_NONE, YarnField, YarnType
 
 BIG = 1e30
+# own pick position: fraction of an end's half-width over which a supplementary weft stays level
+# before passing to the other side of the ends (keeps it off the ends' shoulders)
+TRANSITION_FLAT = 0.8
 
 
 @dataclass(frozen=True)
@@ -78,6 +81,8 @@ class Levels:
     warp_tie_face: float          # the binding end over it
     zone_back: tuple[float, ...]  # per slot, under the ground
     warp_tie_back: float          # the binding end under every back slot
+    warp_half_width: float = 0.0  # widest warp yarn (own pick position: where wefts pass the ends)
+    zone_clearance: float = 0.0   # own pick position: centre-line distance of a weft from an end
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,9 +125,24 @@ class FabricDescription:
         hz = max((t.half_height for t in zt), default=0.0)
         n_slots = len(self.pattern.slots) if self.pattern is not None else 0
         back = tuple(bottom - (2 * s + 1) * hz for s in range(n_slots))
+        if self.own_pick_position:
+            # supplementary picks between the ground picks, placed against the warp end they cross
+            # (see _ZoneLayer): the binding ends keep the ground's heights; these are the extremes
+            stack = 2 * (n_slots - 1) * hz
+            back = tuple(wu - hw - (2 * s + 1) * hz for s in range(n_slots))
+            half_width = max(t.half_width for t in self.layer_types(self.warp))
+            return Levels(wo, wu, fo, fu, top, bottom, hz, wo + hw + hz + stack, wo - hw - hz, wo, back, wu,
+                          half_width, hw + hz)
         zone_tie = fu + hf + hz
         return Levels(wo, wu, fo, fu, top, bottom, hz, top + hz, zone_tie, zone_tie + hz + hw, back,
                       (back[-1] if back else bottom) - hz - hw)
+
+    @property
+    def own_pick_position(self) -> bool:
+        """Supplementary wefts on their own pick positions between their row's ground pick and the
+        next: slot s of S at ``(s + 1) / (S + 1)`` of the pick spacing (``zones.pick_position =
+        "between"``)."""
+        return self.pattern is not None and self.pattern.options.get("pick_position") == "between"
 
     def zone_height(self, slot: int, state: int) -> float:
         lv = self.levels()
@@ -150,6 +170,8 @@ class FabricDescription:
         if self.pattern is not None and self.pattern.slots:
             zo, hz = self.pattern.z_offset, lv.zone_half_height
             zs += [lv.zone_face + hz + zo, lv.zone_back[-1] - hz + zo]
+        if self.own_pick_position:
+            Y += self.weft.spacing                   # the last supplementary pick lies on the edge
         return 0.5 * X, 0.5 * Y, max(abs(z) for z in zs)
 
     def to_dict(self) -> dict:
@@ -532,7 +554,24 @@ class _ZoneLayer(_LayerBase):
         self.states = sorted(pat.slot_states[slot])
         self.heights = {s: desc.zone_height(slot, s) for s in self.states}
         hs = list(self.heights.values()) or [0.0]
-        slope = 0.5 * math.pi * (max(hs) - min(hs)) / self.s_c
+        self.own_pick = desc.own_pick_position
+        if self.own_pick:
+            lv = desc.levels()
+            hs = [lv.zone_face, lv.zone_back[-1]]
+            # each slot on its own pick: the slots' picks share the gap to the next ground pick evenly
+            self.pick_shift = (slot + 1) * self.s_a / (len(pat.slots) + 1)
+            self.end_blend = 0.5 - 0.5 * math.cos(math.pi * self.pick_shift / self.s_a)   # the ends' path there
+            self.warp_paths = ff.warp_paths
+            self.all_grids = [self.grid if s == slot else _Grid(self.mi, g, pat.tile)
+                              for s, g in enumerate(pat.slots)]
+            self.clearance = lv.zone_clearance
+            self.hz2 = 2.0 * lv.zone_half_height
+            # a supplementary weft passes from one side of the ends to the other in the gap between
+            # them: flat over the middle TRANSITION_FLAT of each end's half-width, then a half cosine
+            self.flat = min(0.4, TRANSITION_FLAT * lv.warp_half_width / self.s_c)
+        else:
+            self.flat = 0.0
+        slope = 0.5 * math.pi * (max(hs) - min(hs)) / (self.s_c * (1.0 - 2.0 * self.flat))
         self._min_scale = 1.0
         self.slope_l = self.box_l = op.shear_lipschitz(slope)
         self.lipschitz = self._slope_lipschitz(slope)
@@ -547,9 +586,42 @@ class _ZoneLayer(_LayerBase):
             h = dr.select(state == s, self.heights[s], h)
         return h
 
+    def _placed(self, i, j, code):
+        """Own pick position: centre-line height at crossing (row i, end j), against the end as it
+        lies between ground picks i and i + 1 at this slot's pick. Above the end (face, back tie) or below it
+        (back, face tie), stacked with the other slots' wefts there: below, a face-tied weft nearest
+        the end, then back wefts in slot order; above, back-tied wefts in slot order, then the face
+        weft."""
+        mi = self.mi
+        warp = self.warp_paths
+        o0, t0 = warp._over(j, i)
+        o1, t1 = warp._over(j, dr.minimum(i + 1.0, self.n_a - 1.0))
+        h0 = warp._height_of(o0, t0)
+        h_end = h0 + (warp._height_of(o1, t1) - h0) * self.end_blend
+        lmask = (1 << self.label_bits) - 1
+        state = code >> self.label_bits
+        rank = mi.Float(0.0)
+        for s, grid in enumerate(self.all_grids):
+            if s == self.slot:
+                continue
+            c = grid(i, j)
+            st = c >> self.label_bits
+            there = (c & lmask) != 0
+            tie_back, tie_face, back = there & (st == STATE_TIE_BACK), there & (st == STATE_TIE_FACE), \
+                there & (st == STATE_BACK)
+            below_me = s < self.slot
+            rank += dr.select((state == STATE_FACE) & tie_back, 1.0, 0.0)
+            rank += dr.select((state == STATE_TIE_BACK) & tie_back & below_me, 1.0, 0.0)
+            rank += dr.select((state == STATE_BACK) & (tie_face | (back & below_me)), 1.0, 0.0)
+        above = (state == STATE_FACE) | (state == STATE_TIE_BACK)
+        offset = self.clearance + rank * self.hz2
+        return h_end + dr.select(above, offset, -offset)
+
     def evaluate(self, p, want_surface=False):
         mi = self.mi
         a, l = self._coords(p)                              # a = y (picks), l = x (ends)
+        if self.own_pick:
+            a = a - self.pick_shift
         z = p.z - self.z_offset if self.z_offset != 0.0 else p.z
         i0, i1, y0, y1, best = self._across(a)
         j0, j1, x0, x1 = self._bracket(l, self.n_c, self.s_c, self.c_c)
@@ -559,7 +631,12 @@ class _ZoneLayer(_LayerBase):
         right = dr.select(j1 < self.n_c - 1, (x1 + half) - l, BIG)
         best = dr.minimum(best, dr.minimum(left, right))
         t = dr.clip((l - x0) / self.s_c, 0.0, 1.0)
-        blend, dblend = _blend(t)
+        if self.flat > 0.0:
+            squeeze = 1.0 / (1.0 - 2.0 * self.flat)
+            blend, dblend = _blend(dr.clip((t - self.flat) * squeeze, 0.0, 1.0))
+            dblend = dblend * squeeze
+        else:
+            blend, dblend = _blend(t)
         zloc = l - x0
         ref = _PhaseRef(mi, j0, self.s_c, self.c_c, 1.0)
         end_cut = dr.abs(l) - self.half_len
@@ -573,8 +650,11 @@ class _ZoneLayer(_LayerBase):
             v = a - yi
             c0, c1 = self.grid(i, j0), self.grid(i, j1)
             k0, k1 = c0 & lmask, c1 & lmask
-            h0 = self._height(c0 >> self.label_bits)
-            h1 = self._height(c1 >> self.label_bits)
+            if self.own_pick:
+                h0, h1 = self._placed(i, j0, c0), self._placed(i, j1, c1)
+            else:
+                h0 = self._height(c0 >> self.label_bits)
+                h1 = self._height(c1 >> self.label_bits)
             same = k1 == k0
             # candidate A: the weft crossing j0 (and j1 if the same run); B: a different weft at j1
             hA1 = dr.select(same, h1, h0)
@@ -625,6 +705,10 @@ class FabricField:
         self.layers = [_GroundLayer(self, is_warp) for is_warp, layer in ((True, desc.warp), (False, desc.weft))
                        if layer.visible]
         if pat is not None and pat.visible:
+            if desc.own_pick_position:
+                # supplementary wefts are placed against the warp ends (visible or not)
+                self.warp_paths = next((x for x in self.layers if isinstance(x, _GroundLayer) and x.is_warp),
+                                       None) or _GroundLayer(self, True)
             self.layers += [_ZoneLayer(self, s) for s in range(len(pat.slots))]
         # geometric hit-threshold floor: a small fraction of the finest feature
         finest = min(min(t.fibre_r, t.cover_t or t.fibre_r, t.radius_height) for t in desc.yarn_types)

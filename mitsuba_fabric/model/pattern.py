@@ -56,6 +56,7 @@ MAX_SLOTS = 8
 RUNS = ("brocaded", "continuous")
 BINDINGS = ("none", "diagonal", "binding_warp")
 TIE_FACES = ("face", "both")
+PICK_POSITIONS = ("shared", "between")
 
 # technique -> (needs background, zones: "forbidden" | "required" | "optional", defaults of zone options)
 TECHNIQUES: dict[str, tuple[str, str, dict]] = {
@@ -82,6 +83,7 @@ ZONE_OPTIONS: dict[str, tuple[Any, Any, Any]] = {
     "margin": (0, int, 0),
     "min_length": (1, int, 1),
     "split_components": (False, bool, None),
+    "pick_position": ("shared", PICK_POSITIONS, None),
 }
 
 
