@@ -13,7 +13,8 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-SCENES = ["default.xml", "twill.xml", "satin_damask.xml", "damasse_metallic.xml", "espolin.xml", "lampas.xml"]
+SCENES = ["default.xml", "twill.xml", "satin_damask.xml", "damasse_metallic.xml", "espolin.xml", "lampas.xml",
+          "espolin_section.xml", "lampas_section.xml"]
 
 
 def main(argv=None) -> int:

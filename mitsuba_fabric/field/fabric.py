@@ -356,6 +356,8 @@ class _GroundLayer(_LayerBase):
         self.is_warp = is_warp
         self.layer = layer
         self.ff = ff
+        if is_warp and desc.own_pick_position:
+            self.half_len += 0.5 * self.s_c        # the ends also carry the last row's supplementary picks
         lv = desc.levels()
         pat = desc.pattern
         self.face_ties = is_warp and pat is not None and pat.face_ties

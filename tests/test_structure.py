@@ -1,0 +1,126 @@
+"""Cloth structure under the face: no yarn passes through another (the overlap gate of
+mitsuba_fabric.field.overlap), and in a section the yarns lie in the order the technique's rules
+describe (supplementary weft over the ends on the face, under the binding end at a tie, under the
+ends on the back, over the end at a back tie). Field evaluations on point grids, no rendering."""
+import numpy as np
+import pytest
+
+from mitsuba_fabric.field.fabric import FabricDescription, FabricField, Layer
+from mitsuba_fabric.field.overlap import gate, measure
+from mitsuba_fabric.field.yarn import YarnType
+from mitsuba_fabric.model.pattern import (STATE_BACK, STATE_FACE, STATE_TIE_BACK, STATE_TIE_FACE, Zone,
+                                          build_pattern)
+
+N_ENDS, N_PICKS = 14, 12
+WARP_S, WEFT_S = 0.4, 0.5
+
+
+def disk(ci, cj, r):
+    i, j = np.mgrid[0:N_PICKS, 0:N_ENDS]
+    return (i - ci) ** 2 + (j - cj) ** 2 <= r * r
+
+
+def brocade(pick_position="between", technique="espolin", z_offset=0.0, zone_width=0.075):
+    """A tabby ground with two overlapping brocaded zones (two slots on some picks), fine enough
+    that every weft fits on its own pick."""
+    types = (YarnType("end", 0.17, 0.09), YarnType("pick", 0.08, 0.07),
+             YarnType("a", zone_width, 0.06), YarnType("b", zone_width, 0.06))
+    zones = [(Zone("a", 2), disk(5, 5, 4)), (Zone("b", 3), disk(6, 8, 3.5))]
+    options = {"pick_position": pick_position}
+    if technique == "lampas":
+        options |= {"binding_every": 3, "binding_offset": 1}
+    pat = build_pattern((N_PICKS, N_ENDS), technique=technique, zones=zones, options=options, z_offset=z_offset)
+    return FabricDescription(types, Layer(N_ENDS, WARP_S, (0,)), Layer(N_PICKS, WEFT_S, (1,)),
+                             np.array([[1, 0], [0, 1]], np.uint8), crimp=0.08, pattern=pat)
+
+
+@pytest.mark.parametrize("technique", ["espolin", "lampas"])
+def test_own_pick_wefts_pass_the_overlap_gate(mi, technique):
+    desc = brocade(technique=technique)
+    assert len(desc.pattern.slots) == 2
+    r = measure(desc, window_cells=None)
+    assert gate(r) == [], gate(r)
+    assert r.yarn_volume > 0 and len(r.layers) == 4
+
+
+@pytest.mark.parametrize("defect", ["weft_in_ground", "shared_pick_line", "too_wide"])
+def test_overlap_gate_trips_on_planted_defects(mi, defect):
+    """A supplementary weft moved down into the ground, the old shared pick line (wefts dive through
+    the ground pick), and wefts too wide to lie beside the ground picks must each trip the gate."""
+    desc = {"weft_in_ground": lambda: brocade(z_offset=-0.2),
+            "shared_pick_line": lambda: brocade(pick_position="shared"),
+            "too_wide": lambda: brocade(zone_width=0.2)}[defect]()
+    assert gate(measure(desc, window_cells=None)) != []
+
+
+# ------------------------------------------------------------------------------------------------
+# Section order
+
+
+def layer_centres(mi, field, x, y, z):
+    """Mean height of each layer's inside samples on vertical lines (x[k], y[k]) sampled at z; NaN
+    where a layer is absent from the line."""
+    n, m = len(x), len(z)
+    P = np.stack([np.repeat(x, m), np.repeat(y, m), np.tile(z, n)], -1).astype(np.float32)
+    p = mi.Point3f(*[mi.Float(np.ascontiguousarray(P[:, k])) for k in range(3)])
+    out = []
+    for layer in field.layers:
+        inside = (np.asarray(layer.evaluate(p)) < 0).reshape(n, m)
+        cnt = inside.sum(1)
+        zc = (inside * z[None, :]).sum(1) / np.maximum(cnt, 1)
+        out.append(np.where(cnt > 0, zc, np.nan))
+    return np.stack(out)          # (n_layers, n)
+
+
+def order_problems(mi, desc, field=None):
+    """Each slot's weft against the end it crosses, at every crossing it is present (row i, end j):
+    above the end on the face and at a back tie, below it on the back and at a face tie. The slot's
+    pick is at (s + 1) / (S + 1) of the pick spacing after the ground pick; the field evaluates
+    each layer separately along the vertical line there."""
+    field = field or FabricField(desc)
+    pat = desc.pattern
+    S = len(pat.slots)
+    i, j = np.mgrid[0:N_PICKS, 0:N_ENDS]
+    x = (j.ravel() - 0.5 * (N_ENDS - 1)) * WARP_S
+    hz = desc.half_extents()[2]
+    z = np.linspace(-hz, hz, 257)
+    problems = []
+    lb = pat.label_bits
+    for s in range(S):
+        y = (i.ravel() - 0.5 * (N_PICKS - 1)) * WEFT_S + (s + 1) * WEFT_S / (S + 1)
+        c = layer_centres(mi, field, x, y, z)
+        warp_z, slot_z = c[0], c[2 + s]
+        code = pat.slots[s].unpack().ravel()
+        present = (code & ((1 << lb) - 1)) > 0
+        state = code >> lb
+        above = (state == STATE_FACE) | (state == STATE_TIE_BACK)
+        below = (state == STATE_BACK) | (state == STATE_TIE_FACE)
+        measured = present & np.isfinite(slot_z) & np.isfinite(warp_z)
+        if (present & ~measured).any():
+            problems.append(f"slot {s}: {(present & ~measured).sum()} crossings without the weft or the end")
+        wrong = measured & ((above & ~(slot_z > warp_z)) | (below & ~(slot_z < warp_z)))
+        if wrong.any():
+            k = np.flatnonzero(wrong)[0]
+            problems.append(f"slot {s}: {wrong.sum()} crossings in the wrong order, first (pick {k // N_ENDS}, "
+                            f"end {k % N_ENDS}) state {state[k]}")
+    return problems
+
+
+@pytest.mark.parametrize("technique", ["espolin", "lampas"])
+def test_section_order_matches_the_rules(mi, technique):
+    desc = brocade(technique=technique)
+    states = set().union(*desc.pattern.slot_states)
+    assert {STATE_FACE, STATE_BACK, STATE_TIE_FACE} <= states
+    if technique == "lampas":
+        assert STATE_TIE_BACK in states
+    assert order_problems(mi, desc) == []
+
+
+def test_section_order_check_trips_on_swapped_sides(mi):
+    """Planted defect: the supplementary wefts drawn on the wrong side of the ends (their heights
+    mirrored through the end's height), the order check must fail."""
+    desc = brocade()
+    field = FabricField(desc)
+    for layer in field.layers[2:]:
+        layer.clearance = -layer.clearance
+    assert order_problems(mi, desc, field) != []
