@@ -22,6 +22,18 @@ Fabric frame (millimetres), seen from the face (+z):
   layer lying over the ground on the face, under it on the back, and pressed into the ground shed
   under the binding warp at a tie.
 
+* ``zones.pick_position = "between"``: slot s of S supplementary wefts lies on its own pick at
+  ``y_i + (s + 1) / (S + 1) * weft.spacing``. At a crossing its centre line is
+  ``h_end +- (hh_warp + hz + 2 rank hz)`` from the end's height ``h_end`` at that pick (the end's own
+  path between ground picks i and i + 1): above the end on the face and at a back tie, below it on
+  the back and at a face tie; ``rank`` stacks the wefts of several slots met at one crossing (below
+  the end: a face-tied weft nearest, then back wefts by slot; above: back-tied wefts by slot, then
+  the face weft). Between crossings it stays level over ``TRANSITION_FLAT`` of an end's half-width
+  and changes height by a half cosine in between, so that it passes the ends in the gap between
+  them. Ties do not move the binding end off its ground heights; the ends run half a pick spacing
+  further to carry the last row's picks.
+* ``clip`` (:class:`~mitsuba_fabric.model.clip.ClipPlane`): the field is ``max(d, plane)``.
+
 Yarn index convention (AOV ``yarn_index``): warp end j -> j, weft pick i -> n_ends + i,
 supplementary weft of zone k (0-based) in pick row i -> n_ends + n_picks * (1 + k) + i.
 
