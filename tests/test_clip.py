@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from mitsuba_fabric import FabricError
-from mitsuba_fabric.field.fabric import FabricDescription, FabricField, Layer
-from mitsuba_fabric.field.yarn import COMPONENT_FIBRE, YarnType
+from mitsuba_fabric.field.fabric import FabricField
+from mitsuba_fabric.model.description import FabricDescription, Layer
+from mitsuba_fabric.model.yarn_type import COMPONENT_FIBRE, YarnType
 from mitsuba_fabric.model.clip import ClipPlane, parse_clip
 from section_helpers import pick_section_xml, row_heights, section_aovs
 from test_xml_errors import load

@@ -5,9 +5,10 @@ ends on the back, over the end at a back tie). Field evaluations on point grids,
 import numpy as np
 import pytest
 
-from mitsuba_fabric.field.fabric import FabricDescription, FabricField, Layer
+from mitsuba_fabric.field.fabric import FabricField
 from mitsuba_fabric.field.overlap import gate, measure
-from mitsuba_fabric.field.yarn import YarnType
+from mitsuba_fabric.model.description import FabricDescription, Layer
+from mitsuba_fabric.model.yarn_type import YarnType
 from mitsuba_fabric.model.pattern import (STATE_BACK, STATE_FACE, STATE_TIE_BACK, STATE_TIE_FACE, Zone,
                                           build_pattern)
 

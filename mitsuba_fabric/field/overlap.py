@@ -23,8 +23,9 @@ from dataclasses import dataclass
 import drjit as dr
 import numpy as np
 
-from .fabric import FabricDescription, FabricField, Levels
-from .yarn import YarnType
+from ..model.description import FabricDescription, Levels
+from ..model.yarn_type import YarnType
+from .fabric import FabricField
 
 CORE_SCALE = 0.5          # the core: the inner half of the section (in width and height)
 STEPS_PER_HALF_HEIGHT = 4  # grid step = finest yarn half-height / this (resolves every section)

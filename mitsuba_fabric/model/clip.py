@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 from .errors import FabricError
 
+CLIP_KEYS = ("clip.normal", "clip.point")
 SECTION_SYNTAX = "'x=c', 'x<=c', 'x>=c' (or y, z) with c in mm"
 
 
@@ -81,7 +82,7 @@ def parse_clip(props, keys) -> ClipPlane | None:
     """``section`` or ``clip.point`` + ``clip.normal`` -> ClipPlane, or None when absent."""
     clip_keys = [k for k in keys if k.startswith("clip.")]
     for k in clip_keys:
-        if k not in ("clip.point", "clip.normal"):
+        if k not in CLIP_KEYS:
             raise FabricError(f"fabric: unknown parameter '{k}'; allowed clip.{{normal, point}}")
     if "section" in keys and clip_keys:
         raise FabricError("fabric: give 'section' or 'clip.point' + 'clip.normal', not both")
