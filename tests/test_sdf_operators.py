@@ -95,13 +95,20 @@ def test_polar_repeat_exact_for_cylinders(F):
     dr, mi = F
     P = rand_points(4000, 1.5, seed=2)[:, :2]
     n, orbit, rc = 7, 0.8, 0.2
-    p2 = mi.Vector2f(mi.Float(P[:, 0]), mi.Float(P[:, 1]))
-    _, q = op.op_polar_repeat(p2, n)
-    d = np.array(dr.norm(q - mi.Vector2f(orbit, 0.0)) - rc)
     ang = 2 * np.pi * np.arange(n) / n
-    C = orbit * np.stack([np.cos(ang), np.sin(ang)], 1)
-    ref = (np.linalg.norm(P[:, None, :] - C[None], axis=2) - rc).min(1)
-    assert np.allclose(d, ref, atol=1e-5)
+    for turn in (None, 0.7, -23.0):
+        _, qx, qy, _ = op.op_polar_repeat(mi.Float(P[:, 0]), mi.Float(P[:, 1]), n, turn)
+        d = np.array(dr.sqrt(dr.square(qx - orbit) + dr.square(qy)) - rc)
+        C = orbit * np.stack([np.cos(ang + (turn or 0.0)), np.sin(ang + (turn or 0.0))], 1)
+        dist = np.linalg.norm(P[:, None, :] - C[None], axis=2) - rc
+        assert np.allclose(d, dist.min(1), atol=1e-5)
+        # the neighbour is the second nearest; the rest bound is below every other copy
+        _, _, _, res = op.op_polar_repeat(mi.Float(P[:, 0]), mi.Float(P[:, 1]), n, turn)
+        _, bx, by = op.polar_neighbour(qx, qy, res, n)
+        db = np.array(dr.sqrt(dr.square(bx - orbit) + dr.square(by)) - rc)
+        assert np.allclose(db, np.sort(dist, 1)[:, 1], atol=1e-5)
+        rest = np.array(op.polar_rest_bound(mi.Float(np.linalg.norm(P, axis=1)), n, orbit, rc))
+        assert np.all(rest <= np.sort(dist, 1)[:, 2] + 1e-5)
 
 
 def test_limited_repeat_brackets_and_clamps(F):

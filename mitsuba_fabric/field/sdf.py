@@ -129,31 +129,40 @@ def shear_lipschitz(slope):
     return h + math.sqrt(1.0 + h * h)
 
 
-def op_polar_repeat(p2, count):
-    """Polar repetition: ``count`` copies around the origin, copy 0 centred on +x.
+def op_polar_repeat(x, y, count, angle=None):
+    """Polar repetition: ``count`` copies around the origin, copy 0 centred on +x, all turned by
+    ``angle`` (a twist: ``rate * z + phase``; None = 0), in one atan2 and one sincos.
 
-    Returns ``(index, q)`` with ``q`` the point in the frame of the nearest copy (the sector whose
-    centre angle is closest to the point's angle). For parallel copies of one exact *convex, axis-
-    symmetric* shape centred on a circle (a cylinder), the nearest copy by angle is the nearest one,
-    so the result is exact; for other shapes evaluate :func:`polar_sector` for neighbours too.
-    """
+    Returns ``(index, qx, qy, residual)``: ``q`` the point in the frame of the nearest copy by
+    angle (rotated by ``-(angle + index * sector)``), ``residual`` its angle in that frame (in
+    [-sector/2, sector/2]), ``index`` an integer-valued Float (the copy is ``index mod count``).
+    For parallel copies of one exact *convex, axis-symmetric* shape centred on a circle (a
+    cylinder), the nearest copy by angle is the nearest one, so the result is exact; for other
+    shapes also evaluate :func:`polar_neighbour`. Exact (a rotation), Lipschitz 1 (the twist's
+    own factor: :func:`twist_lipschitz`)."""
     sector = 2.0 * math.pi / count
-    angle = dr.atan2(p2.y, p2.x)
-    index = dr.round(angle / sector)
-    return index, polar_sector(p2, index, count)
+    theta = dr.atan2(y, x) if angle is None else dr.atan2(y, x) - angle
+    index = dr.round(theta * (1.0 / sector))
+    turn = index * sector if angle is None else index * sector + angle
+    qx, qy = rotate2(x, y, -turn)
+    return index, qx, qy, theta - index * sector
 
 
-def polar_sector(p2, index, count):
-    """The point ``p2`` expressed in the frame of polar copy ``index`` (rotated by -index*2pi/count)."""
-    x, y = rotate2(p2.x, p2.y, -index * (2.0 * math.pi / count))
-    return type(p2)(x, y)
+def polar_neighbour(qx, qy, residual, count):
+    """The second-nearest copy of :func:`op_polar_repeat` (on the side of the residual angle):
+    ``(index offset +-1, point in its frame)``, by a constant rotation of the nearest copy's frame."""
+    step = dr.select(residual >= 0.0, 1.0, -1.0)
+    c, s = math.cos(2.0 * math.pi / count), math.sin(2.0 * math.pi / count)
+    return step, c * qx + step * (s * qy), c * qy - step * (s * qx)
 
 
-def polar_neighbour(p2, index, count):
-    """Index of the second-nearest polar copy (on the other side of the point's angle)."""
-    sector = 2.0 * math.pi / count
-    angle = dr.atan2(p2.y, p2.x)
-    return index + dr.select(angle >= index * sector, 1.0, -1.0)
+def polar_rest_bound(r, count, orbit, child_radius):
+    """Lower bound on the distance (at radius ``r``) to every copy other than the nearest two of
+    circles of ``child_radius`` on a ring of ``orbit``: their centres are at least one sector away
+    in angle, and the distance to a centre on the orbit grows with the angle between them."""
+    dtheta = min(2.0 * math.pi / count, math.pi)
+    chord = dr.sqrt(dr.maximum(r * r + orbit ** 2 - 2.0 * r * orbit * math.cos(dtheta), 0.0))
+    return chord - child_radius
 
 
 def op_limited_repeat(x, spacing, first, last):

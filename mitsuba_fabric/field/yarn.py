@@ -156,37 +156,28 @@ class _Level:
         untwisted frame) at radius ``r``: see :func:`op.twist_lipschitz_local`."""
         return op.twist_lipschitz_local(self.rate, r, d, self.radius)
 
-    def untwist(self, x, y, z, phase=None):
+    def twist_angle(self, z, phase=None):
         if self.rate == 0.0:
-            return x, y
-        angle = self.rate * z if phase is None else self.rate * z + phase
-        return op.rotate2(x, y, -angle)
+            return None
+        return self.rate * z if phase is None else self.rate * z + phase
 
-    def child(self, x, y, index):
-        """Point in the frame of child ``index`` (centre at the origin)."""
+    def repeat(self, x, y, z, phase=None):
+        """Nearest child: (index, point relative to its centre, residual angle); one atan2 and
+        one sincos (:func:`op.op_polar_repeat` of the twisted ring). A single child lies on the
+        axis and is round: no rotation needed."""
         if self.count == 1:
-            return x, y
-        cx, cy = op.rotate2(x, y, -index * (2.0 * math.pi / self.count))
-        return cx - self.orbit, cy
+            return 0.0, x, y, None
+        i, qx, qy, res = op.op_polar_repeat(x, y, self.count, self.twist_angle(z, phase))
+        return i, qx - self.orbit, qy, res
 
-    def nearest(self, x, y):
-        if self.count == 1:
-            return 0.0
-        return dr.round(dr.atan2(y, x) * (self.count / (2.0 * math.pi)))
+    def neighbour(self, cx, cy, residual):
+        """The second-nearest child: (index offset, point relative to its centre)."""
+        step, bx, by = op.polar_neighbour(cx + self.orbit, cy, residual, self.count)
+        return step, bx - self.orbit, by
 
-    def second(self, x, y, index):
-        sector = 2.0 * math.pi / self.count
-        return index + dr.select(dr.atan2(y, x) >= index * sector, 1.0, -1.0)
-
-    def rest_bound(self, x, y, index):
-        """Lower bound on the distance to every child other than ``index`` and :meth:`second`:
-        their centres are at least one sector away in angle, and the distance to a centre on the
-        orbit grows with the angle between them."""
-        r = dr.sqrt(dr.square(x) + dr.square(y))
-        dtheta = min(2.0 * math.pi / self.count, math.pi)
-        # distance from the point to a centre at angle offset dtheta (law of cosines), minimised
-        chord = dr.sqrt(dr.maximum(r * r + self.orbit ** 2 - 2.0 * r * self.orbit * math.cos(dtheta), 0.0))
-        return chord - self.child_radius
+    def rest_bound(self, r):
+        """Lower bound on the distance to every child other than the nearest two."""
+        return op.polar_rest_bound(r, self.count, self.orbit, self.child_radius)
 
 
 def _bounded(ring_distance, detail, lipschitz, margin):
@@ -244,9 +235,7 @@ class YarnField:
     def _ply(self, x, y, z, want_tangent, ph=None):
         """Fibres of one ply; (x, y) relative to the ply axis. Returns (d, tangent or None)."""
         lv = self.fibres
-        ux, uy = lv.untwist(x, y, z, ph)
-        i = lv.nearest(ux, uy)
-        cx, cy = lv.child(ux, uy, i)
+        i, cx, cy, _ = lv.repeat(x, y, z, ph)
         d_detail = dr.sqrt(dr.square(cx) + dr.square(cy)) - lv.child_radius   # exact, untwisted
         if lv.rate != 0.0:
             r = dr.sqrt(dr.square(x) + dr.square(y))
@@ -263,16 +252,14 @@ class YarnField:
             return self._ply(x, y, z, want_tangent, phases[1])
         lv = self.plies
         ph = phases[0]
-        ux, uy = lv.untwist(x, y, z, ph)
-        i0 = lv.nearest(ux, uy)
-        i1 = lv.second(ux, uy, i0)
-        ax, ay = lv.child(ux, uy, i0)
-        bx, by = lv.child(ux, uy, i1)
+        i0, ax, ay, res = lv.repeat(x, y, z, ph)
+        step, bx, by = lv.neighbour(ax, ay, res)
+        i1 = i0 + step
         da, ta = self._ply(ax, ay, z, want_tangent, phases[1])
         db, tb = self._ply(bx, by, z, want_tangent, phases[1])
         take_b = db < da
-        d_detail = dr.minimum(dr.minimum(da, db), lv.rest_bound(ux, uy, i0))
         r = dr.sqrt(dr.square(x) + dr.square(y))
+        d_detail = dr.minimum(dr.minimum(da, db), lv.rest_bound(r))
         if lv.rate != 0.0:
             d = _bounded(r - lv.radius, d_detail, lv.local_lipschitz(r, d_detail), BOUND_MARGIN * lv.radius)
         else:
