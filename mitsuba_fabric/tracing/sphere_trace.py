@@ -10,12 +10,22 @@ lower bound of the true distance (Lipschitz factors divided out), a step never c
   ``s * f`` with ``s`` the sign at the origin, so they find the surface that bounds their side; hits
   only count once the ray has *escaped* the origin's threshold band (no self-intersection); rays
   entering the box from outside start escaped.
+* Over-relaxation: steps of ``OVER_RELAXATION * f`` as long as the free spheres of consecutive
+  points overlap (so the segment between them is free); when they do not, the ray goes back to the
+  plain step and traces on without over-relaxation.
 * Step budget: a ray that exhausts ``max_steps`` is declared a hit where it stands (it has been
   creeping along a surface: grazing incidence) -- the ``sdf_steps`` AOV shows where that happens.
 """
 from __future__ import annotations
 
 import drjit as dr
+
+
+#: Over-relaxed sphere tracing (Keinert et al. 2014, "Enhanced sphere tracing"): steps of
+#: ``omega * f`` while consecutive free spheres overlap. Approaching a surface head-on through a
+#: field divided by L the overlap holds for omega <= 2 L / (L + 1), so 1.6 is safe from L ~ 4 up
+#: and the approach needs about half the steps of omega ~ 1.
+OVER_RELAXATION = 1.6
 
 
 def slab_interval(o, d, half_extents):
@@ -31,7 +41,8 @@ def slab_interval(o, d, half_extents):
 
 
 @dr.syntax
-def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relaxation, active):
+def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relaxation, active,
+                 over_relaxation=None):
     """March along ``o + t d`` (``d`` unit) from ``t_start`` to ``t_end``.
 
     Returns ``(hit, t, steps)``; ``distance`` is a callable ``Point -> Float`` (a lower bound)."""
@@ -43,15 +54,28 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
     # only a ray that starts inside the box (t_start = 0) can start on a surface
     escaped = (t_start > 0.0) | (dr.abs(f0) > 2.0 * (eps_abs + cone * t))
     active = dr.mask_t(type(t))(active) & (t_start <= t_end)
+    omega = dr.full(type(t), OVER_RELAXATION if over_relaxation is None else over_relaxation, dr.width(t))
+    f_prev = dr.zeros(type(t), dr.width(t))
+    relaxed_step = dr.zeros(type(t), dr.width(t))       # > 0: the last step was over-relaxed
     while active:
         f = side * distance(o + d * t)
         eps = eps_abs + cone * t
-        escaped |= f > 2.0 * eps
-        close = (f < eps) & escaped
+        # an over-relaxed step is certified when the free spheres at both ends overlap; else go
+        # back to the plain step from the previous point and stop over-relaxing on this ray
+        failed = (relaxed_step > 0.0) & ((f < 0.0) | (f + f_prev < relaxed_step))
+        t = dr.select(failed, t - relaxed_step + relaxation * f_prev, t)
+        omega = dr.select(failed, relaxation, omega)
+        relaxed_step = dr.select(failed, 0.0, relaxed_step)
+        escaped |= ~failed & (f > 2.0 * eps)
+        close = ~failed & (f < eps) & escaped
         hit |= close
         # before escaping, creep out at least eps per step (the band is 2 eps thick)
-        step = dr.select(escaped, relaxation * f, dr.maximum(f, eps))
-        t = dr.select(close, t, t + step)
+        # (an uncertified step never leaves the span: near its end take the plain step)
+        relaxed = ~failed & escaped & (omega > relaxation) & (t + omega * f <= t_end)
+        step = dr.select(relaxed, omega * f, dr.select(escaped, relaxation * f, dr.maximum(f, eps)))
+        f_prev = dr.select(failed, f_prev, f)
+        relaxed_step = dr.select(relaxed, step, 0.0)
+        t = dr.select(close | failed, t, t + step)
         steps += 1
         active &= ~close & (t <= t_end)
         budget_spent = active & (steps >= max_steps)
