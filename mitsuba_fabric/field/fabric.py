@@ -302,7 +302,12 @@ class _LayerBase:
         lip = max(1.0, k / self._min_scale) * slope_l      # the yarn field divides its own factors
         cy = w * k if sfac is None else w * (k / sfac)
         if not want_surface:
-            detail = f.distance(v, cy, zloc, ref) / lip
+            dy = f.distance(v, cy, zloc, ref)
+            if self.curvature is not None and self.max_slope > 0.0:
+                # the shear's factor along the segment to the nearest surface (shorter than |dy|)
+                lip = max(1.0, k / self._min_scale) * \
+                    op.shear_lipschitz_local(dh, self.curvature, dy, self.max_slope)
+            detail = dy / lip
             return dr.maximum(dr.select(box > margin, box, detail), cut)
         d, comp, (tx, ty, tz) = f.surface(v, cy, zloc, ref)
         # for choosing the yarn at a hit: far from it, its box distance *not* divided by the layer's
@@ -352,6 +357,9 @@ class _GroundLayer(_LayerBase):
         # centre-line slope bound: the half cosine between the extreme crossing heights
         dh_max = max(heights) - min(heights)
         slope = 0.5 * math.pi * dh_max / self.s_c
+        # |h''| of the half cosine; without compression the shear's factor is taken locally
+        self.curvature = 0.5 * math.pi ** 2 * dh_max / self.s_c ** 2 if self.compression == 0.0 else None
+        self.max_slope = slope
         c = self.compression
         if c > 0.0:
             hh = self.max_half_height
@@ -530,6 +538,8 @@ class _ZoneLayer(_LayerBase):
         self.heights = {s: desc.zone_height(slot, s) for s in self.states}
         hs = list(self.heights.values()) or [0.0]
         slope = 0.5 * math.pi * (max(hs) - min(hs)) / self.s_c
+        self.curvature = 0.5 * math.pi ** 2 * (max(hs) - min(hs)) / self.s_c ** 2
+        self.max_slope = slope
         self._min_scale = 1.0
         self.slope_l = self.box_l = op.shear_lipschitz(slope)
         self.lipschitz = self._slope_lipschitz(slope)

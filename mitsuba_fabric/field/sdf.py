@@ -129,6 +129,16 @@ def shear_lipschitz(slope):
     return h + math.sqrt(1.0 + h * h)
 
 
+def shear_lipschitz_local(slope, curvature, d, max_slope):
+    """Lipschitz factor of the shear ``z -> z - h(x)`` along any segment shorter than ``|d|``
+    from a point where ``h' = slope``, with ``|h''| <= curvature`` (Dr.Jit arrays ``slope``, ``d``;
+    Python floats): ``|h'| <= |slope| + curvature |d|`` there. Never above
+    ``shear_lipschitz(max_slope)``. As with :func:`twist_lipschitz_local`, ``d / L`` is then a
+    bound whenever ``d`` is one in the sheared frame."""
+    h = 0.5 * dr.minimum(dr.abs(slope) + curvature * dr.abs(d), max_slope)
+    return h + dr.sqrt(1.0 + h * h)
+
+
 def op_polar_repeat(x, y, count, angle=None):
     """Polar repetition: ``count`` copies around the origin, copy 0 centred on +x, all turned by
     ``angle`` (a twist: ``rate * z + phase``; None = 0), in one atan2 and one sincos.
