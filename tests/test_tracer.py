@@ -19,8 +19,10 @@ def vec(mi, A, T=None):
     return T(*[mi.Float(np.ascontiguousarray(A[:, i], dtype=np.float32)) for i in range(3)])
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
-def test_no_missed_hits_against_dense_march(mi, case):
+@pytest.mark.parametrize("case,omega", [(c, None) for c in sorted(CASES)] + [("high_twist", 1.95)])
+def test_no_missed_hits_against_dense_march(mi, case, omega):
+    """Default over-relaxation, and an aggressive one (uncertified steps on most rays: each must
+    be caught by the free-sphere overlap test or the ray tunnels)."""
     import drjit as dr
     yarn = CASES[case]
     desc = FabricDescription((yarn,), Layer(3, 0.45, (0,)), Layer(3, 0.45, (0,)), crimp=yarn.half_height)
@@ -37,7 +39,8 @@ def test_no_missed_hits_against_dense_march(mi, case):
     o, d = vec(mi, O, mi.Point3f), vec(mi, D)
     t0, t1 = slab_interval(o, d, half)
     eps = 1e-5
-    hit, t_hit, steps = sphere_trace(F.distance, o, d, dr.maximum(t0, 0.0), t1, eps, 0.0, 4096, 0.95, True)
+    hit, t_hit, steps = sphere_trace(F.distance, o, d, dr.maximum(t0, 0.0), t1, eps, 0.0, 4096, 0.95, True,
+                                     over_relaxation=omega)
     hit, t_hit, t0n, t1n = (np.array(x) for x in (hit, t_hit, t0, t1))
 
     # dense march: first sign change at a step far below the finest feature
@@ -105,3 +108,21 @@ def test_no_self_intersection_leaving_a_surface(mi):
     d = mi.Vector3f(mi.Float(np.cos(ang).astype(np.float32)), 0.0, mi.Float(np.sin(ang).astype(np.float32)))
     hit, t, _ = sphere_trace(F.distance, o, d, mi.Float(0.0), mi.Float(0.5), 1e-6, 0.0, 4096, 0.95, True)
     assert not np.array(hit).any()
+
+
+def test_over_relaxed_steps_do_not_tunnel_through_a_thin_slab(mi):
+    """Rays head-on at a slab 1e-3 thick (exact distance): a step of 1.95 f jumps over the slab
+    unless the free-sphere overlap test sends the ray back."""
+    import drjit as dr
+    n = 256
+    z0 = np.linspace(0.3, 0.9, n)
+
+    def distance(p):
+        return dr.abs(p.z - mi.Float(z0.astype(np.float32))) - 5e-4
+
+    o = mi.Point3f(0.0, 0.0, 0.0)
+    d = mi.Vector3f(0.0, 0.0, 1.0)
+    hit, t, _ = sphere_trace(distance, o, d, mi.Float(0.0) + dr.zeros(mi.Float, n), mi.Float(2.0), 1e-6,
+                             0.0, 4096, 0.95, True, over_relaxation=1.95)
+    assert np.all(np.array(hit))
+    assert np.allclose(np.array(t), z0 - 5e-4, atol=1e-5)

@@ -12,7 +12,7 @@ lower bound of the true distance (Lipschitz factors divided out), a step never c
   entering the box from outside start escaped.
 * Over-relaxation: steps of ``OVER_RELAXATION * f`` as long as the free spheres of consecutive
   points overlap (so the segment between them is free); when they do not, the ray goes back to the
-  plain step and traces on without over-relaxation.
+  plain step from the previous point, and over-relaxes again from there.
 * Step budget: a ray that exhausts ``max_steps`` is declared a hit where it stands (it has been
   creeping along a surface: grazing incidence) -- the ``sdf_steps`` AOV shows where that happens.
 """
@@ -61,10 +61,11 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         f = side * distance(o + d * t)
         eps = eps_abs + cone * t
         # an over-relaxed step is certified when the free spheres at both ends overlap; else go
-        # back to the plain step from the previous point and stop over-relaxing on this ray
+        # back to the plain step from the previous point (the next step is plain; keeping
+        # omega = 1 for the rest of the ray, as Keinert et al. do, loses the gain here because the
+        # piecewise bound jumps where the detailed field takes over)
         failed = (relaxed_step > 0.0) & ((f < 0.0) | (f + f_prev < relaxed_step))
         t = dr.select(failed, t - relaxed_step + relaxation * f_prev, t)
-        omega = dr.select(failed, relaxation, omega)
         relaxed_step = dr.select(failed, 0.0, relaxed_step)
         escaped |= ~failed & (f > 2.0 * eps)
         close = ~failed & (f < eps) & escaped
