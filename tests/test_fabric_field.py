@@ -123,3 +123,28 @@ def test_tangent_lies_in_surface(mi, case):
     cosines = np.abs((n[on] * t[on]).sum(1))
     assert np.median(cosines) < 0.02
     assert np.percentile(cosines, 90) < 0.15
+
+
+@pytest.mark.parametrize("case", sorted(STIFF))
+def test_segment_of_length_f_along_the_direction_is_empty(mi, case):
+    """With a direction, |f(p, d)| is a free length along the line through p (both ways): no
+    point of that segment lies on the other side of the surface; and it is never shorter than
+    the free radius."""
+    desc, F = field_for(STIFF[case])
+    hx, hy, hz = desc.half_extents()
+    rng = np.random.default_rng(12)
+    n, k = 3000, 64
+    P = rng.uniform([-hx, -hy, -hz * 1.5], [hx, hy, hz * 1.5], (n, 3))
+    D = rng.normal(size=(n, 3))
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    f = np.array(F.distance(pts(mi, P), pts(mi, D)))
+    f_iso = np.array(F.distance(pts(mi, P)))
+    assert np.all(np.sign(f) == np.sign(f_iso))
+    assert np.mean(np.abs(f) >= np.abs(f_iso) * (1 - 1e-5)) > 0.99
+    s = np.linspace(-0.999, 0.999, k)
+    Q = (P[:, None, :] + (np.abs(f)[:, None] * s)[..., None] * D[:, None, :]).reshape(-1, 3)
+    fq = np.array(F.distance(pts(mi, Q))).reshape(n, k)
+    violations = (np.sign(fq) != np.sign(f)[:, None]) & (np.abs(fq) > 1e-6)
+    assert violations.sum() == 0, f"{violations.any(1).sum()} segments cross the surface"
+    # the directional bound is worth having: a good share of points sees a longer free length
+    assert np.median(np.abs(f) / np.maximum(np.abs(f_iso), 1e-12)) > 1.2

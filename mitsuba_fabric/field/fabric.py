@@ -301,6 +301,18 @@ class _LayerBase:
         margin = BOUND_MARGIN * yarn.half_width
         lip = max(1.0, k / self._min_scale) * slope_l      # the yarn field divides its own factors
         cy = w * k if sfac is None else w * (k / sfac)
+        if not want_surface and self._direction is not None and self.curvature is not None:
+            # free length along the ray: the direction stretched by the shear, the section scale
+            # and the twists (:meth:`YarnField.distance_along`)
+            da, dl, dz = (dr.abs(c) for c in self._direction)
+            curvature, max_slope = self.curvature, self.max_slope
+
+            def stretch(d, tau, da, dl, dz, dh):
+                slope = dr.minimum(dr.abs(dh) + curvature * dr.abs(d), max_slope)
+                m = dr.sqrt(dr.square(da) + dr.square(k * (dz + slope * dl)))
+                return dr.sqrt(dr.square(m + tau * dl) + dr.square(dl))
+            detail = f.distance_along(v, cy, zloc, ref, stretch, (da, dl, dz, dh + 0.0 * v))
+            return dr.maximum(dr.select(box > margin, box, detail), cut)
         if not want_surface:
             dy = f.distance(v, cy, zloc, ref)
             if self.curvature is not None and self.max_slope > 0.0:
@@ -462,9 +474,10 @@ class _GroundLayer(_LayerBase):
         return h, dh, sfac, ds, sigma, g, dg
 
     # ---- field ----------------------------------------------------------------------------
-    def evaluate(self, p, want_surface=False):
+    def evaluate(self, p, want_surface=False, direction=None):
         mi = self.mi
         a, l = self._coords(p)
+        self._direction = None if direction is None else self._coords(direction) + (direction.z,)
         z = p.z - self.z_offset if self.z_offset != 0.0 else p.z
         j0, j1, x0, x1, best = self._across(a)
         i0, i1, y0, _ = self._bracket(l, self.n_c, self.s_c, self.c_c)
@@ -554,9 +567,10 @@ class _ZoneLayer(_LayerBase):
             h = dr.select(state == s, self.heights[s], h)
         return h
 
-    def evaluate(self, p, want_surface=False):
+    def evaluate(self, p, want_surface=False, direction=None):
         mi = self.mi
         a, l = self._coords(p)                              # a = y (picks), l = x (ends)
+        self._direction = None if direction is None else self._coords(direction) + (direction.z,)
         z = p.z - self.z_offset if self.z_offset != 0.0 else p.z
         i0, i1, y0, y1, best = self._across(a)
         j0, j1, x0, x1 = self._bracket(l, self.n_c, self.s_c, self.c_c)
@@ -653,10 +667,12 @@ class FabricField:
         n += sum(len(k) * 4 for k in self._seq_cache)
         return n
 
-    def distance(self, p):
+    def distance(self, p, direction=None):
+        """Distance bound at ``p``; with a unit ``direction``, a bound on the free length along
+        the line ``p + t direction`` (both ways; larger, for tracing) instead of the free radius."""
         d = None
         for layer in self.layers:
-            dl = layer.evaluate(p)
+            dl = layer.evaluate(p, direction=direction)
             d = dl if d is None else dr.minimum(d, dl)
         if d is None:
             d = self.mi.Float(BIG)

@@ -156,6 +156,13 @@ class _Level:
         untwisted frame) at radius ``r``: see :func:`op.twist_lipschitz_local`."""
         return op.twist_lipschitz_local(self.rate, r, d, self.radius)
 
+    def tau(self, r, d):
+        """|rate| times the largest radius along a segment shorter than |d| from radius r (the
+        twist's shear of a direction's axial component; see :func:`op.twist_lipschitz_local`)."""
+        if self.rate == 0.0:
+            return 0.0
+        return abs(self.rate) * dr.minimum(r + dr.abs(d), dr.maximum(r, self.radius))
+
     def twist_angle(self, z, phase=None):
         if self.rate == 0.0:
             return None
@@ -178,6 +185,10 @@ class _Level:
     def rest_bound(self, r):
         """Lower bound on the distance to every child other than the nearest two."""
         return op.polar_rest_bound(r, self.count, self.orbit, self.child_radius)
+
+
+def _NO_TWIST(d):
+    return 0.0
 
 
 def _bounded(ring_distance, detail, lipschitz, margin):
@@ -272,7 +283,9 @@ class YarnField:
         return d, tangent
 
     # ---- cover --------------------------------------------------------------------------
-    def cover(self, x, y, z, want_tangent=False, ph=None):
+    def cover(self, x, y, z, want_tangent=False, ph=None, lipschitz=True):
+        """Cover distance bound (``lipschitz=False``: the strip's detailed distance in its
+        untwisted frame, undivided)."""
         r = dr.sqrt(dr.square(x) + dr.square(y))
         shell = dr.abs(r - self.cover_rc) - 0.5 * self.cover_t        # exact onion, twist-invariant
         if self.cover_half_angle < math.pi:
@@ -285,6 +298,8 @@ class YarnField:
             delta = dr.abs(dr.atan2(uy, ux)) - self.cover_half_angle
             wedge = dr.sign(delta) * r_ * dr.sin(dr.minimum(dr.abs(delta), 0.5 * math.pi))
             detail = dr.maximum(shell, wedge)
+            if not lipschitz:
+                return detail, None
             lip = op.twist_lipschitz_local(self.cover_rate, r, detail, self.R + self.cover_t)
             d = _bounded(shell, detail, lip, BOUND_MARGIN * self.R)
         else:
@@ -314,6 +329,70 @@ class YarnField:
             true_fn=lambda x, y, z, *_: dr.sqrt(dr.square(x) + dr.square(y)) - r_out,
             false_fn=near,
             label="yarn_far_field")
+
+    def distance_along(self, x, y, z, ref, stretch, stretch_args):
+        """Like :meth:`distance`, but a bound on the free length *along a ray* (segment tracing,
+        Galin et al. 2020) and already divided by every factor: ``stretch(d, tau, *stretch_args)``
+        bounds how much the caller's map and then twists (summed ``tau``, see :meth:`_Level.tau`)
+        stretch the ray direction along any segment shorter than |d|. A ray across a twisted
+        yarn is barely stretched, whatever the twist; the full (isotropic) factor is only reached
+        along the yarn."""
+        r_out = self.yarn.outer_radius
+        far = dr.square(x) + dr.square(y) > dr.square(r_out * (1.0 + BOUND_MARGIN))
+        phases = self.phases(ref)
+        present = tuple(p for p in phases if p is not None)
+        n = len(present)
+
+        def far_fn(x, y, z, *rest):
+            d = dr.sqrt(dr.square(x) + dr.square(y)) - r_out
+            return d / stretch(d, 0.0, *rest[n:])
+
+        def near(x, y, z, *rest):
+            it = iter(rest[:n])
+            ph = tuple(None if p is None else next(it) for p in phases)
+            return self._near_along(x, y, z, ph, lambda d, tau: stretch(d, tau, *rest[n:]))
+
+        return dr.if_stmt(args=(x, y, z) + present + tuple(stretch_args), cond=far,
+                          true_fn=far_fn, false_fn=near, label="yarn_far_field_along")
+
+    def _fibres_along(self, x, y, z, ph, stretch, tau_outer, r_outer):
+        """Fibres of one ply along a ray; (x, y) relative to the ply axis, ``tau_outer(d)`` the
+        twists outside this ply."""
+        lv = self.fibres
+        _, cx, cy, _ = lv.repeat(x, y, z, ph)
+        d = dr.sqrt(dr.square(cx) + dr.square(cy)) - lv.child_radius
+        r = dr.sqrt(dr.square(x) + dr.square(y))
+        detail = d / stretch(d, tau_outer(d) + lv.tau(r, d))
+        if lv.rate == 0.0 and tau_outer is _NO_TWIST:
+            return detail
+        ring = r - lv.radius                          # exact in the ply frame
+        return dr.select(ring > BOUND_MARGIN * lv.radius, ring / stretch(ring, tau_outer(ring)), detail)
+
+    def _near_along(self, x, y, z, phases, stretch):
+        if self.plies is None:
+            d = self._fibres_along(x, y, z, phases[1], stretch, _NO_TWIST, None)
+        else:
+            lv = self.plies
+            r = dr.sqrt(dr.square(x) + dr.square(y))
+            _, ax, ay, res = lv.repeat(x, y, z, phases[0])
+            _, bx, by = lv.neighbour(ax, ay, res)
+            outer = lambda dd: lv.tau(r, dd)           # noqa: E731
+            da = self._fibres_along(ax, ay, z, phases[1], stretch, outer, r)
+            db = self._fibres_along(bx, by, z, phases[1], stretch, outer, r)
+            rest = lv.rest_bound(r)
+            d = dr.minimum(dr.minimum(da, db), rest / stretch(rest, outer(rest)))
+            ring = r - lv.radius
+            d = dr.select(ring > BOUND_MARGIN * lv.radius, ring / stretch(ring, 0.0), d)
+        if self.yarn.has_cover:
+            r = dr.sqrt(dr.square(x) + dr.square(y))
+            shell = dr.abs(r - self.cover_rc) - 0.5 * self.cover_t
+            dc = shell / stretch(shell, 0.0)
+            if self.cover_half_angle < math.pi:
+                dc_detail, _ = self.cover(x, y, z, ph=phases[2], lipschitz=False)
+                tau = abs(self.cover_rate) * dr.minimum(r + dr.abs(dc_detail), dr.maximum(r, self.R + self.cover_t))
+                dc = dr.select(shell > BOUND_MARGIN * self.R, dc, dc_detail / stretch(dc_detail, tau))
+            d = dr.minimum(d, dc)
+        return d
 
     def _near_distance(self, x, y, z, phases=(None, None, None)):
         d, _ = self.core(x, y, z, phases=phases)
