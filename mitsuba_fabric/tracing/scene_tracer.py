@@ -120,7 +120,7 @@ class SceneTracer:
         t0, t1 = slab_interval(o, d, f.half)
         t0 = dr.maximum(t0, 0.0)
         t1 = dr.minimum(t1, t_limit * scale)
-        hit, t, steps = sphere_trace(f.field.distance, o, d, t0, t1, f.eps_abs, cone,
+        hit, t, steps = sphere_trace(lambda p: f.field.distance(p, d), o, d, t0, t1, f.eps_abs, cone,
                                      self.max_steps, self.relaxation, active & (t0 <= t1))
         return hit, t / scale, steps, o + d * t
 
