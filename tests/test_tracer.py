@@ -19,10 +19,12 @@ def vec(mi, A, T=None):
     return T(*[mi.Float(np.ascontiguousarray(A[:, i], dtype=np.float32)) for i in range(3)])
 
 
-@pytest.mark.parametrize("case,omega", [(c, None) for c in sorted(CASES)] + [("high_twist", 1.95)])
-def test_no_missed_hits_against_dense_march(mi, case, omega):
+@pytest.mark.parametrize("case,omega,along", [(c, None, a) for c in sorted(CASES) for a in (False, True)]
+                         + [("high_twist", 1.95, True)])
+def test_no_missed_hits_against_dense_march(mi, case, omega, along):
     """Default over-relaxation, and an aggressive one (uncertified steps on most rays: each must
-    be caught by the free-sphere overlap test or the ray tunnels)."""
+    be caught by the free-sphere overlap test or the ray tunnels); the field's free radius, and
+    its free length along the ray (what the scene tracer marches)."""
     import drjit as dr
     yarn = CASES[case]
     desc = FabricDescription((yarn,), Layer(3, 0.45, (0,)), Layer(3, 0.45, (0,)), crimp=yarn.half_height)
@@ -39,7 +41,8 @@ def test_no_missed_hits_against_dense_march(mi, case, omega):
     o, d = vec(mi, O, mi.Point3f), vec(mi, D)
     t0, t1 = slab_interval(o, d, half)
     eps = 1e-5
-    hit, t_hit, steps = sphere_trace(F.distance, o, d, dr.maximum(t0, 0.0), t1, eps, 0.0, 4096, 0.95, True,
+    distance = (lambda p: F.distance(p, d)) if along else F.distance
+    hit, t_hit, steps = sphere_trace(distance, o, d, dr.maximum(t0, 0.0), t1, eps, 0.0, 4096, 0.95, True,
                                      over_relaxation=omega)
     hit, t_hit, t0n, t1n = (np.array(x) for x in (hit, t_hit, t0, t1))
 

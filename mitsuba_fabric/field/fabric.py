@@ -45,6 +45,9 @@ from . import sdf as op
 from .yarn import BOUND_MARGIN, COMPONENT_NONE, YarnField, YarnType
 
 BIG = 1e30
+# a direction component below this counts as this small when dividing by it (free lengths along a
+# ray parallel to a plane are then finite: 1e6 times the distance)
+MIN_DIRECTION = 1e-6
 
 
 @dataclass(frozen=True)
@@ -266,6 +269,8 @@ class _LayerBase:
         self.max_half_width = max(f.yarn.half_width for f in self.fields)
         self.max_half_height = max(f.yarn.half_height for f in self.fields)
 
+    _direction = None
+
     def _coords(self, p):
         return (p.x, p.y) if self.warp_like else (p.y, p.x)
 
@@ -281,6 +286,13 @@ class _LayerBase:
         left = dr.select(j0 > 0, a - (x0 - self.s_a), BIG)
         right = dr.select(j1 < self.n_a - 1, (x1 + self.s_a) - a, BIG)
         return j0, j1, x0, x1, dr.minimum(left, right) - self.max_half_width
+
+    def _along_ray(self, d, axis):
+        """A distance to a set bounded by planes normal to the layer's across (0) or along (1)
+        axis, as a free length along the ray (the direction's component on that axis)."""
+        if self._direction is None:
+            return d
+        return d / dr.maximum(dr.abs(self._direction[axis]), MIN_DIRECTION)
 
     def _slope_lipschitz(self, slope, scale=1.0):
         """Largest Lipschitz factor over this layer's classes for a centre-line slope bound and a
@@ -312,7 +324,10 @@ class _LayerBase:
                 m = dr.sqrt(dr.square(da) + dr.square(k * (dz + slope * dl)))
                 return dr.sqrt(dr.square(m + tau * dl) + dr.square(dl))
             detail = f.distance_along(v, cy, zloc, ref, stretch, (da, dl, dz, dh + 0.0 * v))
-            return dr.maximum(dr.select(box > margin, box, detail), cut)
+            # the box as two slabs, each a free length along the ray (the yarn lies in both)
+            box_along = dr.maximum((dr.abs(v) - yarn.half_width) / dr.maximum(da, MIN_DIRECTION),
+                                   (dr.abs(w) - hh) / dr.maximum(dz + max_slope * dl, MIN_DIRECTION))
+            return dr.maximum(dr.select(box > margin, box_along, detail), cut / dr.maximum(dl, MIN_DIRECTION))
         if not want_surface:
             dy = f.distance(v, cy, zloc, ref)
             if self.curvature is not None and self.max_slope > 0.0:
@@ -480,6 +495,7 @@ class _GroundLayer(_LayerBase):
         self._direction = None if direction is None else self._coords(direction) + (direction.z,)
         z = p.z - self.z_offset if self.z_offset != 0.0 else p.z
         j0, j1, x0, x1, best = self._across(a)
+        best = self._along_ray(best, 0)
         i0, i1, y0, _ = self._bracket(l, self.n_c, self.s_c, self.c_c)
         t = dr.clip((l - y0) / self.s_c, 0.0, 1.0)
         zloc = self.z_sign * (l - y0)
@@ -573,12 +589,13 @@ class _ZoneLayer(_LayerBase):
         self._direction = None if direction is None else self._coords(direction) + (direction.z,)
         z = p.z - self.z_offset if self.z_offset != 0.0 else p.z
         i0, i1, y0, y1, best = self._across(a)
+        best = self._along_ray(best, 0)
         j0, j1, x0, x1 = self._bracket(l, self.n_c, self.s_c, self.c_c)
         half = 0.5 * self.s_c
         # runs not covering j0 or j1 end at least half a spacing away (flat cut planes)
         left = dr.select(j0 > 0, l - (x0 - half), BIG)
         right = dr.select(j1 < self.n_c - 1, (x1 + half) - l, BIG)
-        best = dr.minimum(best, dr.minimum(left, right))
+        best = dr.minimum(best, self._along_ray(dr.minimum(left, right), 1))
         t = dr.clip((l - x0) / self.s_c, 0.0, 1.0)
         blend, dblend = _blend(t)
         zloc = l - x0
