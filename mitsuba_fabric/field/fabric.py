@@ -59,6 +59,9 @@ BIG = 1e30
 # own pick position: fraction of an end's half-width over which a supplementary weft stays level
 # before passing to the other side of the ends (keeps it off the ends' shoulders)
 TRANSITION_FLAT = 0.8
+# a direction component below this counts as this small when dividing by it (free lengths along a
+# ray parallel to a plane are then finite: 1e6 times the distance)
+MIN_DIRECTION = 1e-6
 
 
 # ------------------------------------------------------------------------------------------------
@@ -160,6 +163,8 @@ class _LayerBase:
         self.max_half_width = max(f.yarn.half_width for f in self.fields)
         self.max_half_height = max(f.yarn.half_height for f in self.fields)
 
+    _direction = None
+
     def _coords(self, p):
         return (p.x, p.y) if self.warp_like else (p.y, p.x)
 
@@ -175,6 +180,13 @@ class _LayerBase:
         left = dr.select(j0 > 0, a - (x0 - self.s_a), BIG)
         right = dr.select(j1 < self.n_a - 1, (x1 + self.s_a) - a, BIG)
         return j0, j1, x0, x1, dr.minimum(left, right) - self.max_half_width
+
+    def _along_ray(self, d, axis):
+        """A distance to a set bounded by planes normal to the layer's across (0) or along (1)
+        axis, as a free length along the ray (the direction's component on that axis)."""
+        if self._direction is None:
+            return d
+        return d / dr.maximum(dr.abs(self._direction[axis]), MIN_DIRECTION)
 
     def _slope_lipschitz(self, slope, scale=1.0):
         """Largest Lipschitz factor over this layer's classes for a centre-line slope bound and a
@@ -195,8 +207,28 @@ class _LayerBase:
         margin = BOUND_MARGIN * yarn.half_width
         lip = max(1.0, k / self._min_scale) * slope_l      # the yarn field divides its own factors
         cy = w * k if sfac is None else w * (k / sfac)
+        if not want_surface and self._direction is not None and self.curvature is not None:
+            # free length along the ray: the direction stretched by the shear, the section scale
+            # and the twists (:meth:`YarnField.distance_along`)
+            da, dl, dz = (dr.abs(c) for c in self._direction)
+            curvature, max_slope = self.curvature, self.max_slope
+
+            def stretch(d, tau, da, dl, dz, dh):
+                slope = dr.minimum(dr.abs(dh) + curvature * dr.abs(d), max_slope)
+                m = dr.sqrt(dr.square(da) + dr.square(k * (dz + slope * dl)))
+                return dr.sqrt(dr.square(m + tau * dl) + dr.square(dl))
+            detail = f.distance_along(v, cy, zloc, ref, stretch, (da, dl, dz, dh + 0.0 * v))
+            # the box as two slabs, each a free length along the ray (the yarn lies in both)
+            box_along = dr.maximum((dr.abs(v) - yarn.half_width) / dr.maximum(da, MIN_DIRECTION),
+                                   (dr.abs(w) - hh) / dr.maximum(dz + max_slope * dl, MIN_DIRECTION))
+            return dr.maximum(dr.select(box > margin, box_along, detail), cut / dr.maximum(dl, MIN_DIRECTION))
         if not want_surface:
-            detail = f.distance(v, cy, zloc, ref) / lip
+            dy = f.distance(v, cy, zloc, ref)
+            if self.curvature is not None and self.max_slope > 0.0:
+                # the shear's factor along the segment to the nearest surface (shorter than |dy|)
+                lip = max(1.0, k / self._min_scale) * \
+                    op.shear_lipschitz_local(dh, self.curvature, dy, self.max_slope)
+            detail = dy / lip
             return dr.maximum(dr.select(box > margin, box, detail), cut)
         d, comp, (tx, ty, tz) = f.surface(v, cy, zloc, ref)
         # for choosing the yarn at a hit: far from it, its box distance *not* divided by the layer's
@@ -248,6 +280,9 @@ class _GroundLayer(_LayerBase):
         # centre-line slope bound: the half cosine between the extreme crossing heights
         dh_max = max(heights) - min(heights)
         slope = 0.5 * math.pi * dh_max / self.s_c
+        # |h''| of the half cosine; without compression the shear's factor is taken locally
+        self.curvature = 0.5 * math.pi ** 2 * dh_max / self.s_c ** 2 if self.compression == 0.0 else None
+        self.max_slope = slope
         c = self.compression
         if c > 0.0:
             hh = self.max_half_height
@@ -350,11 +385,13 @@ class _GroundLayer(_LayerBase):
         return h, dh, sfac, ds, sigma, g, dg
 
     # ---- field ----------------------------------------------------------------------------
-    def evaluate(self, p, want_surface=False):
+    def evaluate(self, p, want_surface=False, direction=None):
         mi = self.mi
         a, l = self._coords(p)
+        self._direction = None if direction is None else self._coords(direction) + (direction.z,)
         z = p.z - self.z_offset if self.z_offset != 0.0 else p.z
         j0, j1, x0, x1, best = self._across(a)
+        best = self._along_ray(best, 0)
         i0, i1, y0, _ = self._bracket(l, self.n_c, self.s_c, self.c_c)
         t = dr.clip((l - y0) / self.s_c, 0.0, 1.0)
         zloc = self.z_sign * (l - y0)
@@ -442,7 +479,10 @@ class _ZoneLayer(_LayerBase):
             self.flat = min(0.4, TRANSITION_FLAT * lv.warp_half_width / self.s_c)
         else:
             self.flat = 0.0
-        slope = 0.5 * math.pi * (max(hs) - min(hs)) / (self.s_c * (1.0 - 2.0 * self.flat))
+        s_eff = self.s_c * (1.0 - 2.0 * self.flat)       # length over which the height changes
+        slope = 0.5 * math.pi * (max(hs) - min(hs)) / s_eff
+        self.curvature = 0.5 * math.pi ** 2 * (max(hs) - min(hs)) / s_eff ** 2
+        self.max_slope = slope
         self._min_scale = 1.0
         self.slope_l = self.box_l = op.shear_lipschitz(slope)
         self.lipschitz = self._slope_lipschitz(slope)
@@ -488,19 +528,21 @@ class _ZoneLayer(_LayerBase):
         offset = self.clearance + rank * self.hz2
         return h_end + dr.select(above, offset, -offset)
 
-    def evaluate(self, p, want_surface=False):
+    def evaluate(self, p, want_surface=False, direction=None):
         mi = self.mi
         a, l = self._coords(p)                              # a = y (picks), l = x (ends)
+        self._direction = None if direction is None else self._coords(direction) + (direction.z,)
         if self.own_pick:
             a = a - self.pick_shift
         z = p.z - self.z_offset if self.z_offset != 0.0 else p.z
         i0, i1, y0, y1, best = self._across(a)
+        best = self._along_ray(best, 0)
         j0, j1, x0, x1 = self._bracket(l, self.n_c, self.s_c, self.c_c)
         half = 0.5 * self.s_c
         # runs not covering j0 or j1 end at least half a spacing away (flat cut planes)
         left = dr.select(j0 > 0, l - (x0 - half), BIG)
         right = dr.select(j1 < self.n_c - 1, (x1 + half) - l, BIG)
-        best = dr.minimum(best, dr.minimum(left, right))
+        best = dr.minimum(best, self._along_ray(dr.minimum(left, right), 1))
         t = dr.clip((l - x0) / self.s_c, 0.0, 1.0)
         if self.flat > 0.0:
             squeeze = 1.0 / (1.0 - 2.0 * self.flat)
@@ -601,10 +643,12 @@ class FabricField:
         n += sum(len(k) * 4 for k in self._seq_cache)
         return n
 
-    def distance(self, p):
+    def distance(self, p, direction=None):
+        """Distance bound at ``p``; with a unit ``direction``, a bound on the free length along
+        the line ``p + t direction`` (both ways; larger, for tracing) instead of the free radius."""
         d = None
         for layer in self.layers:
-            dl = layer.evaluate(p)
+            dl = layer.evaluate(p, direction=direction)
             d = dl if d is None else dr.minimum(d, dl)
         if d is None:
             d = self.mi.Float(BIG)
