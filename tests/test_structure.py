@@ -125,3 +125,20 @@ def test_section_order_check_trips_on_swapped_sides(mi):
     for layer in field.layers[2:]:
         layer.clearance = -layer.clearance
     assert order_problems(mi, desc, field) != []
+
+
+def test_bad_pick_position_is_one_line(mi, tmp_path):
+    from PIL import Image
+
+    from mitsuba_fabric import FabricError
+    from scene_helpers import fabric_xml
+    from test_xml_errors import load
+    mask = tmp_path / "m.png"
+    Image.fromarray(np.full((4, 4), 255, np.uint8)).save(mask)
+    params = {"technique": "espolin", "zones": "z", "zones.pick_position": "beside"}
+    yarns = {"a": {"radius_width": 0.2, "radius_height": 0.12},
+             "z": {"radius_width": 0.2, "radius_height": 0.1, "mask": str(mask)}}
+    with pytest.raises(FabricError) as e:
+        load(mi, tmp_path, fabric_xml(params, yarns))
+    assert "'zones.pick_position'" in str(e.value) and "shared, between" in str(e.value)
+    assert "\n" not in str(e.value)
