@@ -27,7 +27,7 @@ def main(argv=None) -> int:
     mitsuba_fabric.set_variant("llvm_ad_rgb")
     from mitsuba_fabric.field.overlap import format_table, gate, measure
     from mitsuba_fabric.jobs.render import load_scene
-    from mitsuba_fabric.plugins.shape import fabrics_in
+    from mitsuba_fabric.tracing.registry import fabrics_in
     paths = args.scenes or [os.path.join(HERE, "..", "scenes", s) for s in SCENES]
     rows, failed = [], []
     for path in paths:

@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     mi = mitsuba_fabric.set_variant("llvm_ad_rgb")
     from gallery import _render, _small_scene_text, montage
     from mitsuba_fabric.jobs.render import load_scene
-    from mitsuba_fabric.plugins.shape import fabrics_in
+    from mitsuba_fabric.tracing.registry import fabrics_in
     for fname, (row, end) in SECTION_SCENES.items():
         base = (SCENES / fname).read_text()
         desc = fabrics_in(load_scene(str(SCENES / fname)))[0].desc
