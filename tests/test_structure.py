@@ -21,7 +21,7 @@ def disk(ci, cj, r):
     return (i - ci) ** 2 + (j - cj) ** 2 <= r * r
 
 
-def brocade(pick_position="between", technique="espolin", z_offset=0.0, zone_width=0.075):
+def brocade(pick_position="between", technique="espolin", z_offset=0.0, zone_width=0.075, compression=0.0):
     """A tabby ground with two overlapping brocaded zones (two slots on some picks), fine enough
     that every weft fits on its own pick."""
     types = (YarnType("end", 0.17, 0.09), YarnType("pick", 0.08, 0.07),
@@ -31,13 +31,14 @@ def brocade(pick_position="between", technique="espolin", z_offset=0.0, zone_wid
     if technique == "lampas":
         options |= {"binding_every": 3, "binding_offset": 1}
     pat = build_pattern((N_PICKS, N_ENDS), technique=technique, zones=zones, options=options, z_offset=z_offset)
-    return FabricDescription(types, Layer(N_ENDS, WARP_S, (0,)), Layer(N_PICKS, WEFT_S, (1,)),
+    return FabricDescription(types, Layer(N_ENDS, WARP_S, (0,), compression=compression),
+                             Layer(N_PICKS, WEFT_S, (1,), compression=compression),
                              np.array([[1, 0], [0, 1]], np.uint8), crimp=0.08, pattern=pat)
 
 
-@pytest.mark.parametrize("technique", ["espolin", "lampas"])
-def test_own_pick_wefts_pass_the_overlap_gate(mi, technique):
-    desc = brocade(technique=technique)
+@pytest.mark.parametrize("technique,compression", [("espolin", 0.0), ("lampas", 0.0), ("lampas", 0.3)])
+def test_own_pick_wefts_pass_the_overlap_gate(mi, technique, compression):
+    desc = brocade(technique=technique, compression=compression)
     assert len(desc.pattern.slots) == 2
     r = measure(desc, window_cells=None)
     assert gate(r) == [], gate(r)
@@ -107,9 +108,9 @@ def order_problems(mi, desc, field=None):
     return problems
 
 
-@pytest.mark.parametrize("technique", ["espolin", "lampas"])
-def test_section_order_matches_the_rules(mi, technique):
-    desc = brocade(technique=technique)
+@pytest.mark.parametrize("technique,compression", [("espolin", 0.0), ("lampas", 0.0), ("lampas", 0.3)])
+def test_section_order_matches_the_rules(mi, technique, compression):
+    desc = brocade(technique=technique, compression=compression)
     states = set().union(*desc.pattern.slot_states)
     assert {STATE_FACE, STATE_BACK, STATE_TIE_FACE} <= states
     if technique == "lampas":
@@ -142,3 +143,27 @@ def test_bad_pick_position_is_one_line(mi, tmp_path):
         load(mi, tmp_path, fabric_xml(params, yarns))
     assert "'zones.pick_position'" in str(e.value) and "shared, between" in str(e.value)
     assert "\n" not in str(e.value)
+
+
+def test_compressed_own_pick_wefts_are_flattened_and_bounded(mi):
+    """With the weft layer's compression the supplementary wefts are flattened where they change
+    side of the ends (less volume than uncompressed), and the field stays a valid bound there: no
+    point within |f(p)| of p lies on the other side of the surface."""
+    from test_fabric_field import pts
+    plain, pressed = brocade(technique="lampas"), brocade(technique="lampas", compression=0.3)
+    F0, F1 = FabricField(plain), FabricField(pressed)
+    hx, hy, hz = pressed.half_extents()
+    rng = np.random.default_rng(7)
+    P = rng.uniform([-hx, -hy, -hz], [hx, hy, hz], (60000, 3))
+    zone0 = [np.asarray(layer.evaluate(pts(mi, P))) < 0 for layer in (F0.layers[2], F1.layers[2])]
+    assert zone0[1].sum() < 0.97 * zone0[0].sum()
+    n, k = 500, 128
+    Q0 = P[:n]
+    f = np.array(F1.distance(pts(mi, Q0)))
+    dirs = rng.normal(size=(n, k, 3))
+    dirs /= np.linalg.norm(dirs, axis=2, keepdims=True)
+    radii = np.abs(f)[:, None] * rng.uniform(0.0, 0.999, (n, k)) ** (1 / 3)
+    Q = (Q0[:, None, :] + dirs * radii[..., None]).reshape(-1, 3)
+    fq = np.array(F1.distance(pts(mi, Q))).reshape(n, k)
+    crossed = (np.sign(fq) != np.sign(f)[:, None]) & (np.abs(fq) > 1e-6)
+    assert crossed.sum() == 0

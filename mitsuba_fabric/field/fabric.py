@@ -31,7 +31,8 @@ Fabric frame (millimetres), seen from the face (+z):
   the face weft). Between crossings it stays level over ``TRANSITION_FLAT`` of an end's half-width
   and changes height by a half cosine in between, so that it passes the ends in the gap between
   them. Ties do not move the binding end off its ground heights; the ends run half a pick spacing
-  further to carry the last row's picks.
+  further to carry the last row's picks. The weft layer's compression flattens the supplementary
+  wefts where they change side of the ends (as for the ground).
 * ``clip`` (:class:`~mitsuba_fabric.model.clip.ClipPlane`): the field is ``max(d, plane)``.
 
 Yarn index convention (AOV ``yarn_index``): warp end j -> j, weft pick i -> n_ends + i,
@@ -483,9 +484,21 @@ class _ZoneLayer(_LayerBase):
         slope = 0.5 * math.pi * (max(hs) - min(hs)) / s_eff
         self.curvature = 0.5 * math.pi ** 2 * (max(hs) - min(hs)) / s_eff ** 2
         self.max_slope = slope
-        self._min_scale = 1.0
-        self.slope_l = self.box_l = op.shear_lipschitz(slope)
-        self.lipschitz = self._slope_lipschitz(slope)
+        # own picks: the weft layer's compression, where a supplementary weft changes side of the ends
+        # (the same flattening as the ground's, see _GroundLayer)
+        c = self.compression = desc.weft.compression if self.own_pick else 0.0
+        self._min_scale = 1.0 - c
+        if c > 0.0:
+            hh = self.max_half_height
+            s_slope = c * math.pi / self.s_c
+            self.box_l = op.shear_lipschitz(slope + 2.0 * hh * s_slope)
+            w_max = hh + BOUND_MARGIN * self.max_half_width * self.box_l
+            slope = slope + hh * s_slope + w_max * s_slope / (1.0 - c)
+            self.slope_l = op.shear_lipschitz(slope)
+            self.curvature = None
+        else:
+            self.slope_l = self.box_l = op.shear_lipschitz(slope)
+        self.lipschitz = self._slope_lipschitz(slope, 1.0 - c)
         mi = self.mi
         self.zone_type = mi.Int32([0] + [z.type_id for z in pat.zones])
         self.zone_class = mi.Int32([0] + [self.class_of[z.type_id] for z in pat.zones])
@@ -527,6 +540,27 @@ class _ZoneLayer(_LayerBase):
         above = (state == STATE_FACE) | (state == STATE_TIE_BACK)
         offset = self.clearance + rank * self.hz2
         return h_end + dr.select(above, offset, -offset)
+
+    def _above(self, code):
+        state = code >> self.label_bits
+        return (state == STATE_FACE) | (state == STATE_TIE_BACK)
+
+    def _pressing(self, i, j0, j1, c0, c1, t):
+        """Compression at the nearer crossing (own picks): (g, dg/dl, sigma) as in _GroundLayer --
+        pressed where the same weft is on the other side of the ends at a neighbouring crossing."""
+        lmask = (1 << self.label_bits) - 1
+        cm = self.grid(i, dr.maximum(j0 - 1.0, 0.0))
+        cp = self.grid(i, dr.minimum(j1 + 1.0, self.n_c - 1.0))
+        k0, k1, km, kp = (c & lmask for c in (c0, c1, cm, cp))
+        a0, a1, am, ap = (self._above(c) for c in (c0, c1, cm, cp))
+        pressed0 = ((k0 == km) & (a0 != am)) | ((k0 == k1) & (a0 != a1))
+        pressed1 = ((k1 == k0) & (a1 != a0)) | ((k1 == kp) & (a1 != ap))
+        near0 = t < 0.5
+        pressed = dr.select(near0, pressed0, pressed1)
+        sigma = dr.select(dr.select(near0, a0, a1), 1.0, -1.0)
+        g = dr.select(pressed, 0.5 + 0.5 * dr.cos(2.0 * math.pi * t), 0.0)             # cos^2(pi t)
+        dg = dr.select(pressed, -math.pi * dr.sin(2.0 * math.pi * t) / self.s_c, 0.0)
+        return g, dg, sigma
 
     def evaluate(self, p, want_surface=False, direction=None):
         mi = self.mi
@@ -575,11 +609,21 @@ class _ZoneLayer(_LayerBase):
                       dr.maximum(end_cut, dr.select(same, -BIG, l - (x0 + half)))),
                      ((k1 != 0) & ~same, k1, h1, mi.Float(0.0),
                       dr.maximum(end_cut, (x1 - half) - l))]
+            sfac = ds = None
+            if self.compression > 0.0:
+                g, dg, sigma = self._pressing(i, j0, j1, c0, c1, t)
+                sfac, ds = 1.0 - self.compression * g, -self.compression * dg
             for valid, label, h, dh, cut in cands:
                 cls = dr.gather(mi.Int32, self.zone_class, mi.UInt32(label)) if len(self.fields) > 1 else None
-                w = z - h
                 for ci, f in enumerate(self.fields):
-                    r = self._yarn(f, v, w, zloc, ref, dh, None, None, self.slope_l, self.box_l, cut, want_surface)
+                    hc, dhc = h, dh
+                    if sfac is not None:
+                        # the free side moves towards the end: the centre line shifts by (1 - s) hh
+                        hh = f.yarn.half_height
+                        hc = h - sigma * (self.compression * g) * hh
+                        dhc = dh - sigma * (self.compression * dg) * hh
+                    w = z - hc
+                    r = self._yarn(f, v, w, zloc, ref, dhc, sfac, ds, self.slope_l, self.box_l, cut, want_surface)
                     d = r[0] if want_surface else r
                     ok = valid if cls is None else valid & (cls == ci)
                     d = dr.select(ok, d, BIG)
