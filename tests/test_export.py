@@ -30,7 +30,7 @@ SCENE = """<scene version="3.0.0">
 
 def _field(mi, tmp_path, compression=0.0, r2=0.38):
     from mitsuba_fabric.jobs import render as R
-    from mitsuba_fabric.plugins.shape import fabrics_in
+    from mitsuba_fabric.tracing.registry import fabrics_in
     path = tmp_path / "scene.xml"
     path.write_text(SCENE.format(compression=compression, r2=r2))
     return fabrics_in(R.load_scene(str(path)))[0].field(), str(path)

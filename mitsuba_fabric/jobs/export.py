@@ -254,7 +254,7 @@ def cmd_export(args) -> int:
     mf.set_variant(mf.default_variant())
     from mitsuba_fabric.jobs import render as R
     from mitsuba_fabric.cli import _defines
-    from mitsuba_fabric.plugins.shape import fabrics_in
+    from mitsuba_fabric.tracing.registry import fabrics_in
     try:
         scene = R.load_scene(args.scene, None, **_defines(args.defines))
         fabrics = fabrics_in(scene)
