@@ -31,10 +31,13 @@ img = np.array(mi.render(s_aov, spp=spp, seed=0))
 steps = float(img[..., -1].mean())
 scene = mi.load_string(text)
 mi.render(scene, spp=spp, seed=0)
-ts = []
+ts, cs = [], []
 for k in range(repeats):
-    t = time.perf_counter(); img = np.array(mi.render(scene, spp=spp, seed=k + 1)); ts.append(time.perf_counter() - t)
+    t, c = time.perf_counter(), time.process_time()
+    img = np.array(mi.render(scene, spp=spp, seed=k + 1))
+    ts.append(time.perf_counter() - t); cs.append(time.process_time() - c)
 print(json.dumps({"file": mf.__file__, "steps": steps, "us": statistics.median(ts) / (res * res * spp) * 1e6,
+                  "cpu_us": statistics.median(cs) / (res * res * spp) * 1e6,
                   "mean": float(img[..., :3].mean())}))
 """
 
@@ -68,15 +71,17 @@ def main():
             finally:
                 subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", wt], capture_output=True)
             rows.append((commit, label or commit, r))
-            print(f"{label or commit:60s} steps/camera ray {r['steps']:6.1f}   {r['us']:7.2f} us/sample   "
+            print(f"{label or commit:60s} steps/camera ray {r['steps']:6.1f}   {r['us']:7.2f} us/sample "
+                  f"({r['cpu_us']:7.2f} CPU)   "
                   f"image mean {r['mean']:.4f}", flush=True)
     base = rows[0][2]
     print(f"\n{args.resolution}x{args.resolution} px, {args.spp} spp, max_depth 4, 128x128 plain weave; "
           "median of %d warm renders" % args.repeats)
-    print("| step | commit | steps / camera ray | µs / sample | speed-up vs first |")
-    print("|---|---|---|---|---|")
+    print("| step | commit | steps / camera ray | µs / sample (wall) | CPU µs / sample | CPU speed-up vs first |")
+    print("|---|---|---|---|---|---|")
     for commit, label, r in rows:
-        print(f"| {label} | {commit} | {r['steps']:.1f} | {r['us']:.1f} | {base['us'] / r['us']:.2f}× |")
+        print(f"| {label} | {commit} | {r['steps']:.1f} | {r['us']:.1f} | {r['cpu_us']:.1f} | "
+              f"{base['cpu_us'] / r['cpu_us']:.2f}× |")
 
 
 if __name__ == "__main__":

@@ -12,8 +12,9 @@ at the centre, fov 40, max_depth 4, rendered
   ``bsplinecurve`` + ``path``,
 
 each in its own process (peak RSS is per process), one warm-up render (kernel compilation, BVH)
-then ``--repeats`` timed renders; prints the median µs per sample, peak RSS, the time ratio and both
-image means. The images differ by the geometric difference of the two models: curves have round
+then ``--repeats`` timed renders; prints the median µs per sample (wall clock, and process CPU
+time over all threads: the steadier figure on a shared machine), peak RSS, the time ratios and
+both image means. The images differ by the geometric difference of the two models: curves have round
 sections normal to the curve (the field's sections are vertical), their radius is the equal-area
 radius (no difference here: round yarns, no compression), the curve passes through the sampled
 axis only to O(h^4), and the field is traced to a hit threshold; so the means agree to a few per
@@ -89,15 +90,17 @@ def worker(args):
     t = time.perf_counter()
     np.array(mi.render(scene, spp=args.spp, seed=0))
     first = time.perf_counter() - t
-    times, means = [], []
+    times, cpu, means = [], [], []
     for k in range(args.repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         img = np.array(mi.render(scene, spp=args.spp, seed=k + 1))
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
         means.append(float(img[..., :3].mean()))
     samples = args.resolution ** 2 * args.spp
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     print(json.dumps({"us_per_sample": statistics.median(times) / samples * 1e6, "times": times,
+                      "cpu_us_per_sample": statistics.median(cpu) / samples * 1e6,
                       "load_s": load, "first_s": first, "peak_rss": rss, "mean": statistics.mean(means),
                       "means": means}))
 
@@ -147,12 +150,14 @@ def main():
     names = {"fabric": "fabric + fabric_path (footprint 0, aovs off)",
              "curves": "native bsplinecurve (exported fibres) + path"}
     for k, r in results.items():
-        print(f"  {names[k]:48s} {r['us_per_sample']:7.2f} us/sample   peak RSS {r['peak_rss'] / 1e9:5.2f} GB   "
+        print(f"  {names[k]:48s} {r['us_per_sample']:7.2f} us/sample ({r['cpu_us_per_sample']:7.2f} CPU)   "
+              f"peak RSS {r['peak_rss'] / 1e9:5.2f} GB   "
               f"image mean {r['mean']:.4f}   (load {r['load_s']:.1f} s, first render {r['first_s']:.1f} s)")
     if len(results) == 2:
         print(f"  curves export: {export_s:.1f} s")
         f, c = results["fabric"], results["curves"]
-        print(f"  time ratio fabric / curves: {f['us_per_sample'] / c['us_per_sample']:.2f}x   "
+        print(f"  time ratio fabric / curves: {f['us_per_sample'] / c['us_per_sample']:.2f}x wall, "
+              f"{f['cpu_us_per_sample'] / c['cpu_us_per_sample']:.2f}x CPU time   "
               f"image mean difference {(f['mean'] - c['mean']) / c['mean'] * 100:+.2f} %")
 
 
