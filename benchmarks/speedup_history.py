@@ -3,8 +3,8 @@ process per commit (prints a table: mean sphere-tracing steps per camera ray, wa
 
     python benchmarks/speedup_history.py COMMIT[=LABEL] ... [--resolution 96] [--spp 4] [--repeats 3]
 
-Each commit is checked out into a temporary worktree and imported from there (PYTHONPATH first),
-with this checkout's Python environment. The scene is the same for every commit (written by this
+Each commit is checked out into a temporary worktree and imported from there (first on sys.path,
+the editable install's import hook removed), with this checkout's Python environment. The scene is the same for every commit (written by this
 checkout's ``vs_native_curves.scene_text`` with 128 x 128 yarns); timings are only comparable
 within one run on an otherwise idle machine.
 """
@@ -20,7 +20,16 @@ import tempfile
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 
-MEASURE = r"""
+# import the package from the worktree: first on sys.path, and without the editable install's
+# import hook (which would map the name back to this checkout)
+PRELUDE = r"""
+import sys
+sys.path.insert(0, sys.argv.pop(1))
+sys.meta_path = [f for f in sys.meta_path if "editable" not in (getattr(f, "__module__", "") or "").lower()
+                 and "editable" not in type(f).__name__.lower()]
+"""
+
+MEASURE = PRELUDE + r"""
 import json, statistics, sys, time
 import numpy as np
 import mitsuba_fabric as mf
@@ -62,9 +71,8 @@ def main():
             subprocess.run(["git", "-C", ROOT, "worktree", "add", "--detach", wt, commit], check=True,
                            capture_output=True)
             try:
-                env = dict(os.environ, PYTHONPATH=wt)
-                out = subprocess.run([sys.executable, "-c", MEASURE, text, aov_text, str(args.spp),
-                                      str(args.repeats), str(args.resolution)], env=env, check=True,
+                out = subprocess.run([sys.executable, "-c", MEASURE, wt, text, aov_text, str(args.spp),
+                                      str(args.repeats), str(args.resolution)], check=True,
                                      capture_output=True, text=True).stdout
                 r = json.loads(out.strip().splitlines()[-1])
                 assert r["file"].startswith(wt), r["file"]
