@@ -3,8 +3,8 @@ process per commit (prints a table: mean sphere-tracing steps per camera ray, wa
 
     python benchmarks/speedup_history.py COMMIT[=LABEL] ... [--resolution 96] [--spp 4] [--repeats 3]
 
-Each commit is checked out into a temporary worktree and imported from there (PYTHONPATH first),
-with this checkout's Python environment. The scene is the same for every commit (written by this
+Each commit is checked out into a temporary worktree and imported from there (first on sys.path,
+the editable install's import hook removed), with this checkout's Python environment. The scene is the same for every commit (written by this
 checkout's ``vs_native_curves.scene_text`` with 128 x 128 yarns); timings are only comparable
 within one run on an otherwise idle machine.
 """
@@ -20,7 +20,16 @@ import tempfile
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 
-MEASURE = r"""
+# import the package from the worktree: first on sys.path, and without the editable install's
+# import hook (which would map the name back to this checkout)
+PRELUDE = r"""
+import sys
+sys.path.insert(0, sys.argv.pop(1))
+sys.meta_path = [f for f in sys.meta_path if "editable" not in (getattr(f, "__module__", "") or "").lower()
+                 and "editable" not in type(f).__name__.lower()]
+"""
+
+MEASURE = PRELUDE + r"""
 import json, statistics, sys, time
 import numpy as np
 import mitsuba_fabric as mf
@@ -31,10 +40,13 @@ img = np.array(mi.render(s_aov, spp=spp, seed=0))
 steps = float(img[..., -1].mean())
 scene = mi.load_string(text)
 mi.render(scene, spp=spp, seed=0)
-ts = []
+ts, cs = [], []
 for k in range(repeats):
-    t = time.perf_counter(); img = np.array(mi.render(scene, spp=spp, seed=k + 1)); ts.append(time.perf_counter() - t)
+    t, c = time.perf_counter(), time.process_time()
+    img = np.array(mi.render(scene, spp=spp, seed=k + 1))
+    ts.append(time.perf_counter() - t); cs.append(time.process_time() - c)
 print(json.dumps({"file": mf.__file__, "steps": steps, "us": statistics.median(ts) / (res * res * spp) * 1e6,
+                  "cpu_us": statistics.median(cs) / (res * res * spp) * 1e6,
                   "mean": float(img[..., :3].mean())}))
 """
 
@@ -59,24 +71,25 @@ def main():
             subprocess.run(["git", "-C", ROOT, "worktree", "add", "--detach", wt, commit], check=True,
                            capture_output=True)
             try:
-                env = dict(os.environ, PYTHONPATH=wt)
-                out = subprocess.run([sys.executable, "-c", MEASURE, text, aov_text, str(args.spp),
-                                      str(args.repeats), str(args.resolution)], env=env, check=True,
+                out = subprocess.run([sys.executable, "-c", MEASURE, wt, text, aov_text, str(args.spp),
+                                      str(args.repeats), str(args.resolution)], check=True,
                                      capture_output=True, text=True).stdout
                 r = json.loads(out.strip().splitlines()[-1])
                 assert r["file"].startswith(wt), r["file"]
             finally:
                 subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", wt], capture_output=True)
             rows.append((commit, label or commit, r))
-            print(f"{label or commit:60s} steps/camera ray {r['steps']:6.1f}   {r['us']:7.2f} us/sample   "
+            print(f"{label or commit:60s} steps/camera ray {r['steps']:6.1f}   {r['us']:7.2f} us/sample "
+                  f"({r['cpu_us']:7.2f} CPU)   "
                   f"image mean {r['mean']:.4f}", flush=True)
     base = rows[0][2]
     print(f"\n{args.resolution}x{args.resolution} px, {args.spp} spp, max_depth 4, 128x128 plain weave; "
           "median of %d warm renders" % args.repeats)
-    print("| step | commit | steps / camera ray | µs / sample | speed-up vs first |")
-    print("|---|---|---|---|---|")
+    print("| step | commit | steps / camera ray | µs / sample (wall) | CPU µs / sample | CPU speed-up vs first |")
+    print("|---|---|---|---|---|---|")
     for commit, label, r in rows:
-        print(f"| {label} | {commit} | {r['steps']:.1f} | {r['us']:.1f} | {base['us'] / r['us']:.2f}× |")
+        print(f"| {label} | {commit} | {r['steps']:.1f} | {r['us']:.1f} | {r['cpu_us']:.1f} | "
+              f"{base['cpu_us'] / r['cpu_us']:.2f}× |")
 
 
 if __name__ == "__main__":
