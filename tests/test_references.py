@@ -1,4 +1,4 @@
-"""Reference images and regression checks (issue 5).
+"""Reference images and regression checks.
 
 Fast (CI) part: the catalogue and the committed reference files; for every reference scene a
 low-spp re-render of its CI crop passes the multi-scale Z-test + AOV checks against the committed
@@ -166,5 +166,5 @@ def test_planted_defect_flagged_full_frame(mi, name):
 @pytest.mark.slow
 def test_false_alarm_rate_20_trials(mi):
     fa = RG.false_alarm_rate(ENTRIES, trials=20, seed0=100)
-    # nominal alpha = 1 %; allow the measured rate to be at most 5 % (see docs/references.md)
+    # nominal alpha = 1 %; allow the measured rate to be at most 5 % (see docs/validation.md)
     assert fa["rate"] <= 0.05, fa

@@ -13,6 +13,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from .clip import CLIP_KEYS, parse_clip
 from .description import FabricDescription, Layer
 from .errors import FabricError
 from .pattern import TECHNIQUE_ALIASES, TECHNIQUES, ZONE_OPTIONS, Zone, build_pattern, fit_masks
@@ -25,8 +26,8 @@ YARN_KEYS = {"radius", "radius_width", "radius_height", "plies", "ply_twist", "p
 ZONE_TYPE_KEYS = {"mask"}                          # <zone>.mask, besides the yarn-type keys
 ZONE_LAYER_KEYS = {"visible", "z_offset"} | set(ZONE_OPTIONS)
 FABRIC_KEYS = {"to_world", "gap", "crimp", "weave", "weave_convention", "weave_threshold", "compression",
-               "technique", "background", "figure_weave", "mask_fit", "zones"}
-RESERVED_NAMES = ("warp", "weft", "zones")
+               "technique", "background", "figure_weave", "mask_fit", "zones", "section"}
+RESERVED_NAMES = ("warp", "weft", "zones", "clip")
 MAX_YARNS_PER_LAYER = 1 << 24     # yarn indices stay exact in float32
 MAX_YARN_INDEX = 1 << 24          # n_ends + n_picks * (1 + zones): the yarn_index AOV is float32
 # a 'to_world' whose linear part has a smaller |determinant| is singular for the tracer's
@@ -38,13 +39,19 @@ MIN_TRANSFORM_DETERMINANT = 1e-30
 # Validation helpers (``owner`` is the plugin name that starts every message)
 
 
-def _range_text(lo, hi, lo_open=False, hi_open=False) -> str:
-    return (f"{'(' if lo_open else '['}{'-inf' if lo is None else lo}, "
-            f"{'inf' if hi is None else hi}{')' if hi_open else ']'}")
+def _bound(x) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
 
 
-def number(v, key, kind=float, lo=None, hi=None, lo_open=False, hi_open=False, owner="fabric"):
-    """``v`` as ``kind`` (int or float), finite and inside the range, else FabricError."""
+def range_text(lo, hi, lo_open=False, hi_open=False) -> str:
+    """``[lo, hi]`` / ``(lo, hi]`` ... as every error message writes a range (None: unbounded)."""
+    return (f"{'(' if lo_open else '['}{'-inf' if lo is None else _bound(lo)}, "
+            f"{'inf' if hi is None else _bound(hi)}{')' if hi_open else ']'}")
+
+
+def number(v, key, kind=float, lo=None, hi=None, lo_open=False, hi_open=False, owner="fabric", unit=""):
+    """``v`` as ``kind`` (int or float), finite and inside the range, else FabricError
+    ``owner: 'key' = v is out of range; allowed [lo, hi]unit``."""
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise FabricError(f"{owner}: '{key}' must be {'an integer' if kind is int else 'a number'}, got {v!r}")
     if kind is int:
@@ -58,7 +65,7 @@ def number(v, key, kind=float, lo=None, hi=None, lo_open=False, hi_open=False, o
     bad = (lo is not None and (v < lo or (lo_open and v == lo))) or \
           (hi is not None and (v > hi or (hi_open and v == hi)))
     if bad:
-        raise FabricError(f"{owner}: '{key}' = {v} is out of range; allowed {_range_text(lo, hi, lo_open, hi_open)}")
+        raise FabricError(f"{owner}: '{key}' = {v} is out of range; allowed {range_text(lo, hi, lo_open, hi_open)}{unit}")
     return v
 
 
@@ -177,7 +184,7 @@ def parse_fabric(props: Mapping[str, Any], resolve: Callable[[str], str] = _plai
                                   "name=\"silk.bsdf\"/> (yarn type 'silk')")
             raise FabricError(f"fabric: unknown parameter '{k}'; allowed: {', '.join(sorted(FABRIC_KEYS))}, "
                               "warp.*/weft.* (" + ", ".join(sorted(LAYER_KEYS)) + "), zones.* ("
-                              + ", ".join(sorted(ZONE_LAYER_KEYS)) + ") and <yarn>.* ("
+                              + ", ".join(sorted(ZONE_LAYER_KEYS)) + "), clip.{normal, point} and <yarn>.* ("
                               + ", ".join(sorted(YARN_KEYS)) + "; zones also mask)")
 
     # ---- layers ---------------------------------------------------------------------------
@@ -331,7 +338,7 @@ def parse_fabric(props: Mapping[str, Any], resolve: Callable[[str], str] = _plai
                                weave_args)
     desc = FabricDescription(
         yarn_types=tuple(types), warp=make_layer("warp", 0.5 * gap), weft=make_layer("weft", -0.5 * gap),
-        weave=weave, crimp=crimp, pattern=pattern)
+        weave=weave, crimp=crimp, pattern=pattern, clip=parse_clip(props, keys))
     to_world = np.eye(4)
     if "to_world" in keys:
         to_world = np.array(props["to_world"], dtype=np.float64)

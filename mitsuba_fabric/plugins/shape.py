@@ -132,6 +132,16 @@ def create_fabric(props):
        - invertible
        - identity
        - fabric frame (mm) -> world
+     * - section
+       - |string|
+       - x=c, x<=c, x>=c (or y, z); c in mm
+       - none
+       - section view: keep the fabric on that side of the plane (x=c is x<=c); the cut faces show the yarns they cut, with their yarn_index and component
+     * - clip.point, clip.normal
+       - |point|, |vector| or "a, b, c"
+       - mm; normal non-zero
+       - none
+       - section view by any plane: the side the normal points to is removed (not with section)
      * - <y>.radius
        - |float|
        - mm, > 0
@@ -287,6 +297,11 @@ def create_fabric(props):
        -
        - false
        - every 8-connected motif of a zone gets its own weft (as Virtual Loom's one spool per motif)
+     * - zones.pick_position
+       - |string|
+       - shared, between
+       - shared
+       - shared: a supplementary weft lies on its row's ground pick line; between: each slot's weft on its own pick between the row's ground pick and the next, placed against the ends it crosses (docs/weaves_and_techniques.md, Structure and sections)
      * - zones.visible
        - |bool|
        -

@@ -146,7 +146,7 @@ class SceneTracer:
         t0 = dr.maximum(t0, 0.0)
         t1 = dr.minimum(t1, t_limit * scale)
         hit, t, steps, exhausted = sphere_trace(
-            f.field.distance, o, d, t0, t1, f.eps_abs, cone, self.max_steps, self.relaxation,
+            lambda p: f.field.distance(p, d), o, d, t0, t1, f.eps_abs, cone, self.max_steps, self.relaxation,
             active & (t0 <= t1), lipschitz=f.field.lipschitz, march_step=f.march_step)
         return hit, t / scale, steps, o + d * t, exhausted
 

@@ -16,6 +16,10 @@ bound of the true distance (its Lipschitz factor L divided out), so a step never
 * Exact hits (no footprint band): a ray that comes within the hit floor switches to the sign march
   described next, so a hit is a sign change of the field, bisected, and a ray that only grazes a
   yarn within the floor goes on.
+* Over-relaxation: steps of ``OVER_RELAXATION * f`` as long as the free spheres of consecutive
+  points overlap (so the segment between them is free); when they do not, the ray goes back to the
+  plain step from the previous point, and over-relaxes again from there. The sign march is never
+  over-relaxed.
 * Step budget: a ray that spends ``max_steps`` sphere-tracing steps (it creeps along a surface at
   grazing incidence, or through a stiff field whose bound is far below the distance) is not a hit.
   It continues with a *sign march*: steps of ``max(march_step, relaxation * |f|)`` -- never shorter
@@ -43,6 +47,13 @@ BISECTION_TOLERANCE = 2.0 ** -12
 BISECTION_STEPS = 24
 
 
+#: Over-relaxed sphere tracing (Keinert et al. 2014, "Enhanced sphere tracing"): steps of
+#: ``omega * f`` while consecutive free spheres overlap. Approaching a surface head-on through a
+#: field divided by L the overlap holds for omega <= 2 L / (L + 1), so 1.6 is safe from L ~ 4 up
+#: and the approach needs about half the steps of omega ~ 1.
+OVER_RELAXATION = 1.6
+
+
 def slab_interval(o, d, half_extents):
     """Ray/box slab test in the fabric frame: returns (t_near, t_far) for the box
     ``|p| <= half_extents`` (t_near > t_far means a miss). Exact, division-safe."""
@@ -57,7 +68,7 @@ def slab_interval(o, d, half_extents):
 
 @dr.syntax
 def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relaxation, active,
-                 lipschitz=1.0, march_step=0.0):
+                 lipschitz=1.0, march_step=0.0, over_relaxation=None):
     """March along ``o + t d`` (``d`` unit) from ``t_start`` to ``t_end``.
 
     ``distance`` is a callable ``Point -> Float``: a lower bound of the distance, divided by
@@ -81,11 +92,21 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
     t_in = Float(t_end)                           # first point past a crossing (sign march)
     bracketed = dr.zeros(Bool, dr.width(t))
     band = dr.zeros(Bool, dr.width(t)) | (cone_l > 0.0)   # footprint band: stop in it, no confirming
+    omega = OVER_RELAXATION if over_relaxation is None else over_relaxation
+    f_prev = dr.zeros(Float, dr.width(t))
+    relaxed_step = dr.zeros(Float, dr.width(t))        # > 0: the last step was over-relaxed
     while active:
         f = side * distance(o + d * t)
         eps = eps_abs + cone_l * t
-        escaped |= f > 2.0 * eps
-        close = ~marching & (f < eps) & escaped
+        # an over-relaxed step is certified when the free spheres at both ends overlap; else go
+        # back to the plain step from the previous point (and over-relax again from there:
+        # keeping omega = 1 for the rest of the ray, as Keinert et al. do, loses the gain because
+        # the piecewise bound jumps where the detailed field takes over)
+        failed = (relaxed_step > 0.0) & ((f < 0.0) | (f + f_prev < relaxed_step))
+        t = dr.select(failed, t - relaxed_step + relaxation * f_prev, t)
+        relaxed_step = dr.select(failed, 0.0, relaxed_step)
+        escaped |= ~failed & (f > 2.0 * eps)
+        close = ~failed & ~marching & (f < eps) & escaped
         if march_step > 0.0:
             # without a footprint band, a ray within the hit floor confirms the surface by the
             # sign march (a graze that does not enter the yarn goes on): hits are sign changes
@@ -94,14 +115,19 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
             close &= band
         else:
             hit |= close
-        crossed = marching & (f < 0.0)            # the sign march went through a surface
+        crossed = ~failed & marching & (f < 0.0)  # the sign march went through a surface
         bracketed |= crossed
         t_in = dr.select(crossed, t, t_in)
         t_out = dr.select(crossed, t_out, t)
         # before escaping, creep out at least eps per step (the band is 2 eps thick)
         step = dr.select(escaped, relaxation * f, dr.maximum(f, eps))
         step = dr.select(marching, dr.maximum(step, dr.maximum(march_step, MARCH_MIN_ULPS * ULP * dr.abs(t))), step)
-        t = dr.select(close | crossed, t, t + step)
+        # (an uncertified step never leaves the span: near its end take the plain step)
+        relaxed = ~failed & ~marching & escaped & (omega > relaxation) & (t + omega * f <= t_end)
+        step = dr.select(relaxed, omega * f, step)
+        f_prev = dr.select(failed, f_prev, f)
+        relaxed_step = dr.select(relaxed, step, 0.0)
+        t = dr.select(close | crossed | failed, t, t + step)
         steps += 1
         active &= ~close & ~crossed & (t <= t_end)
         spent = active & ~marching & (steps >= max_steps)
