@@ -27,12 +27,15 @@ def test_convergence_small(mi, tmp_path):
     assert float(rows[-1]["relmse"]) < float(rows[0]["relmse"])
 
 
-def test_sweep_sees_a_starved_step_budget(mi, tmp_path):
+def test_sweep_a_starved_sphere_budget_keeps_the_geometry(mi, tmp_path):
+    """max_steps = 3 formerly shaded rays where they stopped (coverage and normals changed); the sign
+    march that takes over from a spent budget now gives the same geometry as the default."""
     doc = SceneDoc(ENTRY.path)
     s = CV.sweep(doc, "t", resolution=(24, 18), spp=2, passes=2, ref_spp=16, out_dir=tmp_path,
                  params={"max_steps": [3]}, log=lambda *_: None)
     by = {r["setting"]: r for r in s["rows"]}
     assert by["default"]["missed_px"] == 0.0
     starved = by["max_steps=3"]
-    assert starved["coverage_iou"] < by["default"]["coverage_iou"] or starved["normal_deg_p95"] > 5.0, starved
+    assert starved["coverage_iou"] >= 0.99 and starved["missed_px"] == 0.0, starved
+    assert starved["normal_deg_p95"] < 1.0, starved
     assert (tmp_path / "t_sweep.csv").is_file()
