@@ -214,3 +214,20 @@ def test_mirror_check_needs_the_mirror(mi):
     r = S.check_mirror(small("fibres_1"))
     assert r["passed"]
     assert r["unmirrored_normal_deg_p95"] > 20.0, "S and Z yarns look alike: the S/Z check would be vacuous"
+
+
+def test_precision_limit_is_warned_for_the_far_corner_not_for_a_small_fabric(mi):
+    """The normal gate is waived only where the tracer warns that float32 positions make normals
+    finite differences over more than a tenth of a fibre: the 8192 x 5346 fabric, not a 5 x 5 one."""
+    import warnings
+    from mitsuba_fabric.tracing.scene_tracer import FabricPrecisionWarning
+    case = small("far_corner")
+    for counts, expect in ((S.BIG, True), (case.counts, False)):
+        scene = S.load(S.scene_xml(case, S.fabric_xml(case, counts), [S._cam(case.view, (0, 0, 0))]))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", FabricPrecisionWarning)
+            S.trace_aovs(scene)
+        got = [w for w in caught if issubclass(w.category, FabricPrecisionWarning)]
+        assert bool(got) == expect, (counts, [str(w.message) for w in got])
+        if expect:
+            assert "half-extent" in str(got[0].message) and "unreliable" in str(got[0].message)

@@ -12,14 +12,27 @@ that; on a miss the ray continues just past it. Proxies of different fabrics mus
 """
 from __future__ import annotations
 
+import warnings
+
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
 from .sphere_trace import slab_interval, sphere_trace
 from ..model.yarn_type import COMPONENT_COVER, COMPONENT_NONE
 from ..model.settings import TracerSettings
 from ..variant import variant_class
 from .registry import fabrics_in, shape_key
+
+#: Normals are central differences with a step of 1e-3 of the finest feature, but never below 16
+#: float32 ulps of the fabric's extent; beyond a tenth of the feature they average over the
+#: fibre's curvature and creases, and the tracer warns (a precision limit of large fabrics).
+NORMAL_STEP_LIMIT = 0.1
+
+
+class FabricPrecisionWarning(UserWarning):
+    """A fabric too large for float32 detail at its edges (see NORMAL_STEP_LIMIT)."""
+
 
 #: ``component`` AOV code of a camera ray that met an unresolved fabric segment (see the tracer).
 COMPONENT_UNRESOLVED = 3
@@ -52,6 +65,13 @@ class FabricTarget:
                            8.0 * 2.0 ** -23 * extent)
         # normal by central differences: small against the finest feature, large against float ulps
         self.grad_h = max(1e-3 * self.field.feature_size, 16.0 * 2.0 ** -23 * extent)
+        if self.grad_h > NORMAL_STEP_LIMIT * self.field.feature_size:
+            warnings.warn(FabricPrecisionWarning(
+                f"fabric: half-extent {extent:.0f} mm: float32 positions there are "
+                f"{float(np.spacing(np.float32(extent))):.1e} mm apart, so normals are finite "
+                f"differences over {self.grad_h / self.field.feature_size:.0%} of the finest feature "
+                f"({self.field.feature_size:.3g} mm) and are unreliable far from the fabric's centre; "
+                f"use fewer yarns or a coarser finest feature"), stacklevel=2)
         # secondary rays leave a yarn hit from this far off the surface (local mm), not from
         # Mitsuba's |p|-relative ray epsilon, which in a metre-scale scene exceeds a fibre
         self.spawn_offset = 2.0 * self.grad_h
