@@ -110,6 +110,11 @@ def budget(res=(96, 64)):
               f"{int(d['exhausted'].sum())} | {r['missed']} / {r['phantom']} |")
 
 
+def verdict(t):
+    v = "pass" if t["passed"] else "FAIL " + ",".join(t["failed_gates"])
+    return v + (" (normal not gated: precision limit warned)" if t.get("precision_limit") else "")
+
+
 def stability_table(paths):
     rep = {"cases": [c for p in paths for c in json.load(open(p))["cases"]]}
     print("| case | truth px | missed | phantom | depth p99 (features) | normal p95 (°) | exhausted | "
@@ -124,7 +129,7 @@ def stability_table(paths):
             continue
         print(f"| {c['case']} | {t['truth_px']} | {t['missed']} | {t['phantom']} | {t['depth_p99_features']:.2g} | "
               f"{t['normal_p95_deg']:.2f} | {t['exhausted']} | {t['nonfinite']} | {t['past_sphere_budget']} | "
-              f"{t['steps_mean']:.0f} | {'pass' if t['passed'] else 'FAIL ' + ','.join(t['failed_gates'])} | {other} |")
+              f"{t['steps_mean']:.0f} | {verdict(t)} | {other} |")
 
 
 def main():
