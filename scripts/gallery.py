@@ -10,7 +10,7 @@ can check coverage without rendering):
   floats and weft floats are told apart, seen from above, direct lighting);
 * ``gallery_techniques.png``: the example scene of each technique (damask, espolín, lampas,
   damassé with metallic weft, freestyle), re-rendered small with direct lighting;
-* ``gallery_stiff.png``: each case of the stability suite, rendered as the suite's finite check
+* ``gallery_stiff.png``: each case of the stability suite, rendered as the suite's truth check
   sees it (its yarn, fabric, view and scale).
 
 Every tile is ``--size`` pixels square (default 96) at ``--spp`` samples (default 4), lit by a
