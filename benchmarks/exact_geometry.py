@@ -15,7 +15,8 @@ images, and what the step-budget fallback resolves.
   where they stopped), how many of those the brute-force truth says miss every yarn (the former
   phantom hits), and how many remain unresolved after the sign march (now: never hits).
 * ``--stability-json FILE [FILE ...]``: formats the reports of ``mitsuba-fabric stability --json
-  FILE`` (cases in order) as the stability table (markdown).
+  FILE`` as the stability table (markdown); a case in a later file replaces the same case of an
+  earlier one (a rerun).
 """
 from __future__ import annotations
 
@@ -116,7 +117,12 @@ def verdict(t):
 
 
 def stability_table(paths):
-    rep = {"cases": [c for p in paths for c in json.load(open(p))["cases"]]}
+    # a case in a later file replaces the same case of an earlier one (a rerun), in place
+    cases = {}
+    for p in paths:
+        for c in json.load(open(p))["cases"]:
+            cases[c["case"]] = c
+    rep = {"cases": list(cases.values())}
     print("| case | truth px | missed | phantom | depth p99 (features) | normal p95 (°) | exhausted | "
           "NaN/Inf | past sphere budget | steps mean | truth | other checks |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
