@@ -233,7 +233,8 @@ class _FabricPath:
         dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(0), active & hit.exhausted)
         aov_steps = mi.Float(hit.steps)
 
-        while dr.hint(active, max_iterations=-1, label="fabric_path"):
+        # the unresolved-ray counters are written by scatter, never loop state
+        while dr.hint(active, max_iterations=-1, label="fabric_path", exclude=[exhausted]):
             bsdf = dr.select(hit.is_yarn, hit.bsdf, si.bsdf(ray))
 
             # ---------------------- Direct emission ----------------------
