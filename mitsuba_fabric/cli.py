@@ -85,7 +85,7 @@ def cmd_render(args) -> int:
     layers = {"rgb": result.rgb}
     if result.variance is not None:
         layers["variance"] = result.variance[..., :3]
-    layers.update(aovs)
+    layers.update({k: v for k, v in aovs.items() if k != "exhausted"})   # unresolved rays: component 3
     steps_channel = "sdf_steps.Y" if "sdf_steps.Y" in result.channels else None
     mean_steps = float(result.layer(steps_channel).mean()) if steps_channel else float(aovs["sdf_steps"].mean())
     h, w = result.rgb.shape[:2]
@@ -94,7 +94,8 @@ def cmd_render(args) -> int:
             "render_seconds": f"{result.seconds:.3f}", "wall_seconds": f"{wall:.3f}",
             "mean_sdf_steps_per_camera_ray": f"{mean_steps:.3f}",
             "variance_dof": str(result.passes - 1),
-            "reconstruction_filter": R.filter_name(scene)} | R.versions()
+            "reconstruction_filter": R.filter_name(scene),
+            "unresolved_rays": " ".join(f"{k}={v}" for k, v in result.budget_exhausted.items())} | R.versions()
     # both files are written under temporary names and renamed at the end: never a partial pair
     tmp_exr, tmp_png = f"{out}.exr.part{os.getpid()}", f"{out}.png.part{os.getpid()}"
     try:
@@ -111,6 +112,9 @@ def cmd_render(args) -> int:
     print(f"wrote {out}.exr and {out}.png ({w}x{h}, {result.spp} spp in {result.passes} passes, {variant})")
     print(f"render time {result.seconds:.2f} s (wall time {wall:.2f} s incl. loading and compilation); "
           f"mean SDF steps per camera ray {mean_steps:.2f}")
+    ex = result.budget_exhausted
+    print(f"rays out of step budget (unresolved, taken as passing through the fabric): camera {ex['camera']}, "
+          f"bounce {ex['bounce']}, shadow {ex['shadow']}")
     return 0
 
 
@@ -126,6 +130,8 @@ def main(argv=None) -> int:
         pass
     from .jobs.reference.cli import add_subparsers as add_reference_commands
     add_reference_commands(sub)
+    from .jobs.export import add_subparser as add_export
+    add_export(sub)
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
     args.argv = argv[1:]            # the sub-command's own arguments (reports quote them)

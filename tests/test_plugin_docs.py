@@ -59,7 +59,7 @@ def test_fabric_table_lists_exactly_the_accepted_parameters():
     expected = set(P.FABRIC_KEYS)
     expected |= {f"{layer}.{k}" for layer in ("warp", "weft") for k in P.LAYER_KEYS}
     expected |= {f"<y>.{k}" for k in P.YARN_KEYS} | {f"<zone>.{k}" for k in P.ZONE_TYPE_KEYS}
-    expected |= {f"zones.{k}" for k in P.ZONE_LAYER_KEYS}
+    expected |= {f"zones.{k}" for k in P.ZONE_LAYER_KEYS} | set(P.CLIP_KEYS)
     assert _documented("mitsuba_fabric/plugins/shape.py", "create_fabric") == expected
 
 

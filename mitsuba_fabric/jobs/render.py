@@ -229,6 +229,8 @@ class RenderResult:
     passes: int
     seconds: float
     pass_seconds: list[float] = field(default_factory=list)
+    #: rays that met an unresolved fabric segment (both step budgets spent), by kind
+    budget_exhausted: dict = field(default_factory=lambda: {"camera": 0, "bounce": 0, "shadow": 0})
 
     def layer(self, name: str) -> np.ndarray:
         return self.mean[..., self.channels.index(name)]
@@ -278,6 +280,10 @@ def render_passes(scene, spp: int, passes: int | None = None, seed: int = 0, pro
         from tqdm import tqdm
         bar = tqdm(total=spp, unit="spp", desc="rendering", leave=True, dynamic_ncols=True)
     acc = acc1 = acc2 = None
+    integrator = scene.integrator()
+    counts = hasattr(integrator, "budget_exhausted")
+    if counts:
+        integrator.reset_budget_counts()
     t0 = time.perf_counter()
     times = []
     for k, n in enumerate(per_pass):
@@ -302,20 +308,22 @@ def render_passes(scene, spp: int, passes: int | None = None, seed: int = 0, pro
     channels = film_channels(scene)
     if len(channels) != acc.shape[-1]:
         channels = [f"C{i}" for i in range(acc.shape[-1])]
+    exhausted = integrator.budget_exhausted if counts else {"camera": 0, "bounce": 0, "shadow": 0}
     return RenderResult(acc.astype(np.float32), None if variance is None else variance.astype(np.float32),
-                        channels, spp, passes, seconds, times)
+                        channels, spp, passes, seconds, times, exhausted)
 
 
-def pixel_centre_aovs(scene, sensor_index: int = 0, **settings) -> dict[str, np.ndarray]:
+def pixel_centre_aovs(scene, sensor_index: int = 0, keep_points: bool = False, **settings) -> dict[str, np.ndarray]:
     """One ray through each pixel centre of sensor ``sensor_index``: crisp ``depth`` (0 on a miss),
-    ``normal``, ``yarn_index`` (-1 off yarns), ``component`` and ``sdf_steps`` (no filtering, so ids
-    are never blended). Tracer settings are the scene integrator's, with ``settings`` (field=value)
-    changed."""
+    ``normal``, ``yarn_index`` (-1 off yarns), ``component`` (3 where the ray met an unresolved
+    fabric segment) and ``sdf_steps`` (no filtering, so ids are never blended), ``exhausted`` (bool:
+    the unresolved rays), and with ``keep_points`` the world ``position`` (0 on a miss). Tracer
+    settings are the scene integrator's, with ``settings`` (field=value) changed."""
     import drjit as dr
     import mitsuba as mi
 
     from ..plugins.integrator import tracer_settings
-    from ..tracing.scene_tracer import SceneTracer
+    from ..tracing.scene_tracer import COMPONENT_UNRESOLVED, SceneTracer
 
     sensor = scene.sensors()[sensor_index]
     w, h = sensor.film().crop_size()
@@ -332,16 +340,22 @@ def pixel_centre_aovs(scene, sensor_index: int = 0, **settings) -> dict[str, np.
     depth = dr.select(valid, hit.distance, 0.0)
     n = dr.select(valid, si.sh_frame.n, 0.0)
     yarn = dr.select(hit.is_yarn, mi.Float(hit.yarn_index), -1.0)
-    comp = mi.Float(hit.component)
+    p = dr.select(valid, si.p, 0.0)
+    comp = dr.select(hit.exhausted, float(COMPONENT_UNRESOLVED), mi.Float(hit.component))
     steps = mi.Float(hit.steps)
-    dr.eval(depth, n, yarn, comp, steps)
+    lost = dr.select(hit.exhausted, 1.0, 0.0)
+    dr.eval(depth, n, p, yarn, comp, steps, lost)
 
     def img(x):
         return np.array(x, dtype=np.float32).reshape(h, w)
 
-    return {"depth": img(depth),
-            "normal": np.stack([img(n.x), img(n.y), img(n.z)], -1),
-            "yarn_index": img(yarn), "component": img(comp), "sdf_steps": img(steps)}
+    out = {"depth": img(depth),
+           "normal": np.stack([img(n.x), img(n.y), img(n.z)], -1),
+           "yarn_index": img(yarn), "component": img(comp), "sdf_steps": img(steps),
+           "exhausted": img(lost) > 0.5}
+    if keep_points:
+        out["position"] = np.stack([img(p.x), img(p.y), img(p.z)], -1)
+    return out
 
 
 def versions() -> dict[str, str]:

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .clip import ClipPlane
 from .pattern import STATE_BACK, STATE_FACE, STATE_TIE_BACK, STATE_TIE_FACE, FabricPattern
 from .yarn_type import YarnType
 
@@ -43,6 +44,8 @@ class Levels:
     warp_tie_face: float          # the binding end over it
     zone_back: tuple[float, ...]  # per slot, under the ground
     warp_tie_back: float          # the binding end under every back slot
+    warp_half_width: float = 0.0  # widest warp yarn (own pick position: where wefts pass the ends)
+    zone_clearance: float = 0.0   # own pick position: centre-line distance of a weft from an end
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,6 +59,7 @@ class FabricDescription:
     weave: np.ndarray = field(default_factory=lambda: np.array([[1, 0], [0, 1]], np.uint8))
     crimp: float = 0.0            # crimp amplitude (mm): centre-line offset from the layer plane
     pattern: FabricPattern | None = None
+    clip: ClipPlane | None = None  # section view: the part beyond this plane is removed
 
     @property
     def size(self) -> tuple[float, float]:
@@ -84,9 +88,25 @@ class FabricDescription:
         hz = max((t.half_height for t in zt), default=0.0)
         n_slots = len(self.pattern.slots) if self.pattern is not None else 0
         back = tuple(bottom - (2 * s + 1) * hz for s in range(n_slots))
+        if self.own_pick_position:
+            # supplementary picks between the ground picks, placed against the warp end they cross
+            # (see mitsuba_fabric.field.fabric): the binding ends keep the ground's heights; these
+            # are the extremes
+            stack = 2 * (n_slots - 1) * hz
+            back = tuple(wu - hw - (2 * s + 1) * hz for s in range(n_slots))
+            half_width = max(t.half_width for t in self.layer_types(self.warp))
+            return Levels(wo, wu, fo, fu, top, bottom, hz, wo + hw + hz + stack, wo - hw - hz, wo, back, wu,
+                          half_width, hw + hz)
         zone_tie = fu + hf + hz
         return Levels(wo, wu, fo, fu, top, bottom, hz, top + hz, zone_tie, zone_tie + hz + hw, back,
                       (back[-1] if back else bottom) - hz - hw)
+
+    @property
+    def own_pick_position(self) -> bool:
+        """Supplementary wefts on their own pick positions between their row's ground pick and the
+        next: slot s of S at ``(s + 1) / (S + 1)`` of the pick spacing (``zones.pick_position =
+        "between"``)."""
+        return self.pattern is not None and self.pattern.options.get("pick_position") == "between"
 
     def zone_height(self, slot: int, state: int) -> float:
         lv = self.levels()
@@ -114,6 +134,8 @@ class FabricDescription:
         if self.pattern is not None and self.pattern.slots:
             zo, hz = self.pattern.z_offset, lv.zone_half_height
             zs += [lv.zone_face + hz + zo, lv.zone_back[-1] - hz + zo]
+        if self.own_pick_position:
+            Y += self.weft.spacing                   # the last supplementary pick lies on the edge
         return 0.5 * X, 0.5 * Y, max(abs(z) for z in zs)
 
     def to_dict(self) -> dict:
@@ -129,5 +151,6 @@ class FabricDescription:
             "crimp": self.crimp,
             "levels": self.levels().__dict__ | {"zone_back": list(self.levels().zone_back)},
             "pattern": None if self.pattern is None else self.pattern.to_dict(),
+            "clip": None if self.clip is None else self.clip.to_dict(),
             "yarn_index": "warp j -> j; weft i -> n_ends + i; zone k pick i -> n_ends + n_picks * (1 + k) + i",
         }

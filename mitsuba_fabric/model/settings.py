@@ -32,12 +32,16 @@ SETTINGS: dict[str, Setting] = {
         "feature, so hits lie on the surface; the bounds keep it above float noise and below half a feature"),
     "footprint": Setting(
         0.0, float, 0.0, 16.0,
-        "camera-ray hit band in pixels (cone tracing), opt-in for matching a port: 0 (default) traces "
-        "the exact surface; more than a few pixels merges neighbouring yarns"),
+        "camera-ray hit band in pixels (cone tracing, for matching a real-time port): 0, the default, "
+        "traces the exact surface; with a band the true stopping distance is at most footprint x pixel "
+        "cone x distance (the band is divided by the field's Lipschitz factor); more than a few pixels "
+        "merges neighbouring yarns"),
     "max_steps": Setting(
         512, int, 1, 1 << 20,
-        "sphere-tracing budget per segment; a ray creeping along a surface at grazing incidence is "
-        "declared a hit when it is spent (the sdf_steps AOV shows where)"),
+        "sphere-tracing budget per segment; a ray that spends it (creeping along a surface at grazing "
+        "incidence, or in a stiff field) goes on with a sign march of fixed small steps and is bisected "
+        "at the crossing; only a ray that also spends the sign-march budget is unresolved (counted, "
+        "never a hit)"),
     "relaxation": Setting(
         0.95, float, 0.05, 1.0,
         "step = relaxation x distance: below 1 guards against float error in the lower bound; above 1 "
