@@ -114,6 +114,8 @@ def main(argv=None) -> int:
         pass
     from mitsuba_fabric.reference.cli import add_subparsers as add_reference_commands
     add_reference_commands(sub)
+    from mitsuba_fabric.realtime.cli import add_subparsers as add_realtime_commands
+    add_realtime_commands(sub)
     args = parser.parse_args(argv)
     return args.func(args)
 

@@ -611,6 +611,8 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--dynamic-range", choices=("auto", "ldr", "hdr"), default="auto",
                    help="auto: LDR when either image is a PNG, else HDR")
     p.add_argument("--quiet", "-q", action="store_true", help="print only the final result line")
+    p.add_argument("--profile", default="default", help="threshold profile: default, realtime "
+                   "(see mitsuba_fabric.oracle.profiles); --thresholds override it")
     return p
 
 
@@ -640,7 +642,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         cand = mio.read_image(args.candidate)
         ref = mio.read_image(args.reference)
-        report = compare_images(cand, ref, args.thresholds, args.metric,
+        from .profiles import PROFILE_METRICS, PROFILES, with_overrides
+        profile = getattr(args, "profile", "default")
+        if profile not in PROFILES:
+            return _err(f"--profile {profile}: unknown; allowed: {', '.join(PROFILES)}")
+        th = with_overrides(profile, args.thresholds, parse_thresholds)
+        report = compare_images(cand, ref, th, args.metric or PROFILE_METRICS[profile],
                                 dynamic_range=args.dynamic_range)
         report.candidate, report.reference = args.candidate, args.reference
         if args.heatmap:

@@ -1,0 +1,78 @@
+"""Evaluate the generated GLSL field at given points (one fragment per point): the port's field
+side by side with the Python / Dr.Jit one, for tests and debugging."""
+from __future__ import annotations
+
+import numpy as np
+
+from .glsl_field import FieldGenerator
+from .shader import prelude, VERTEX_BODY
+
+
+def glsl_field_at(ff, points: np.ndarray, defects=(), ctx=None) -> dict:
+    """(distance, component, yarn index, type id, tangent) of the GLSL field at ``points`` (N, 3)."""
+    import moderngl
+    from .renderer import create_context
+    pts = np.asarray(points, np.float32).reshape(-1, 3)
+    n = pts.shape[0]
+    W = min(n, 1024)
+    H = -(-n // W)
+    buf = np.zeros((H * W, 4), np.float32)
+    buf[:n, :3] = pts
+    code = FieldGenerator(ff, "f0", defects=defects).generate()
+    frag = prelude("gl330") + code.source + """
+uniform sampler2D u_pts;
+layout(location = 0) out vec4 o0;
+layout(location = 1) out vec4 o1;
+void main() {
+  vec3 p = texelFetch(u_pts, ivec2(gl_FragCoord.xy), 0).xyz;
+  float best; uint comp; float index; int tid; vec3 tan;
+  f0_surface(p, best, comp, index, tid, tan);
+  o0 = vec4(f0_dist(p), float(comp), index, float(tid));
+  o1 = vec4(tan, best);
+}
+"""
+    own = ctx is None
+    ctx = ctx or create_context()
+    try:
+        prog = ctx.program(vertex_shader=prelude("gl330") + VERTEX_BODY, fragment_shader=frag)
+        quad = np.array([-1, -1, 1, -1, -1, 1, -1, 1, 1, -1, 1, 1], np.float32)
+        vao = ctx.vertex_array(prog, [(ctx.buffer(quad.tobytes()), "2f", "in_pos")])
+        ptex = ctx.texture((W, H), 4, buf.tobytes(), dtype="f4")
+        ptex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        units = 0
+        ptex.use(location=0)
+        prog["u_pts"].value = 0
+        for t in code.textures:
+            units += 1
+            rows, width = t.data.shape
+            tex = ctx.texture((width, rows), 1, np.ascontiguousarray(t.data).tobytes(), dtype="u4")
+            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            tex.use(location=units)
+            if t.name in prog:
+                prog[t.name].value = units
+        outs = [ctx.texture((W, H), 4, dtype="f4") for _ in range(2)]
+        fbo = ctx.framebuffer(color_attachments=outs)
+        fbo.use()
+        ctx.viewport = (0, 0, W, H)
+        vao.render(moderngl.TRIANGLES)
+        a = np.frombuffer(fbo.read(components=4, attachment=0, dtype="f4"), np.float32).reshape(-1, 4)[:n]
+        b = np.frombuffer(fbo.read(components=4, attachment=1, dtype="f4"), np.float32).reshape(-1, 4)[:n]
+    finally:
+        if own:
+            ctx.release()
+    return {"distance": a[:, 0], "component": a[:, 1], "yarn_index": a[:, 2], "type_id": a[:, 3],
+            "tangent": b[:, :3], "surface_distance": b[:, 3]}
+
+
+def python_field_at(ff, points: np.ndarray) -> dict:
+    import drjit as dr
+    import mitsuba as mi
+    pts = np.asarray(points, np.float32).reshape(-1, 3)
+    p = mi.Point3f(pts[:, 0], pts[:, 1], pts[:, 2])
+    d = ff.distance(p)
+    best, comp, index, tid, tan = ff.surface(p)
+    dr.eval(d, best, comp, index, tid, tan)
+    return {"distance": np.array(d), "component": np.array(comp, np.float32),
+            "yarn_index": np.array(index, np.float32), "type_id": np.array(tid, np.float32),
+            "tangent": np.stack([np.array(tan.x), np.array(tan.y), np.array(tan.z)], -1),
+            "surface_distance": np.array(best)}

@@ -1,0 +1,117 @@
+"""Headless renderer of the real-time port: the generated shader drawn over a full-screen
+triangle pair into float render targets through an OpenGL 3.3 context (PyPI ``moderngl``; on a
+machine without a GPU, Mesa's llvmpipe through EGL)."""
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import FabricError
+from .shader import ShaderSource
+
+
+@dataclass
+class Frame:
+    rgb: np.ndarray            # (H, W, 3) linear
+    depth: np.ndarray          # (H, W)
+    yarn_index: np.ndarray     # (H, W), -1 off the yarns
+    component: np.ndarray      # (H, W)
+    normal: np.ndarray         # (H, W, 3)
+    steps: np.ndarray          # (H, W)
+    ms: list                   # per frame (ms)
+    renderer: str
+
+    @property
+    def ms_median(self) -> float:
+        return float(statistics.median(self.ms))
+
+    def layers(self) -> dict:
+        return {"rgb": self.rgb, "depth": self.depth, "normal": self.normal,
+                "yarn_index": self.yarn_index, "component": self.component, "sdf_steps": self.steps}
+
+
+def create_context():
+    try:
+        import moderngl
+    except ImportError as e:
+        raise FabricError("realtime: the Python package 'moderngl' is missing (pip install moderngl)") from e
+    try:
+        return moderngl.create_context(standalone=True, backend="egl", require=330)
+    except Exception as e:  # no EGL / no driver: one line naming what is needed
+        raise FabricError(f"realtime: cannot create an OpenGL 3.3 context through EGL ({str(e).splitlines()[0]}); "
+                          "install libegl1 libgl1-mesa-dri (Mesa llvmpipe) or a GPU driver") from None
+
+
+def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=None) -> Frame:
+    """Render the scene's sensor ``frames`` times; returns the last frame and per-frame times."""
+    kw = {} if ao_rays is None else {"ao_rays": ao_rays}
+    src = ShaderSource(data, defects, footprint=footprint, **kw)
+    own = ctx is None
+    ctx = ctx or create_context()
+    try:
+        return _draw(ctx, src, data, frames)
+    finally:
+        if own:
+            ctx.release()
+
+
+def _draw(ctx, src, data, frames):
+    import moderngl
+    cam = data.camera
+    W, H = cam.width, cam.height
+    try:
+        prog = ctx.program(vertex_shader=src.vertex("gl330"), fragment_shader=src.fragment("gl330"))
+    except moderngl.Error as e:
+        raise FabricError(f"realtime: the generated shader does not compile: {str(e)[:2000]}") from None
+    quad = np.array([-1, -1, 1, -1, -1, 1, -1, 1, 1, -1, 1, 1], np.float32)
+    vbo = ctx.buffer(quad.tobytes())
+    vao = ctx.vertex_array(prog, [(vbo, "2f", "in_pos")])
+    targets = [ctx.texture((W, H), 4, dtype="f4") for _ in range(3)]
+    fbo = ctx.framebuffer(color_attachments=targets)
+    texs = []
+    for unit, t in enumerate(src.textures):
+        rows, width = t.data.shape
+        tex = ctx.texture((width, rows), 1, np.ascontiguousarray(t.data, np.uint32).tobytes(), dtype="u4")
+        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        tex.use(location=unit)
+        texs.append(tex)
+        if t.name in prog:
+            prog[t.name].value = unit
+    m = np.asarray(cam.to_world, np.float64)
+    _set(prog, "u_res", (float(W), float(H)))
+    _set(prog, "u_cam", tuple(float(x) for x in m.T.ravel()))
+    _set(prog, "u_tanx", math.tan(math.radians(cam.fov_x) * 0.5))
+    _set(prog, "u_offset", (0.0, 0.0))
+    _set(prog, "u_view", 0)
+    fbo.use()
+    ctx.viewport = (0, 0, W, H)
+    ms = []
+    for _ in range(max(1, frames)):
+        t0 = time.perf_counter()
+        vao.render(moderngl.TRIANGLES)
+        ctx.finish()
+        ms.append((time.perf_counter() - t0) * 1e3)
+
+    def read(i):
+        a = np.frombuffer(fbo.read(components=4, attachment=i, dtype="f4"), np.float32).reshape(H, W, 4)
+        return np.ascontiguousarray(a[::-1])
+
+    rgb, aux, nrm = read(0), read(1), read(2)
+    renderer = ctx.info.get("GL_RENDERER", "unknown")
+    for t in texs + targets:
+        t.release()
+    fbo.release()
+    vao.release()
+    vbo.release()
+    prog.release()
+    return Frame(rgb[..., :3].copy(), aux[..., 0].copy(), aux[..., 1].copy(), aux[..., 2].copy(),
+                 nrm[..., :3].copy(), aux[..., 3].copy(), ms, renderer)
+
+
+def _set(prog, name, value):
+    if name in prog:
+        prog[name].value = value

@@ -1,0 +1,234 @@
+"""What the real-time port takes from a loaded Mitsuba scene: the perspective sensor, the
+emitters, the native rectangles (boards) with diffuse BSDFs, and every fabric with its yarn /
+metal_cover BSDF parameters. Plain Python data (numbers, lists), so the same description feeds
+the headless renderer and the WebGL viewer.
+
+Supported (anything else is refused with one line naming it):
+
+* sensor ``perspective`` (``fov`` on any axis is converted to the horizontal one by Mitsuba);
+* emitters ``point``, ``directional``, ``spot``, ``constant`` and ``envmap`` (its mean radiance,
+  used as a constant ambient), and ``area`` emitters on rectangles (approximated as one point
+  light at the rectangle's centre with the intensity cos-weighted over its area: exact in the
+  far field, within a few percent once the light is farther than about twice its size);
+* native shapes: ``rectangle`` with a ``diffuse`` (or any BSDF exposing ``reflectance``) BSDF;
+* fabric BSDFs ``yarn`` (both modes are rendered with the surface model, see
+  :mod:`mitsuba_fabric.realtime.shading`) and ``metal_cover``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import FabricError
+
+
+def _mat(t) -> np.ndarray:
+    m = np.array(t.matrix, dtype=np.float64)
+    if m.ndim == 3:
+        m = m[..., 0] if m.shape[-1] == 1 else m[0]
+    return m.reshape(4, 4)
+
+
+def _rgb(v) -> list[float]:
+    a = np.array(v, dtype=np.float64).ravel()
+    if a.size == 1:
+        a = np.repeat(a, 3)
+    return [float(x) for x in a[:3]]
+
+
+@dataclass
+class Camera:
+    to_world: list          # 4x4 row-major
+    fov_x: float            # degrees
+    width: int
+    height: int
+
+
+@dataclass
+class Light:
+    kind: str               # point | directional | spot
+    position: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    direction: list = field(default_factory=lambda: [0.0, 0.0, -1.0])   # travel direction
+    value: list = field(default_factory=lambda: [0.0, 0.0, 0.0])        # intensity or irradiance
+    cos_cutoff: float = -1.0
+    cos_beam: float = -1.0
+
+
+@dataclass
+class Rect:
+    to_world: list
+    reflectance: list
+
+
+@dataclass
+class BSDFParams:
+    """One BSDF in the shader's table (kind 0 = yarn surface, 1 = metal_cover, 2 = diffuse)."""
+    kind: int
+    rho: list                # yarn reflectance / metal_cover dielectric reflectance / diffuse
+    metallicity: float = 0.0
+    alpha_u: float = 0.3
+    alpha_v: float = 0.3
+    eta: float = 1.55
+    albedo: list = field(default_factory=list)      # E(sqrt(cos)) on 64 nodes (phi-averaged)
+    e_avg: float = 0.0
+    conductors: list = field(default_factory=list)   # [(weight, eta rgb, k rgb, tint rgb)]
+
+
+@dataclass
+class FabricData:
+    inst: object             # FabricInstance
+    to_world: list
+    fibre_bsdf: list         # per yarn type: index into the BSDF table
+    cover_bsdf: list
+
+
+@dataclass
+class SceneData:
+    camera: Camera
+    lights: list
+    ambient: list
+    rects: list
+    fabrics: list
+    bsdfs: list
+    footprint: float
+    hit_threshold: float
+    max_steps: int
+    relaxation: float
+
+
+def _bsdf_params(b) -> BSDFParams:
+    import mitsuba as mi
+    cls = b.class_name() if hasattr(b, "class_name") else type(b).__name__
+    if hasattr(b, "conductors"):           # metal_cover
+        conds = []
+        for w, c in b.conductors:
+            p = mi.traverse(c)
+            conds.append((float(w), _rgb(p["eta.value"]), _rgb(p["k.value"]),
+                          _rgb(p["specular_reflectance.value"])))
+        alb = b.albedo
+        return BSDFParams(1, _rgb(mi.traverse(b.dielectric_reflectance)["value"])
+                          if hasattr(b.dielectric_reflectance, "eval") else [0.5] * 3,
+                          float(b.m), float(b.alpha_u), float(b.alpha_v), float(b.dielectric_eta),
+                          _albedo_nodes(alb), float(alb.e_avg) if alb is not None else 0.0, conds)
+    if hasattr(b, "mode") and hasattr(b, "alpha_u"):   # yarn
+        rho = _rgb(mi.traverse(b.reflectance)["value"])
+        alb = getattr(b, "albedo", None)
+        if alb is None and b.m < 1.0:
+            from ..bsdfs._lobes import SpecularAlbedo
+            alb = SpecularAlbedo(b.eta, b.alpha_u, b.alpha_v)
+        return BSDFParams(0, rho, float(b.m), float(b.alpha_u), float(b.alpha_v), float(b.eta),
+                          _albedo_nodes(alb), float(alb.e_avg) if alb is not None else 0.0)
+    params = mi.traverse(b)
+    for key in ("reflectance.value", "diffuse_reflectance.value"):
+        if key in params:
+            return BSDFParams(2, _rgb(params[key]))
+    raise FabricError(f"realtime: BSDF {cls} is not supported (use diffuse, yarn or metal_cover)")
+
+
+def _albedo_nodes(alb) -> list:
+    if alb is None:
+        return [0.0] * 64
+    t = np.asarray(alb.table_np, np.float64)
+    return [float(x) for x in t.mean(axis=1)]
+
+
+def extract(scene) -> SceneData:
+    import mitsuba as mi
+    from ..plugins.shape import fabrics_in
+
+    sensors = scene.sensors()
+    if not sensors:
+        raise FabricError("realtime: the scene has no sensor")
+    sensor = sensors[0]
+    if "Perspective" not in sensor.class_name() and "Projective" not in sensor.class_name():
+        raise FabricError(f"realtime: sensor {sensor.class_name()} is not supported (perspective only)")
+    sp = mi.traverse(sensor)
+    w, h = (int(x) for x in sensor.film().crop_size())
+    cam = Camera(_mat(sp["to_world"]).tolist(), float(np.array(sp["x_fov"]).ravel()[0]), w, h)
+
+    bsdfs: list[BSDFParams] = []
+    keys: dict[int, int] = {}
+
+    def bsdf_index(b):
+        k = id(b)
+        if k not in keys:
+            keys[k] = len(bsdfs)
+            bsdfs.append(_bsdf_params(b))
+        return keys[k]
+
+    lights, ambient, rects = [], [0.0, 0.0, 0.0], []
+    for e in scene.emitters():
+        name = e.class_name()
+        p = mi.traverse(e)
+        if name == "PointLight":
+            lights.append(Light("point", position=_rgb(p["position"]), value=_rgb(p["intensity.value"])))
+        elif name == "DirectionalEmitter":
+            m = _mat(p["to_world"])
+            d = m[:3, 2] / np.linalg.norm(m[:3, 2])
+            lights.append(Light("directional", direction=d.tolist(), value=_rgb(p["irradiance.value"])))
+        elif name == "SpotLight":
+            m = _mat(p["to_world"])
+            d = m[:3, 2] / np.linalg.norm(m[:3, 2])
+            cutoff = math.radians(float(e.m_cutoff_angle)) if hasattr(e, "m_cutoff_angle") else math.radians(20.0)
+            beam = math.radians(float(e.m_beam_width)) if hasattr(e, "m_beam_width") else 0.75 * cutoff
+            for key in ("cutoff_angle", "beam_width"):
+                if key in p:
+                    if key == "cutoff_angle":
+                        cutoff = math.radians(float(np.array(p[key]).ravel()[0]))
+                    else:
+                        beam = math.radians(float(np.array(p[key]).ravel()[0]))
+            lights.append(Light("spot", position=m[:3, 3].tolist(), direction=d.tolist(),
+                                value=_rgb(p["intensity.value"]), cos_cutoff=math.cos(cutoff),
+                                cos_beam=math.cos(beam)))
+        elif name == "ConstantBackgroundEmitter":
+            ambient = [a + b for a, b in zip(ambient, _rgb(p["radiance.value"]))]
+        elif name == "EnvironmentMapEmitter":
+            data = np.array(p["data"], dtype=np.float64)
+            scale = float(np.array(p["scale"]).ravel()[0]) if "scale" in p else 1.0
+            mean = data.reshape(-1, data.shape[-1])[:, :3].mean(axis=0) * scale
+            ambient = [a + float(b) for a, b in zip(ambient, mean)]
+        elif name == "AreaLight":
+            shape = e.shape()
+            if shape is None or shape.class_name() != "Rectangle":
+                raise FabricError("realtime: area emitters are supported on rectangles only")
+            m = _mat(mi.traverse(shape)["to_world"])
+            ex, ey = m[:3, 0], m[:3, 1]
+            n = np.cross(ex, ey)
+            area = 4.0 * np.linalg.norm(n)
+            n = n / np.linalg.norm(n)
+            rad = _rgb(p["radiance.value"])
+            # far-field point approximation: I(theta) = L A cos(theta); the shader applies the cos
+            lights.append(Light("area", position=m[:3, 3].tolist(), direction=n.tolist(),
+                                value=[r * area for r in rad]))
+        else:
+            raise FabricError(f"realtime: emitter {name} is not supported "
+                              "(point, directional, spot, constant, envmap, area on a rectangle)")
+
+    fabrics = fabrics_in(scene)
+    proxies = {id(f.proxy) for f in fabrics}
+    from ..plugins.shape import _shape_key
+    proxy_keys = {_shape_key(f.proxy) for f in fabrics}
+    for s in scene.shapes():
+        if _shape_key(s) in proxy_keys:
+            continue
+        name = s.class_name()
+        if name != "Rectangle":
+            raise FabricError(f"realtime: native shape {name} is not supported (rectangle only)")
+        if s.is_emitter():
+            continue                        # an area light: drawn as a light, not a surface
+        b = _bsdf_params(s.bsdf())
+        rects.append(Rect(_mat(mi.traverse(s)["to_world"]).tolist(), b.rho))
+    del proxies
+
+    fdata = []
+    for f in fabrics:
+        fib = [bsdf_index(b) for b in f.fibre_bsdfs]
+        cov = [bsdf_index(c) if c is not None else fib[i] for i, c in enumerate(f.cover_bsdfs)]
+        fdata.append(FabricData(f, _mat(f.to_world).tolist(), fib, cov))
+
+    integ = scene.integrator()
+    return SceneData(cam, lights, ambient, rects, fdata, bsdfs,
+                     float(getattr(integ, "footprint", 0.0)), float(getattr(integ, "hit_threshold", 1e-3)),
+                     int(getattr(integ, "max_steps", 512)), float(getattr(integ, "relaxation", 0.95)))

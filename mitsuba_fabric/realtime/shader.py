@@ -1,0 +1,273 @@
+"""The real-time port's fragment shader, generated from a loaded scene.
+
+One GLSL body compiles as ``#version 330 core`` (desktop / Mesa llvmpipe) and as WebGL2
+``#version 300 es``; only :func:`prelude` differs. Per pixel:
+
+1. the camera ray of the scene's perspective sensor through the pixel centre;
+2. analytic ray / rectangle tests for the boards, a slab test against each fabric's bounding box
+   (the proxy) and, inside it, sphere tracing of the fabric field exactly as
+   :func:`mitsuba_fabric.tracer.sphere_trace` does (same hit floor, relaxation, step budget,
+   escape logic; pixel footprint ``footprint * pixel angle / L``, 0 = exact geometry);
+3. at a yarn hit the same refinement as the reference tracer (two Newton steps along the
+   tetrahedron gradient), then the yarn's component, index, type and tangent;
+4. shading by direct light (see :mod:`mitsuba_fabric.realtime.shading`), shadows by a secondary
+   sphere trace towards each light, ambient light occluded by a few traced rays.
+
+Render targets: ``o_rgb`` (linear radiance), ``o_aux`` = (depth, yarn_index, component,
+sphere-tracing steps), ``o_normal`` (world shading normal) -- the AOV conventions of ``render``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import shading
+from .glsl_field import DEFECTS, FieldGenerator, fl
+
+#: ambient-occlusion rays per shaded point (cosine-distributed, rotated per pixel)
+AO_RAYS = 8
+
+
+def prelude(target: str) -> str:
+    if target == "gl330":
+        return "#version 330 core\n"
+    if target == "webgl2":
+        return ("#version 300 es\nprecision highp float;\nprecision highp int;\n"
+                "precision highp usampler2D;\n")
+    raise ValueError(f"unknown GLSL target {target!r}; allowed: gl330, webgl2")
+
+
+VERTEX_BODY = """
+in vec2 in_pos;
+void main() { gl_Position = vec4(in_pos, 0.0, 1.0); }
+"""
+
+
+def _mat4(m) -> str:
+    """GLSL mat4 (column major) from a row-major 4x4."""
+    a = np.asarray(m, np.float64)
+    return "mat4(" + ", ".join(fl(a[r, c]) for c in range(4) for r in range(4)) + ")"
+
+
+def _vec3(v) -> str:
+    return "vec3(" + ", ".join(fl(x) for x in v) + ")"
+
+
+class ShaderSource:
+    """Generated fragment shader body plus the textures it needs."""
+
+    def __init__(self, data, defects=(), ao_rays: int = AO_RAYS, footprint: float | None = None):
+        self.data = data
+        self.defects = set(defects)
+        unknown = self.defects - set(DEFECTS)
+        if unknown:
+            raise ValueError(f"unknown port defect(s) {sorted(unknown)}; known: {', '.join(DEFECTS)}")
+        self.ao_rays = ao_rays
+        self.footprint = data.footprint if footprint is None else footprint
+        self.textures = []
+        self.body = self._build()
+
+    def fragment(self, target: str) -> str:
+        return prelude(target) + self.body
+
+    def vertex(self, target: str) -> str:
+        return prelude(target) + VERTEX_BODY
+
+    # ------------------------------------------------------------------------------------------
+    def _build(self) -> str:
+        d = self.data
+        out = []
+        o = out.append
+        o("uniform vec2 u_res;          // film size (pixels)")
+        o("uniform mat4 u_cam;          // camera to world (Mitsuba: +z forward, +x left, +y up)")
+        o("uniform float u_tanx;        // tan(fov_x / 2)")
+        o("uniform vec2 u_offset;       // pixel offset of this tile")
+        o("uniform int u_view;          // 0 radiance, 1 normals, 2 yarn index, 3 depth")
+        o("uniform vec3 u_explode;      // z offsets (warp, weft, zones) of the exploded view (mm)")
+        o("uniform ivec3 u_show;        // warp, weft, zones visible")
+        o("layout(location = 0) out vec4 o_rgb;")
+        o("layout(location = 1) out vec4 o_aux;")
+        o("layout(location = 2) out vec4 o_normal;")
+        o(f"const float BIG = {fl(1e30)};")
+        o(f"const float PI = {fl(math.pi)};")
+        # fields
+        self.fields = []
+        for k, fd in enumerate(d.fabrics):
+            ff = fd.inst.field()
+            gen = FieldGenerator(ff, f"f{k}", d.hit_threshold, self.defects)
+            code = gen.generate()
+            self.fields.append(code)
+            self.textures += code.textures
+            o(code.source)
+        o(shading.glsl_bsdfs(d.bsdfs, self.defects))
+        o(self._tracer())
+        o(self._scene())
+        o(shading.glsl_lighting(d, self.ao_rays, self.defects))
+        o(self._main())
+        return "\n".join(out) + "\n"
+
+    def _tracer(self) -> str:
+        d = self.data
+        out = []
+        o = out.append
+        for k, (fd, code) in enumerate(zip(d.fabrics, self.fields)):
+            m = np.asarray(fd.to_world, np.float64)
+            inv = np.linalg.inv(m)
+            hx, hy, hz = (h + fd.inst.margin for h in code.half_extents)
+            p = f"f{k}"
+            o(f"const mat4 {p}_TW = {_mat4(m)};")
+            o(f"const mat4 {p}_TL = {_mat4(inv)};")
+            o(f"const mat3 {p}_TN = {('mat3(' + ', '.join(fl(inv.T[r, c]) for c in range(3) for r in range(3)) + ')')};")
+            o(f"const vec3 {p}_H = {_vec3((hx, hy, hz))};")
+            o(f"const float {p}_EPS = {fl(code.eps_abs)};")
+            o(f"const float {p}_GH = {fl(code.grad_h)};")
+            o(f"const float {p}_LIP = {fl(code.lipschitz)};")
+            o(f"""
+// sphere tracing of fabric {k} along a world ray, as mitsuba_fabric.tracer.sphere_trace
+bool {p}_trace(vec3 ow, vec3 dw, float tmax_w, float cone, out float t_w, out vec3 pl, out int steps) {{
+  vec3 o = ({p}_TL * vec4(ow, 1.0)).xyz;
+  vec3 dd = mat3({p}_TL) * dw;
+  float scale = length(dd);
+  vec3 d = dd / scale;
+  vec3 dsafe = vec3(abs(d.x) > 1e-30 ? d.x : 1e-30, abs(d.y) > 1e-30 ? d.y : 1e-30, abs(d.z) > 1e-30 ? d.z : 1e-30);
+  vec3 inv = 1.0 / dsafe;
+  vec3 ta = (-{p}_H - o) * inv, tb = ({p}_H - o) * inv;
+  vec3 tmn = min(ta, tb), tmx = max(ta, tb);
+  float t0 = max(max(max(tmn.x, tmn.y), tmn.z), 0.0);
+  float t1 = min(min(min(tmx.x, tmx.y), tmx.z), tmax_w * scale);
+  steps = 0; t_w = 0.0; pl = o;
+  if (!(t0 <= t1)) return false;
+  float t = t0;
+  float f0 = {p}_dist(o + d * t);
+  float side = f0 < 0.0 ? -1.0 : 1.0;
+  bool escaped = (t0 > 0.0) || (abs(f0) > 2.0 * ({p}_EPS + cone * t));
+  bool hit = false;
+  for (int s = 0; s < {d.max_steps}; s++) {{
+    float f = side * {p}_dist(o + d * t);
+    float eps = {p}_EPS + cone * t;
+    escaped = escaped || (f > 2.0 * eps);
+    bool close = (f < eps) && escaped;
+    steps += 1;
+    if (close) {{ hit = true; break; }}
+    t += escaped ? {fl(d.relaxation)} * f : max(f, eps);
+    if (t > t1) break;
+    if (steps >= {d.max_steps}) {{ hit = true; break; }}
+  }}
+  t_w = t / scale; pl = o + d * t;
+  return hit;
+}}
+vec3 {p}_grad(vec3 p) {{
+  float h = {p}_GH;
+  return vec3(1.0, -1.0, -1.0) * {p}_dist(p + vec3(1.0, -1.0, -1.0) * h)
+       + vec3(-1.0, -1.0, 1.0) * {p}_dist(p + vec3(-1.0, -1.0, 1.0) * h)
+       + vec3(-1.0, 1.0, -1.0) * {p}_dist(p + vec3(-1.0, 1.0, -1.0) * h)
+       + vec3(1.0, 1.0, 1.0) * {p}_dist(p + vec3(1.0, 1.0, 1.0) * h);
+}}
+// hit refinement and attributes, as SceneTracer._yarn_interaction
+void {p}_interaction(vec3 pl, vec3 dw, out vec3 pw, out vec3 nw, out vec3 sw, out uint comp,
+                     out float index, out int type_id, out float offset_w) {{
+  vec3 g = {p}_grad(pl);
+  for (int it = 0; it < 2; it++) pl -= normalize(g) * {p}_dist(pl);
+  float best; vec3 tan;
+  {p}_surface(pl, best, comp, index, type_id, tan);
+  g = {p}_grad(pl);
+  nw = normalize({p}_TN * g);
+  vec3 s = mat3({p}_TW) * tan;
+  s -= nw * dot(s, nw);
+  if (dot(s, s) < 1e-12) {{
+    s = abs(nw.x) > abs(nw.y) ? vec3(-nw.z, 0.0, nw.x) / sqrt(nw.x * nw.x + nw.z * nw.z)
+                              : vec3(0.0, nw.z, -nw.y) / sqrt(nw.y * nw.y + nw.z * nw.z);
+  }}
+  sw = normalize(s);
+  pw = ({p}_TW * vec4(pl, 1.0)).xyz;
+  offset_w = 2.0 * {p}_GH / length(mat3({p}_TL) * dw);
+}}""")
+        return "\n".join(out)
+
+    def _scene(self) -> str:
+        """Scene queries: nearest hit and occlusion over rectangles and fabrics."""
+        d = self.data
+        out = []
+        o = out.append
+        for r, rect in enumerate(d.rects):
+            m = np.asarray(rect.to_world, np.float64)
+            inv = np.linalg.inv(m)
+            n = inv.T[:3, :3] @ np.array([0.0, 0.0, 1.0])
+            n = n / np.linalg.norm(n)
+            o(f"const mat4 R{r}_TL = {_mat4(inv)};")
+            o(f"const vec3 R{r}_N = {_vec3(n)};")
+            o(f"const vec3 R{r}_RHO = {_vec3(rect.reflectance)};")
+            o(f"float R{r}_hit(vec3 ow, vec3 dw) {{")
+            o(f"  vec3 o = (R{r}_TL * vec4(ow, 1.0)).xyz; vec3 dd = mat3(R{r}_TL) * dw;")
+            o("  if (abs(dd.z) < 1e-20) return BIG;")
+            o("  float t = -o.z / dd.z; vec3 q = o + dd * t;")
+            o("  return (t > 0.0 && abs(q.x) <= 1.0 && abs(q.y) <= 1.0) ? t : BIG;")
+            o("}")
+        # nearest hit
+        o("""
+struct Hit { bool valid; bool yarn; vec3 p; vec3 n; vec3 s; uint comp; float index; int type_id;
+             int fabric; int rect; float dist; float offset; int steps; };
+Hit scene_intersect(vec3 ow, vec3 dw, float cone) {
+  Hit h; h.valid = false; h.yarn = false; h.p = vec3(0.0); h.n = vec3(0.0); h.s = vec3(1.0, 0.0, 0.0);
+  h.comp = 0u; h.index = -1.0; h.type_id = -1; h.fabric = -1; h.rect = -1; h.dist = BIG; h.offset = 0.0; h.steps = 0;
+  float tr;""")
+        for r in range(len(d.rects)):
+            o(f"  tr = R{r}_hit(ow, dw); if (tr < h.dist) {{ h.dist = tr; h.rect = {r}; h.valid = true; h.n = R{r}_N; }}")
+        for k in range(len(d.fabrics)):
+            o(f"""  {{
+    float tw; vec3 pl; int st;
+    bool hit = f{k}_trace(ow, dw, h.dist, cone, tw, pl, st);
+    h.steps += st;
+    if (hit) {{
+      vec3 pw, nw, sw; uint comp; float index; int tid; float off;
+      f{k}_interaction(pl, dw, pw, nw, sw, comp, index, tid, off);
+      h.valid = true; h.yarn = true; h.p = pw; h.n = nw; h.s = sw; h.comp = comp; h.index = index;
+      h.type_id = tid; h.fabric = {k}; h.rect = -1; h.dist = length(pw - ow); h.offset = off;
+    }}
+  }}""")
+        o("  if (h.valid && !h.yarn) h.p = ow + dw * h.dist;")
+        o("  return h;")
+        o("}")
+        o("bool scene_occluded(vec3 ow, vec3 dw, float maxt) {")
+        o("  float tw; vec3 pl; int st;")
+        for r in range(len(d.rects)):
+            o(f"  if (R{r}_hit(ow, dw) < maxt) return true;")
+        for k in range(len(d.fabrics)):
+            o(f"  if (f{k}_trace(ow, dw, maxt, 0.0, tw, pl, st)) return true;")
+        o("  return false;")
+        o("}")
+        return "\n".join(out)
+
+    def _main(self) -> str:
+        fp = self.footprint
+        lip = "1.0" if ("footprint_not_divided" in self.defects or not self.fields) else \
+            fl(max(c.lipschitz for c in self.fields))
+        srgb = "srgb_twice" in self.defects
+        return f"""
+vec3 camera_dir(vec2 px) {{
+  float tany = u_tanx * u_res.y / u_res.x;
+  vec2 uv = px / u_res;
+  vec3 dl = vec3(-(2.0 * uv.x - 1.0) * u_tanx, -(2.0 * uv.y - 1.0) * tany, 1.0);
+  return normalize(mat3(u_cam) * dl);
+}}
+vec3 srgb_encode(vec3 c) {{
+  c = clamp(c, 0.0, 1.0);
+  return mix(12.92 * c, 1.055 * pow(c, vec3(1.0 / 2.4)) - 0.055, step(vec3(0.0031308), c));
+}}
+void main() {{
+  // pixel (x, y) with y = 0 the top row (Mitsuba's film order)
+  vec2 px = vec2(gl_FragCoord.x + u_offset.x, u_res.y - (gl_FragCoord.y + u_offset.y));
+  vec3 ow = u_cam[3].xyz;
+  vec3 dw = camera_dir(px);
+  vec3 dx = camera_dir(px + vec2(1.0, 0.0));
+  float cone = {fl(fp)} * length(dx - dw) / {lip};
+  Hit h = scene_intersect(ow, dw, cone);
+  vec3 rgb = shade(h, ow, dw, px);
+  {'rgb = srgb_encode(rgb);' if srgb else ''}
+  o_rgb = vec4(rgb, 1.0);
+  o_aux = vec4(h.valid ? h.dist : 0.0, h.yarn ? h.index : -1.0, float(h.comp), float(h.steps));
+  o_normal = vec4(h.valid ? h.n : vec3(0.0), 1.0);
+  if (u_view == 1) o_rgb = vec4(0.5 + 0.5 * o_normal.xyz, 1.0);
+}}
+"""

@@ -1,0 +1,235 @@
+"""Real-time shading of the port: direct light only, the configuration of the ``*_direct``
+reference scenes (``fabric_path`` with ``max_depth = 2``).
+
+BSDFs (local frame: x = fibre / strip tangent, z = shading normal; all values are f * cos_o):
+
+``yarn`` (surface model, exactly the reference's formula)
+    (1 - m) [F_d(wi.h) D G / (4 cos_i) + rho (1 - E(wi)) (1 - E(wo)) cos_o / (pi (1 - E_avg))]
+    + m F_schlick(rho, wi.h) D G / (4 cos_i), anisotropic GGX (Smith separable G). E is the
+    reference's own tabulated albedo of the white dielectric lobe, *averaged over azimuth*
+    (one 64-node curve instead of the 64 x 33 table: the approximation of the port).
+    ``mode="fibre"`` yarns are shaded with the same surface model (an approximation: the
+    near-field hair lobes are not ported).
+``metal_cover``
+    m sum_c w_c tint F_conductor(eta_c, k_c; wi.h) D G / (4 cos_i) + (1 - m) (dielectric
+    part as above), with the RGB complex IORs Mitsuba's ``roughconductor`` itself uses.
+``diffuse`` (boards)
+    rho cos_o / pi.
+
+Lights: point, spot and directional exactly (delta lights, traced shadow); rectangle area
+lights as one point light at the centre with intensity L A cos (far-field approximation);
+constant / envmap light as ambient: L_env * albedo(wi) * V, with albedo(wi) the BSDF's
+directional albedo (exact for the dielectric and diffuse parts from the same table; the metal
+parts use F(cos_i) in place of the rough-conductor albedo) and V the cosine-weighted visibility
+from ``AO_RAYS`` traced rays (per-pixel rotated stratified directions, so the ambient term has
+a little deterministic noise instead of the reference's Monte Carlo noise).
+"""
+from __future__ import annotations
+
+import math
+
+from .glsl_field import fl
+
+
+def _vec3(v):
+    return "vec3(" + ", ".join(fl(x) for x in v) + ")"
+
+
+def glsl_bsdfs(bsdfs, defects=()) -> str:
+    out = []
+    o = out.append
+    o("""
+float ggx_D(vec3 h, float au, float av) {
+  float x = h.x / au, y = h.y / av;
+  float q = x * x + y * y + h.z * h.z;
+  return 1.0 / (PI * au * av * q * q);
+}
+float ggx_G1(vec3 v, vec3 h, float au, float av) {
+  if (dot(v, h) * v.z <= 0.0) return 0.0;
+  float t2 = (au * au * v.x * v.x + av * av * v.y * v.y) / (v.z * v.z);
+  return 2.0 / (1.0 + sqrt(1.0 + t2));
+}
+// D G / (4 cos_i), reflection only (as _lobes.microfacet_base)
+float mf_base(vec3 wi, vec3 wo, float au, float av, out float wih) {
+  vec3 h = wi + wo;
+  wih = 0.0;
+  if (dot(h, h) <= 1e-12) return 0.0;
+  h = normalize(h);
+  wih = dot(wi, h);
+  if (wi.z <= 0.0 || wo.z <= 0.0 || wih <= 0.0 || dot(wo, h) <= 0.0) return 0.0;
+  return ggx_D(h, au, av) * ggx_G1(wi, h, au, av) * ggx_G1(wo, h, au, av) / (4.0 * max(wi.z, 1e-12));
+}
+float fresnel_diel(float ci, float eta) {
+  float st2 = (1.0 - ci * ci) / (eta * eta);
+  if (st2 >= 1.0) return 1.0;
+  float ct = sqrt(1.0 - st2);
+  float rs = (ci - eta * ct) / (ci + eta * ct);
+  float rp = (eta * ci - ct) / (eta * ci + ct);
+  return 0.5 * (rs * rs + rp * rp);
+}
+vec3 schlick(vec3 f0, float c) {
+  float m = clamp(1.0 - c, 0.0, 1.0);
+  float m2 = m * m;
+  return f0 + (1.0 - f0) * (m2 * m2 * m);
+}
+// exact unpolarised conductor Fresnel (as Mitsuba's fresnel_conductor), per channel
+float fresnel_cond1(float ci, float eta, float k) {
+  float c2 = ci * ci, s2 = 1.0 - c2;
+  float e2 = eta * eta, k2 = k * k;
+  float t0 = e2 - k2 - s2;
+  float a2b2 = sqrt(t0 * t0 + 4.0 * e2 * k2);
+  float a = sqrt(max(0.5 * (a2b2 + t0), 0.0));
+  float t1 = a2b2 + c2, t2 = 2.0 * a * ci;
+  float rs = (t1 - t2) / (t1 + t2);
+  float t3 = c2 * a2b2 + s2 * s2, t4 = t2 * s2;
+  float rp = rs * (t3 - t4) / (t3 + t4);
+  return 0.5 * (rs + rp);
+}
+vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {
+  return vec3(fresnel_cond1(ci, eta.x, k.x), fresnel_cond1(ci, eta.y, k.y), fresnel_cond1(ci, eta.z, k.z));
+}""")
+    for b, p in enumerate(bsdfs):
+        if p.kind in (0, 1):
+            o(f"const float B{b}_E[64] = float[64]({', '.join(fl(x) for x in p.albedo)});")
+            o(f"float B{b}_alb(float c) {{ float t = sqrt(clamp(c, 0.0, 1.0)) * 63.0;"
+              f" int i = int(clamp(floor(t), 0.0, 62.0)); float f = t - float(i);"
+              f" return mix(B{b}_E[i], B{b}_E[i + 1], f); }}")
+    # eval and albedo dispatch
+    o("vec3 bsdf_eval(int b, vec3 wi, vec3 wo) {")
+    o("  if (wi.z <= 0.0 || wo.z <= 0.0) return vec3(0.0);")
+    o("  float wih; vec3 v = vec3(0.0);")
+    for b, p in enumerate(bsdfs):
+        o(f"  if (b == {b}) {{")
+        rho = _vec3(p.rho)
+        if p.kind == 2:
+            o(f"    return {rho} * (wo.z / PI);")
+        else:
+            o(f"    float base = mf_base(wi, wo, {fl(p.alpha_u)}, {fl(p.alpha_v)}, wih);")
+            m = p.metallicity
+            if p.kind == 0:
+                if m > 0.0:
+                    o(f"    v += {fl(m)} * schlick({rho}, wih) * base;")
+            else:
+                for w, eta, k, tint in p.conductors:
+                    o(f"    v += {fl(m * w)} * {_vec3(tint)} * fresnel_cond(wih, {_vec3(eta)}, {_vec3(k)}) * base;")
+            if m < 1.0:
+                o(f"    v += {fl(1.0 - m)} * fresnel_diel(wih, {fl(p.eta)}) * base;")
+                inv = 1.0 / (math.pi * (1.0 - p.e_avg))
+                o(f"    v += {rho} * ({fl((1.0 - m) * inv)} * (1.0 - B{b}_alb(wi.z)) * (1.0 - B{b}_alb(wo.z)) * wo.z);")
+            o("    return v;")
+        o("  }")
+    o("  return v;")
+    o("}")
+    o("vec3 bsdf_albedo(int b, float ci) {")
+    o("  if (ci <= 0.0) return vec3(0.0);")
+    for b, p in enumerate(bsdfs):
+        rho = _vec3(p.rho)
+        o(f"  if (b == {b}) {{")
+        if p.kind == 2:
+            o(f"    return {rho};")
+        else:
+            m = p.metallicity
+            o("    vec3 a = vec3(0.0);")
+            if p.kind == 0 and m > 0.0:
+                o(f"    a += {fl(m)} * schlick({rho}, ci);")
+            if p.kind == 1:
+                for w, eta, k, tint in p.conductors:
+                    o(f"    a += {fl(m * w)} * {_vec3(tint)} * fresnel_cond(ci, {_vec3(eta)}, {_vec3(k)});")
+            if m < 1.0:
+                o(f"    float e = B{b}_alb(ci); a += {fl(1.0 - m)} * (e + {rho} * (1.0 - e));")
+            o("    return a;")
+        o("  }")
+    o("  return vec3(0.0);")
+    o("}")
+    return "\n".join(out)
+
+
+def glsl_lighting(data, ao_rays: int, defects=()) -> str:
+    out = []
+    o = out.append
+    fab_tables = []
+    for k, fd in enumerate(data.fabrics):
+        o(f"const int F{k}_FIB[{len(fd.fibre_bsdf)}] = int[{len(fd.fibre_bsdf)}]({', '.join(map(str, fd.fibre_bsdf))});")
+        o(f"const int F{k}_COV[{len(fd.cover_bsdf)}] = int[{len(fd.cover_bsdf)}]({', '.join(map(str, fd.cover_bsdf))});")
+        fab_tables.append(k)
+    o("int hit_bsdf(Hit h) {")
+    for k in fab_tables:
+        o(f"  if (h.fabric == {k}) {{ int t = max(h.type_id, 0); return h.comp == 2u ? F{k}_COV[t] : F{k}_FIB[t]; }}")
+    o("  return -1;")
+    o("}")
+    o("vec3 rect_rho(int r) {")
+    for r in range(len(data.rects)):
+        o(f"  if (r == {r}) return R{r}_RHO;")
+    o("  return vec3(0.0);")
+    o("}")
+    o(f"const vec3 AMBIENT = {_vec3(data.ambient)};")
+    o("""
+float hash12(vec2 p) {
+  vec3 p3 = fract(vec3(p.xyx) * 0.1031);
+  p3 += dot(p3, p3.yzx + 33.33);
+  return fract((p3.x + p3.y) * p3.z);
+}
+vec3 shade(Hit h, vec3 ow, vec3 dw, vec2 px) {
+  if (!h.valid) return AMBIENT;
+  vec3 n = h.n;
+  vec3 s = h.s;
+  // one sample per pixel: a silhouette normal facing away from the camera (the reference
+  // averages such pixels with their neighbours) is bent to face it slightly
+  float cv = dot(-dw, n);
+  if (h.yarn && cv < 0.05) { n = normalize(n + (0.05 - cv) * (-dw)); s = normalize(s - n * dot(s, n)); }
+  if (!h.yarn) s = abs(n.x) > 0.9 ? normalize(cross(n, vec3(0.0, 1.0, 0.0))) : normalize(cross(n, vec3(1.0, 0.0, 0.0)));
+  vec3 t = cross(n, s);
+  vec3 wiw = -dw;
+  vec3 wi = vec3(dot(wiw, s), dot(wiw, t), dot(wiw, n));
+  if (wi.z <= 0.0) return vec3(0.0);
+  int b = hit_bsdf(h);
+  vec3 rho = h.yarn ? vec3(0.0) : rect_rho(h.rect);
+  // spawn offset: yarn hits leave from a feature-scaled offset, boards from a small one
+  float off = h.yarn ? h.offset : 1e-4 * max(1.0, h.dist);
+  vec3 L = vec3(0.0);
+  vec3 wo, f; float dist;""")
+    for li, lt in enumerate(data.lights):
+        o("  {")
+        if lt.kind == "directional":
+            o(f"    vec3 dir = -{_vec3(lt.direction)}; dist = BIG; vec3 E = {_vec3(lt.value)};")
+        else:
+            o(f"    vec3 lp = {_vec3(lt.position)}; vec3 dv = lp - h.p; dist = length(dv); vec3 dir = dv / dist;")
+            o(f"    vec3 E = {_vec3(lt.value)} / (dist * dist);")
+            if lt.kind == "spot":
+                o(f"    float ct = dot(-dir, {_vec3(lt.direction)});")
+                cut, beam = math.acos(max(-1.0, min(1.0, lt.cos_cutoff))), math.acos(max(-1.0, min(1.0, lt.cos_beam)))
+                o(f"    float fall = ct >= {fl(lt.cos_beam)} ? 1.0 : (ct <= {fl(lt.cos_cutoff)} ? 0.0 : "
+                  f"({fl(cut)} - acos(ct)) / {fl(max(cut - beam, 1e-6))});")
+                o("    E *= fall;")
+            if lt.kind == "area":
+                o(f"    E *= max(dot(-dir, {_vec3(lt.direction)}), 0.0);")
+        o("    vec3 wl = vec3(dot(dir, s), dot(dir, t), dot(dir, n));")
+        o("    if (wl.z > 0.0 && dot(E, E) > 0.0) {")
+        o("      vec3 fo = h.yarn ? bsdf_eval(b, wi, wl) : rho * (wl.z / PI);")
+        o("      if (dot(fo, fo) > 0.0) {")
+        o("        vec3 so = h.p + n * off;")
+        o("        float maxt = dist < BIG ? length(h.p + (dist * dir) - so) * (1.0 - 1e-4) : BIG;")
+        o("        vec3 sd = dist < BIG ? normalize(h.p + dist * dir - so) : dir;")
+        o("        if (!scene_occluded(so, sd, maxt)) L += fo * E;")
+        o("      }")
+        o("    }")
+        o("  }")
+    amb = any(a > 0.0 for a in data.ambient)
+    if amb and ao_rays > 0:
+        o(f"""  {{
+    float vis = 0.0;
+    float rot = 2.0 * PI * hash12(px);
+    for (int k = 0; k < {ao_rays}; k++) {{
+      float u = (float(k) + 0.5) / {fl(ao_rays)};
+      float phi = rot + 2.0 * PI * fract(float(k) * 0.6180339887);
+      float r = sqrt(u);
+      vec3 dl = vec3(r * cos(phi), r * sin(phi), sqrt(max(1.0 - u, 0.0)));
+      vec3 d = normalize(s * dl.x + t * dl.y + n * dl.z);
+      if (!scene_occluded(h.p + n * off, d, BIG)) vis += 1.0;
+    }}
+    vec3 alb = h.yarn ? bsdf_albedo(b, wi.z) : rho;
+    L += AMBIENT * alb * (vis / {fl(ao_rays)});
+  }}""")
+    o("  return L;")
+    o("}")
+    return "\n".join(out)

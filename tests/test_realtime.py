@@ -1,0 +1,202 @@
+"""The GLSL real-time port judged by the oracle (``compare --profile realtime``).
+
+Truth: the reference images' radiance (committed ``reference_images/*_direct.exr``) and pixel-
+centre AOVs traced *now* by the Mitsuba-side tracer with exact geometry (footprint 0, or the
+footprint a test names, as a cone divided by the field's Lipschitz factor): independent of the
+port's code, and robust to the committed references being regenerated with another footprint.
+Each planted port defect must be flagged. Needs an OpenGL 3.3 context (EGL, Mesa llvmpipe)."""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+pytest.importorskip("moderngl")
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DIRECT = ["plain_swatch_direct", "metal_thread_direct", "satin_damask_direct", "yarn_closeup_direct"]
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    from mitsuba_fabric import FabricError
+    from mitsuba_fabric.realtime.renderer import create_context
+    try:
+        c = create_context()
+    except FabricError as e:
+        if os.environ.get("CI") == "true":
+            raise
+        pytest.skip(str(e))
+    yield c
+    c.release()
+
+
+_CACHE: dict = {}
+
+
+def _load(path, resolution=None):
+    from mitsuba_fabric import render as R
+    from mitsuba_fabric.realtime import scene_data
+    scene = R.load_scene(path, resolution)
+    return scene, scene_data.extract(scene)
+
+
+def exact_aovs(scene, footprint=0.0):
+    """Pixel-centre AOVs from the reference tracer with cone = footprint * pixel angle / L."""
+    import drjit as dr
+    import mitsuba as mi
+    from mitsuba_fabric.plugins.scene_trace import SceneTracer
+    from mitsuba_fabric.plugins.shape import fabrics_in
+    sensor = scene.sensors()[0]
+    w, h = sensor.film().crop_size()
+    idx = dr.arange(mi.UInt32, w * h)
+    pos = mi.Point2f((mi.Float(idx % w) + 0.5) / w, (mi.Float(idx // w) + 0.5) / h)
+    ray, _ = sensor.sample_ray_differential(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
+    fabrics = fabrics_in(scene)
+    tracer = SceneTracer(fabrics)
+    lip = max(f.field().lipschitz for f in fabrics)
+    cone = footprint * dr.norm(ray.d_x - ray.d) / lip
+    si, hit = tracer.intersect(scene, mi.Ray3f(ray), mi.Bool(True), cone, coherent=True)
+    valid = si.is_valid()
+    depth = dr.select(valid, hit.distance, 0.0)
+    n = dr.select(valid, si.sh_frame.n, 0.0)
+    yarn = dr.select(hit.is_yarn, mi.Float(hit.yarn_index), -1.0)
+    comp = mi.Float(hit.component)
+    dr.eval(depth, n, yarn, comp)
+
+    def img(x):
+        return np.array(x, dtype=np.float32).reshape(h, w)
+    return {"depth": img(depth), "normal": np.stack([img(n.x), img(n.y), img(n.z)], -1),
+            "yarn_index": img(yarn), "component": img(comp)}
+
+
+def reference(name, footprint=0.0, resolution=None, with_rgb=True):
+    key = (name, footprint, resolution)
+    if key not in _CACHE:
+        from mitsuba_fabric.imageio import Layers, read_image
+        path = os.path.join(ROOT, "scenes", "reference", f"{name}.xml") if "/" not in name else name
+        scene, data = _load(path, resolution)
+        layers = Layers(exact_aovs(scene, footprint))
+        if with_rgb:
+            ref = read_image(os.path.join(ROOT, "reference_images", f"{name}.exr"))
+            layers["rgb"] = ref["rgb"]
+        else:
+            layers["rgb"] = np.zeros(layers["depth"].shape + (3,), np.float32)
+        _CACHE[key] = (layers, data)
+    return _CACHE[key]
+
+
+def port(data, ctx, defects=(), footprint=0.0):
+    from mitsuba_fabric.imageio import Layers
+    from mitsuba_fabric.realtime.renderer import render
+    return Layers(render(data, defects=defects, footprint=footprint, ctx=ctx).layers())
+
+
+def judge(cand, ref, metrics=None):
+    from mitsuba_fabric.oracle.compare import compare_images
+    from mitsuba_fabric.oracle.profiles import PROFILE_METRICS, profile_thresholds
+    return compare_images(cand, ref, profile_thresholds("realtime"), metrics or PROFILE_METRICS["realtime"])
+
+
+# ------------------------------------------------------------------------------------------------
+
+
+def test_glsl_field_equals_python_field(ctx):
+    """The generated field, evaluated by the GPU driver, equals FabricField at random points
+    (distance, component, yarn index, type, tangent), for ground layers, covers, plies and a
+    technique with zones, ties and compression."""
+    from mitsuba_fabric.plugins.shape import fabrics_in
+    from mitsuba_fabric.realtime.probe import glsl_field_at, python_field_at
+    rng = np.random.default_rng(3)
+    for path in ["scenes/reference/yarn_closeup_direct.xml", "scenes/reference/metal_thread_direct.xml",
+                 "scenes/espolin.xml"]:
+        scene, _ = _load(os.path.join(ROOT, path), (8, 8))
+        ff = fabrics_in(scene)[0].field()
+        h = np.array(ff.desc.half_extents())
+        pts = (rng.random((8192, 3)) * 2 - 1) * h
+        g, p = glsl_field_at(ff, pts, ctx=ctx), python_field_at(ff, pts)
+        scale = float(np.max(h))
+        assert np.max(np.abs(g["distance"] - p["distance"])) < 1e-5 * scale, path
+        near = np.abs(p["surface_distance"]) < 0.5 * ff.feature_size
+        agree = np.mean(g["yarn_index"][near] == p["yarn_index"][near])
+        assert agree > 0.999, (path, agree)
+        assert np.mean(g["component"][near] == p["component"][near]) > 0.999, path
+
+
+@pytest.mark.parametrize("name", DIRECT)
+def test_port_passes_realtime_profile(ctx, name):
+    ref, data = reference(name)
+    cand = port(data, ctx)
+    rep = judge(cand, ref)
+    assert rep.passed, rep.summary()
+
+
+# planted defect -> (scene, footprint, metrics judged)
+DEFECT_CASES = {
+    "twist_sign": ("yarn_closeup_direct", 0.0),
+    "radii_swapped": ("plain_swatch_direct", 0.0),
+    "no_cover": ("metal_thread_direct", 0.0),
+    "weave_shift": ("plain_swatch_direct", 0.0),
+    "footprint_not_divided": ("plain_swatch_direct", 2.0),
+    "srgb_twice": ("plain_swatch_direct", 0.0),
+}
+
+
+@pytest.mark.parametrize("defect", sorted(DEFECT_CASES))
+def test_planted_defect_is_flagged(ctx, defect):
+    name, fp = DEFECT_CASES[defect]
+    ref, data = reference(name, footprint=fp)
+    good = judge(port(data, ctx, footprint=fp), ref)
+    assert good.passed, good.summary()           # the same comparison without the defect passes
+    bad = judge(port(data, ctx, defects=(defect,), footprint=fp), ref)
+    assert not bad.passed, f"{defect} not flagged:\n" + bad.summary()
+
+
+def test_flipped_mask_is_flagged(ctx):
+    """Pattern grids uploaded in image order (top row first) instead of pick 0 first: the
+    espolin's zones land on the wrong picks. Geometry AOVs only (no radiance reference)."""
+    path = os.path.join(ROOT, "scenes", "espolin.xml")
+    ref, data = reference(path, resolution=(96, 72), with_rgb=False)
+    good = judge(port(data, ctx), ref, ["aov"])
+    assert good.passed, good.summary()
+    bad = judge(port(data, ctx, defects=("mask_flipped",)), ref, ["aov"])
+    assert not bad.passed, bad.summary()
+
+
+def test_shader_compiles_for_webgl2_prelude():
+    """The same body with the WebGL2 prelude is valid GLSL ES 3.00 as far as the desktop
+    compiler can tell (precision qualifiers, no desktop-only syntax): checked by the browser
+    test; here only that the two sources differ by the prelude alone."""
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    from mitsuba_fabric.realtime.shader import ShaderSource
+    _, data = _load(os.path.join(ROOT, "scenes", "reference", "plain_swatch_direct.xml"), (8, 6))
+    src = ShaderSource(data)
+    a, b = src.fragment("gl330"), src.fragment("webgl2")
+    assert a.startswith("#version 330 core") and b.startswith("#version 300 es")
+    assert a.split("\n", 1)[1] == b.split("\n", 4)[4]
+
+
+def test_realtime_cli_writes_exr_and_png(tmp_path):
+    import subprocess
+    import sys
+    out = tmp_path / "rt"
+    r = subprocess.run([sys.executable, "-m", "mitsuba_fabric.cli", "realtime",
+                        os.path.join(ROOT, "scenes", "reference", "yarn_closeup_direct.xml"),
+                        "-o", str(out), "--resolution", "32x24", "--frames", "2"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "ms per frame (median of 2)" in r.stdout
+    from mitsuba_fabric.imageio import read_image
+    img = read_image(str(out) + ".exr")
+    assert {"rgb", "depth", "normal", "yarn_index", "component"} <= set(img)
+    assert img["rgb"].shape == (24, 32, 3) and (tmp_path / "rt.png").exists()
+    bad = subprocess.run([sys.executable, "-m", "mitsuba_fabric.cli", "realtime", "nope.xml", "-o", str(out)],
+                         capture_output=True, text=True)
+    assert bad.returncode == 1 and "Traceback" not in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    bad = subprocess.run([sys.executable, "-m", "mitsuba_fabric.cli", "realtime", "x.xml", "--frames", "0"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
