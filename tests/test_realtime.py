@@ -1,9 +1,10 @@
 """The GLSL real-time port judged by the oracle (``compare --profile realtime``).
 
-Truth: the reference images' radiance (committed ``reference_images/*_direct.exr``) and pixel-
-centre AOVs traced *now* by the Mitsuba-side tracer with exact geometry (footprint 0, or the
-footprint a test names, as a cone divided by the field's Lipschitz factor): independent of the
-port's code, and robust to the committed references being regenerated with another footprint.
+Truth, rendered now by the Mitsuba side (independent of the port's code, and robust to the
+committed references being regenerated with another footprint): the ``*_direct`` reference
+scenes path-traced with exact geometry (footprint 0) at REFERENCE_SPP samples per pixel, and
+pixel-centre AOVs from the reference tracer (footprint 0, or the footprint a test names, as a
+cone divided by the field's Lipschitz factor).
 Each planted port defect must be flagged. Needs an OpenGL 3.3 context (EGL, Mesa llvmpipe)."""
 from __future__ import annotations
 
@@ -37,10 +38,30 @@ def ctx():
 _CACHE: dict = {}
 
 
-def _load(path, resolution=None):
+REFERENCE_SPP = 128
+
+
+def _load(path, resolution=None, footprint=None):
+    """Load a scene (optionally with the integrator's footprint set: the XML is rewritten next
+    to the original so relative mask paths resolve)."""
+    import xml.etree.ElementTree as ET
     from mitsuba_fabric import render as R
     from mitsuba_fabric.realtime import scene_data
-    scene = R.load_scene(path, resolution)
+    tmp = None
+    if footprint is not None:
+        tree = ET.parse(path)
+        integ = tree.getroot().find("integrator")
+        for el in list(integ):
+            if el.get("name") == "footprint":
+                integ.remove(el)
+        ET.SubElement(integ, "float", {"name": "footprint", "value": repr(float(footprint))})
+        tmp = os.path.join(os.path.dirname(path), f".rt_test_{os.getpid()}_{os.path.basename(path)}")
+        tree.write(tmp)
+    try:
+        scene = R.load_scene(tmp or path, resolution)
+    finally:
+        if tmp:
+            os.unlink(tmp)
     return scene, scene_data.extract(scene)
 
 
@@ -78,11 +99,16 @@ def reference(name, footprint=0.0, resolution=None, with_rgb=True):
     if key not in _CACHE:
         from mitsuba_fabric.imageio import Layers, read_image
         path = os.path.join(ROOT, "scenes", "reference", f"{name}.xml") if "/" not in name else name
-        scene, data = _load(path, resolution)
+        scene, data = _load(path, resolution, footprint=0.0)
         layers = Layers(exact_aovs(scene, footprint))
         if with_rgb:
-            ref = read_image(os.path.join(ROOT, "reference_images", f"{name}.exr"))
-            layers["rgb"] = ref["rgb"]
+            # radiance: a fresh exact-geometry (footprint 0) path-traced render at modest spp,
+            # so that the committed references' own footprint does not enter the comparison
+            import mitsuba as mi
+            rkey = ("rgb", name, resolution)
+            if rkey not in _CACHE:
+                _CACHE[rkey] = np.array(mi.render(scene, spp=REFERENCE_SPP, seed=7), np.float32)[..., :3]
+            layers["rgb"] = _CACHE[rkey]
         else:
             layers["rgb"] = np.zeros(layers["depth"].shape + (3,), np.float32)
         _CACHE[key] = (layers, data)

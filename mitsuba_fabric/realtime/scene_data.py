@@ -190,7 +190,8 @@ def extract(scene) -> SceneData:
             mean = data.reshape(-1, data.shape[-1])[:, :3].mean(axis=0) * scale
             ambient = [a + float(b) for a, b in zip(ambient, mean)]
         elif name == "AreaLight":
-            shape = e.shape()
+            shape = next((sh for sh in scene.shapes() if sh.is_emitter() and
+                          (sh.emitter() is e or sh.emitter().ptr == e.ptr)), None)
             if shape is None or shape.class_name() != "Rectangle":
                 raise FabricError("realtime: area emitters are supported on rectangles only")
             m = _mat(mi.traverse(shape)["to_world"])
@@ -201,7 +202,7 @@ def extract(scene) -> SceneData:
             rad = _rgb(p["radiance.value"])
             # far-field point approximation: I(theta) = L A cos(theta); the shader applies the cos
             lights.append(Light("area", position=m[:3, 3].tolist(), direction=n.tolist(),
-                                value=[r * area for r in rad]))
+                                value=[float(r * area) for r in rad]))
         else:
             raise FabricError(f"realtime: emitter {name} is not supported "
                               "(point, directional, spot, constant, envmap, area on a rectangle)")
