@@ -160,24 +160,27 @@ def test_port_passes_realtime_profile(ctx, name):
     assert rep.passed, rep.summary()
 
 
-# planted defect -> (scene, footprint, metrics judged)
+# planted defect -> (scene, footprint, metrics judged; None: the profile's)
 DEFECT_CASES = {
-    "twist_sign": ("yarn_closeup_direct", 0.0),
-    "radii_swapped": ("plain_swatch_direct", 0.0),
-    "no_cover": ("metal_thread_direct", 0.0),
-    "weave_shift": ("plain_swatch_direct", 0.0),
-    "footprint_not_divided": ("plain_swatch_direct", 2.0),
-    "srgb_twice": ("plain_swatch_direct", 0.0),
+    "twist_sign": ("yarn_closeup_direct", 0.0, None),
+    "radii_swapped": ("plain_swatch_direct", 0.0, None),
+    "no_cover": ("metal_thread_direct", 0.0, None),
+    "weave_shift": ("plain_swatch_direct", 0.0, None),
+    # a footprint is a geometry setting: judged on the AOVs traced with the same footprint (the
+    # radiance truth is rendered with exact geometry)
+    "footprint_not_divided": ("plain_swatch_direct", 2.0, ["aov"]),
+    "srgb_twice": ("plain_swatch_direct", 0.0, None),
 }
 
 
 @pytest.mark.parametrize("defect", sorted(DEFECT_CASES))
 def test_planted_defect_is_flagged(ctx, defect):
-    name, fp = DEFECT_CASES[defect]
+    name, fp, metrics = DEFECT_CASES[defect]
     ref, data = reference(name, footprint=fp)
-    good = judge(port(data, ctx, footprint=fp), ref)
+    good = judge(port(data, ctx, footprint=fp), ref, metrics)
     assert good.passed, good.summary()           # the same comparison without the defect passes
-    bad = judge(port(data, ctx, defects=(defect,), footprint=fp), ref)
+    bad = judge(port(data, ctx, defects=(defect,), footprint=fp), ref, metrics)
+    print(f"{defect}: flagged by " + ", ".join(c.name for c in bad.failed_checks))
     assert not bad.passed, f"{defect} not flagged:\n" + bad.summary()
 
 
