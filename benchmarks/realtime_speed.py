@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     import mitsuba_fabric as mf
     mf.set_variant("llvm_ad_rgb")
-    from mitsuba_fabric import render as R
+    from mitsuba_fabric.jobs import render as R
     from mitsuba_fabric.realtime import scene_data
     from mitsuba_fabric.realtime.renderer import create_context, render
 

@@ -45,7 +45,7 @@ def _load(path, resolution=None, footprint=None):
     """Load a scene (optionally with the integrator's footprint set: the XML is rewritten next
     to the original so relative mask paths resolve)."""
     import xml.etree.ElementTree as ET
-    from mitsuba_fabric import render as R
+    from mitsuba_fabric.jobs import render as R
     from mitsuba_fabric.realtime import scene_data
     tmp = None
     if footprint is not None:
@@ -69,7 +69,7 @@ def exact_aovs(scene, footprint=0.0):
     """Pixel-centre AOVs from the reference tracer with cone = footprint * pixel angle / L."""
     import drjit as dr
     import mitsuba as mi
-    from mitsuba_fabric.plugins.scene_trace import SceneTracer
+    from mitsuba_fabric.tracing.scene_tracer import SceneTracer
     from mitsuba_fabric.plugins.shape import fabrics_in
     sensor = scene.sensors()[0]
     w, h = sensor.film().crop_size()

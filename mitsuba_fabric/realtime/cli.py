@@ -60,7 +60,7 @@ def add_subparsers(sub):
 
 def load(scene_path, resolution=None, defines=()):
     import mitsuba_fabric as mf
-    from .. import render as R
+    from ..jobs import render as R
     from ..cli import _defines
     from . import scene_data
     mf.set_variant("llvm_ad_rgb")

@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..fabric import BIG, _GroundLayer, _ZoneLayer
-from ..pattern import STATE_BACK, TIE_BACK, TIE_FACE
-from ..yarn import BOUND_MARGIN, COMPONENT_COVER, COMPONENT_FIBRE
+from ..field.fabric import BIG, _GroundLayer, _ZoneLayer
+from ..model.pattern import TIE_BACK, TIE_FACE
+from ..field.yarn import BOUND_MARGIN, COMPONENT_COVER, COMPONENT_FIBRE
 
 # Flat word arrays wrap into rows of this many texels (within every GL / WebGL2 limit).
 TEX_WIDTH = 4096
@@ -180,7 +180,7 @@ class FieldGenerator:
         words = grid.words
         if "mask_flipped" in self.defects:
             codes = grid.unpack()[::-1]
-            from ..pattern import PackedGrid
+            from ..model.pattern import PackedGrid
             words = PackedGrid.pack(codes, grid.bits).words
         self.tex_fetch_fn(f"u_{name}", words)
         per = 32 // grid.bits

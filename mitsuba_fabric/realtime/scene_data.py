@@ -116,7 +116,7 @@ def _bsdf_params(b) -> BSDFParams:
         rho = _rgb(mi.traverse(b.reflectance)["value"])
         alb = getattr(b, "albedo", None)
         if alb is None and b.m < 1.0:
-            from ..bsdfs._lobes import SpecularAlbedo
+            from ..plugins.bsdfs.lobes import SpecularAlbedo
             alb = SpecularAlbedo(b.eta, b.alpha_u, b.alpha_v)
         return BSDFParams(0, rho, float(b.m), float(b.alpha_u), float(b.alpha_v), float(b.eta),
                           _albedo_nodes(alb), float(alb.e_avg) if alb is not None else 0.0)

@@ -49,7 +49,7 @@ float ggx_G1(vec3 v, vec3 h, float au, float av) {
   float t2 = (au * au * v.x * v.x + av * av * v.y * v.y) / (v.z * v.z);
   return 2.0 / (1.0 + sqrt(1.0 + t2));
 }
-// D G / (4 cos_i), reflection only (as _lobes.microfacet_base)
+// D G / (4 cos_i), reflection only (as lobes.microfacet_base)
 float mf_base(vec3 wi, vec3 wo, float au, float av, out float wih) {
   vec3 h = wi + wo;
   wih = 0.0;
