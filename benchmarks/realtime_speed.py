@@ -49,6 +49,7 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=5)
     ap.add_argument("--sizes", default="320x240,1280x720")
     ap.add_argument("--scenes", default="default,large_fabric,espolin_whole")
+    ap.add_argument("--ao-rays", default="8,0", help="ambient-occlusion ray counts to time (8 = the oracle's)")
     args = ap.parse_args(argv)
     import mitsuba_fabric as mf
     mf.set_variant("llvm_ad_rgb")
@@ -73,21 +74,22 @@ def main(argv=None) -> int:
                 t0 = time.perf_counter()
                 data = scene_data.extract(R.load_scene(path, (w, h)))
                 load_s = time.perf_counter() - t0
-                fr = render(data, frames=args.frames + 1, ctx=ctx)
-                ms = sorted(fr.ms[1:])
-                med = ms[len(ms) // 2]
-                rows.append((label, f"{w}x{h}", med, 1000.0 / med, load_s))
-                print(f"{label:30s} {w}x{h:<5d} {med:10.1f} ms/frame  {1000.0 / med:7.2f} fps  "
-                      f"(scene load + pattern {load_s:.1f} s)", flush=True)
+                for ao in (int(a) for a in args.ao_rays.split(",")):
+                    fr = render(data, frames=args.frames + 1, ctx=ctx, ao_rays=ao)
+                    ms = sorted(fr.ms[1:])
+                    med = ms[len(ms) // 2]
+                    rows.append((label, f"{w}x{h}", ao, med, 1000.0 / med, load_s))
+                    print(f"{label:30s} {w}x{h:<5d} AO {ao:2d} {med:10.1f} ms/frame  {1000.0 / med:7.3f} fps  "
+                          f"(scene load + pattern {load_s:.1f} s)", flush=True)
         finally:
             if tmp:
                 os.unlink(tmp)
                 tmp = None
     print()
-    print("| scene | resolution | ms / frame (median) | fps |")
-    print("|---|---|---|---|")
-    for label, res, med, fps, _ in rows:
-        print(f"| {label} | {res} | {med:.1f} | {fps:.2f} |")
+    print("| scene | resolution | AO rays | ms / frame (median) | fps |")
+    print("|---|---|---|---|---|")
+    for label, res, ao, med, fps, _ in rows:
+        print(f"| {label} | {res} | {ao} | {med:.1f} | {fps:.3f} |")
     return 0
 
 

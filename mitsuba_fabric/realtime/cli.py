@@ -34,6 +34,16 @@ def _footprint(text):
     return v
 
 
+def _ao_rays(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--ao-rays must be an integer in [0, 64], got {text!r}")
+    if not 0 <= v <= 64:
+        raise argparse.ArgumentTypeError(f"--ao-rays must be an integer in [0, 64], got {v}")
+    return v
+
+
 def add_subparsers(sub):
     p = sub.add_parser("realtime", help="render SCENE.xml with the GLSL real-time port (headless OpenGL)",
                        description="Render the scene's own sensor with the generated GLSL sphere tracer "
@@ -46,6 +56,8 @@ def add_subparsers(sub):
     p.add_argument("--footprint", type=_footprint, default=None,
                    help="pixel-footprint factor of the hit test, divided by the field's Lipschitz factor "
                         "(default: the scene integrator's 'footprint'; 0 = exact geometry)")
+    p.add_argument("--ao-rays", type=_ao_rays, default=None,
+                   help="ambient-occlusion rays per shaded point, 0-64 (default 8)")
     p.add_argument("--defect", action="append", default=[], choices=sorted(DEFECTS),
                    help="plant a port defect (for testing the oracle)")
     p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
@@ -79,7 +91,8 @@ def cmd_realtime(args) -> int:
     try:
         _, data = load(args.scene, args.resolution, args.defines)
         from .renderer import render
-        frame = render(data, frames=args.frames, defects=args.defect, footprint=args.footprint)
+        frame = render(data, frames=args.frames, defects=args.defect, footprint=args.footprint,
+                       ao_rays=args.ao_rays)
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

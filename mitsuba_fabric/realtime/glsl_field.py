@@ -157,16 +157,21 @@ class FieldGenerator:
                 self.ground_layer(lname, layer)
             else:
                 self.zone_layer(lname, layer)
+        # viewer controls: u_hide (warp, weft, zones) hides a kind of layer, u_explode moves it
+        # along z (mm); both zero = the fabric as described (the uniforms' default values)
+        kinds = [0 if (isinstance(l, _GroundLayer) and l.is_warp) else (1 if isinstance(l, _GroundLayer) else 2)
+                 for l in ff.layers]
+        xyz = "xyz"
         o(f"float {p}_dist(vec3 p) {{")
         o(f"  float d = {fl(BIG)};")
-        for n in names:
-            o(f"  d = min(d, {n}_dist(p));")
+        for n, k in zip(names, kinds):
+            o(f"  if (u_hide.{xyz[k]} == 0) d = min(d, {n}_dist(p - vec3(0.0, 0.0, u_explode.{xyz[k]})));")
         o("  return d;")
         o("}")
         o(f"void {p}_surface(vec3 p, out float best, out uint comp, out float index, out int type_id, out vec3 tan) {{")
         o(f"  best = {fl(BIG)}; comp = 0u; index = 0.0; type_id = -1; tan = vec3(0.0);")
-        for n in names:
-            o(f"  {n}_surf(p, best, comp, index, type_id, tan);")
+        for n, k in zip(names, kinds):
+            o(f"  if (u_hide.{xyz[k]} == 0) {n}_surf(p - vec3(0.0, 0.0, u_explode.{xyz[k]}), best, comp, index, type_id, tan);")
         o("}")
         extent = max(desc.half_extents())
         eps_abs = max(self.hit_threshold * ff.feature_size / ff.lipschitz, 8.0 * 2.0 ** -23 * extent)

@@ -19,7 +19,7 @@ def glsl_field_at(ff, points: np.ndarray, defects=(), ctx=None) -> dict:
     buf = np.zeros((H * W, 4), np.float32)
     buf[:n, :3] = pts
     code = FieldGenerator(ff, "f0", defects=defects).generate()
-    frag = prelude("gl330") + code.source + """
+    frag = prelude("gl330") + "uniform ivec3 u_hide;\nuniform vec3 u_explode;\n" + code.source + """
 uniform sampler2D u_pts;
 layout(location = 0) out vec4 o0;
 layout(location = 1) out vec4 o1;

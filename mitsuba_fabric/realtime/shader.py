@@ -85,7 +85,8 @@ class ShaderSource:
         o("uniform vec2 u_offset;       // pixel offset of this tile")
         o("uniform int u_view;          // 0 radiance, 1 normals, 2 yarn index, 3 depth")
         o("uniform vec3 u_explode;      // z offsets (warp, weft, zones) of the exploded view (mm)")
-        o("uniform ivec3 u_show;        // warp, weft, zones visible")
+        o("uniform ivec3 u_hide;        // warp, weft, zones hidden (1)")
+        o("uniform int u_display;       // 1: write display-encoded sRGB (viewer canvas)")
         o("layout(location = 0) out vec4 o_rgb;")
         o("layout(location = 1) out vec4 o_aux;")
         o("layout(location = 2) out vec4 o_normal;")
@@ -132,7 +133,8 @@ bool {p}_trace(vec3 ow, vec3 dw, float tmax_w, float cone, out float t_w, out ve
   vec3 d = dd / scale;
   vec3 dsafe = vec3(abs(d.x) > 1e-30 ? d.x : 1e-30, abs(d.y) > 1e-30 ? d.y : 1e-30, abs(d.z) > 1e-30 ? d.z : 1e-30);
   vec3 inv = 1.0 / dsafe;
-  vec3 ta = (-{p}_H - o) * inv, tb = ({p}_H - o) * inv;
+  vec3 hb = {p}_H + vec3(0.0, 0.0, max(max(abs(u_explode.x), abs(u_explode.y)), abs(u_explode.z)));
+  vec3 ta = (-hb - o) * inv, tb = (hb - o) * inv;
   vec3 tmn = min(ta, tb), tmx = max(ta, tb);
   float t0 = max(max(max(tmn.x, tmn.y), tmn.z), 0.0);
   float t1 = min(min(min(tmx.x, tmx.y), tmx.z), tmax_w * scale);
@@ -269,5 +271,6 @@ void main() {{
   o_aux = vec4(h.valid ? h.dist : 0.0, h.yarn ? h.index : -1.0, float(h.comp), float(h.steps));
   o_normal = vec4(h.valid ? h.n : vec3(0.0), 1.0);
   if (u_view == 1) o_rgb = vec4(0.5 + 0.5 * o_normal.xyz, 1.0);
+  if (u_display == 1) o_rgb = vec4(srgb_encode(o_rgb.rgb), 1.0);
 }}
 """
