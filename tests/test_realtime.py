@@ -229,3 +229,27 @@ def test_realtime_cli_writes_exr_and_png(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "mitsuba_fabric.cli", "realtime", "x.xml", "--frames", "0"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
+
+
+def test_compare_profile_option(tmp_path):
+    """``--profile realtime`` applies the profile (explicit --thresholds still win); an unknown
+    profile is one line and exit code 2."""
+    import json
+    import subprocess
+    import sys
+    from mitsuba_fabric.imageio import write_exr
+    from mitsuba_fabric.oracle.profiles import PROFILES
+    rng = np.random.default_rng(0)
+    rgb = rng.random((16, 16, 3)).astype(np.float32)
+    write_exr(str(tmp_path / "a.exr"), {"rgb": rgb})
+    write_exr(str(tmp_path / "b.exr"), {"rgb": rgb * 1.01})
+    cmd = [sys.executable, "-m", "mitsuba_fabric.cli", "compare", str(tmp_path / "a.exr"), str(tmp_path / "b.exr")]
+    r = subprocess.run(cmd + ["--profile", "realtime", "--json", "-", "-t", "deltae_mean_max=0.01"],
+                       capture_output=True, text=True)
+    rep = json.loads(r.stdout)
+    assert rep["thresholds"]["flip_mean_max"] == PROFILES["realtime"]["flip_mean_max"]
+    assert rep["thresholds"]["psnr_min"] is None
+    assert rep["thresholds"]["deltae_mean_max"] == 0.01
+    assert "deltae2000_mean" in rep["failed"] and r.returncode == 1
+    r = subprocess.run(cmd + ["--profile", "nope"], capture_output=True, text=True)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "realtime" in r.stderr

@@ -85,6 +85,7 @@ def test_viewer_canvas_matches_headless_renderer(tmp_path):
         return np.round(srgb_oetf(frame.rgb) * 255.0).astype(np.uint8)
     head = eight_bit(render(data))
     ok, mean, far = images_match(canvas, head)
+    print(f"canvas vs headless: mean |diff| {mean:.3f} codes, {far:.2%} pixels > {FAR_CODES} codes")
     assert ok, f"canvas vs headless: mean |diff| {mean:.2f} codes, {far:.1%} pixels > {FAR_CODES} codes"
     # the gate is not blind: the headless image of a port with the weave shifted by one end fails it
     shifted = eight_bit(render(data, defects=("weave_shift",)))

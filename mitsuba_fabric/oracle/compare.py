@@ -642,12 +642,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         cand = mio.read_image(args.candidate)
         ref = mio.read_image(args.reference)
-        from .profiles import PROFILE_METRICS, PROFILES, with_overrides
+        from .profiles import PROFILES, profile_metrics, with_overrides
         profile = getattr(args, "profile", "default")
         if profile not in PROFILES:
             return _err(f"--profile {profile}: unknown; allowed: {', '.join(PROFILES)}")
         th = with_overrides(profile, args.thresholds, parse_thresholds)
-        report = compare_images(cand, ref, th, args.metric or PROFILE_METRICS[profile],
+        report = compare_images(cand, ref, th, args.metric or profile_metrics(profile, cand, ref),
                                 dynamic_range=args.dynamic_range)
         report.candidate, report.reference = args.candidate, args.reference
         if args.heatmap:

@@ -75,3 +75,15 @@ def with_overrides(name: str, items, parse) -> dict:
                 given += list(json.load(f))
     th.update({k: merged[k] for k in given})
     return th
+
+
+def profile_metrics(name: str, cand, ref) -> list[str] | None:
+    """The metrics a profile evaluates for these two images: its list, less the AOV checks when
+    the images do not both carry an AOV layer (as an unrestricted comparison would skip them)."""
+    wanted = PROFILE_METRICS.get(name)
+    if wanted is None:
+        return None
+    aov = ("component", "yarn_index", "depth", "normal", "sh_normal")
+    if not any(k in cand and k in ref for k in aov):
+        wanted = [m for m in wanted if m != "aov"]
+    return wanted
