@@ -13,7 +13,7 @@ import os
 import numpy as np
 import pytest
 
-pytest.importorskip("moderngl")
+import moderngl  # noqa: F401  (a hard dependency: the port cannot run without it)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DIRECT = ["plain_swatch_direct", "metal_thread_direct", "satin_damask_direct", "yarn_closeup_direct"]

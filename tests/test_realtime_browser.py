@@ -68,7 +68,6 @@ def canvas_pixels(page_dir: str) -> np.ndarray:
 
 def test_viewer_canvas_matches_headless_renderer(tmp_path):
     _need_browser()
-    pytest.importorskip("moderngl")
     import mitsuba_fabric as mf
     mf.set_variant("llvm_ad_rgb")
     from mitsuba_fabric.imageio import srgb_oetf

@@ -11,7 +11,7 @@ is laid out row by row in a texture of width ``min(n, TEX_WIDTH)``):
 
 * ``u_f{k}_weave`` -- the weave unit, ``p x e`` words (row = pick mod p, column = end mod e);
 * ``u_f{k}_figure`` -- the figure weave unit (damask), when the pattern has one;
-* ``u_f{k}_ground`` -- the pattern's packed ground grid words (:class:`~mitsuba_fabric.pattern.PackedGrid`);
+* ``u_f{k}_ground`` -- the pattern's packed ground grid words (:class:`~mitsuba_fabric.model.pattern.PackedGrid`);
 * ``u_f{k}_slot{s}`` -- each supplementary-weft slot's packed grid words.
 
 Port defects (for the oracle's tests only) are switched on by name in :data:`DEFECTS`; each one
@@ -105,7 +105,7 @@ class _Emitter:
 
 
 class FieldGenerator:
-    """Writes GLSL for a :class:`~mitsuba_fabric.fabric.FabricField`."""
+    """Writes GLSL for a :class:`~mitsuba_fabric.field.fabric.FabricField`."""
 
     def __init__(self, ff, prefix: str, hit_threshold: float = 1e-3, defects=()):
         self.ff = ff

@@ -6,7 +6,7 @@ One GLSL body compiles as ``#version 330 core`` (desktop / Mesa llvmpipe) and as
 1. the camera ray of the scene's perspective sensor through the pixel centre;
 2. analytic ray / rectangle tests for the boards, a slab test against each fabric's bounding box
    (the proxy) and, inside it, sphere tracing of the fabric field exactly as
-   :func:`mitsuba_fabric.tracer.sphere_trace` does (same hit floor, relaxation, step budget,
+   :func:`mitsuba_fabric.tracing.sphere_trace.sphere_trace` does (same hit floor, relaxation, step budget,
    escape logic; pixel footprint ``footprint * pixel angle / L``, 0 = exact geometry);
 3. at a yarn hit the same refinement as the reference tracer (two Newton steps along the
    tetrahedron gradient), then the yarn's component, index, type and tangent;
@@ -125,7 +125,7 @@ class ShaderSource:
             o(f"const float {p}_GH = {fl(code.grad_h)};")
             o(f"const float {p}_LIP = {fl(code.lipschitz)};")
             o(f"""
-// sphere tracing of fabric {k} along a world ray, as mitsuba_fabric.tracer.sphere_trace
+// sphere tracing of fabric {k} along a world ray, as mitsuba_fabric.tracing.sphere_trace.sphere_trace
 bool {p}_trace(vec3 ow, vec3 dw, float tmax_w, float cone, out float t_w, out vec3 pl, out int steps) {{
   vec3 o = ({p}_TL * vec4(ow, 1.0)).xyz;
   vec3 dd = mat3({p}_TL) * dw;
