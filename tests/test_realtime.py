@@ -70,7 +70,7 @@ def exact_aovs(scene, footprint=0.0):
     import drjit as dr
     import mitsuba as mi
     from mitsuba_fabric.tracing.scene_tracer import SceneTracer
-    from mitsuba_fabric.plugins.shape import fabrics_in
+    from mitsuba_fabric.tracing.registry import fabrics_in
     sensor = scene.sensors()[0]
     w, h = sensor.film().crop_size()
     idx = dr.arange(mi.UInt32, w * h)
@@ -134,7 +134,7 @@ def test_glsl_field_equals_python_field(ctx):
     """The generated field, evaluated by the GPU driver, equals FabricField at random points
     (distance, component, yarn index, type, tangent), for ground layers, covers, plies and a
     technique with zones, ties and compression."""
-    from mitsuba_fabric.plugins.shape import fabrics_in
+    from mitsuba_fabric.tracing.registry import fabrics_in
     from mitsuba_fabric.realtime.probe import glsl_field_at, python_field_at
     rng = np.random.default_rng(3)
     for path in ["scenes/reference/yarn_closeup_direct.xml", "scenes/reference/metal_thread_direct.xml",

@@ -46,10 +46,11 @@ def create_context():
                           "install libegl1 libgl1-mesa-dri (Mesa llvmpipe) or a GPU driver") from None
 
 
-def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=None) -> Frame:
-    """Render the scene's sensor ``frames`` times; returns the last frame and per-frame times."""
+def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=None, lod=False) -> Frame:
+    """Render the scene's sensor ``frames`` times; returns the last frame and per-frame times.
+    ``lod``: prefiltered far field where a pixel covers whole crossings (see ``lod.py``)."""
     kw = {} if ao_rays is None else {"ao_rays": ao_rays}
-    src = ShaderSource(data, defects, footprint=footprint, **kw)
+    src = ShaderSource(data, defects, footprint=footprint, lod=lod, **kw)
     own = ctx is None
     ctx = ctx or create_context()
     try:
@@ -81,6 +82,16 @@ def _draw(ctx, src, data, frames):
         texs.append(tex)
         if t.name in prog:
             prog[t.name].value = unit
+    for name, img, tiled in getattr(src, "lod_textures", []):
+        unit = len(texs)
+        tex = ctx.texture((img.shape[1], img.shape[0]), 4, np.ascontiguousarray(img, np.float32).tobytes(), dtype="f4")
+        tex.build_mipmaps()
+        tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
+        tex.repeat_x = tex.repeat_y = bool(tiled)
+        tex.use(location=unit)
+        texs.append(tex)
+        if name in prog:
+            prog[name].value = unit
     m = np.asarray(cam.to_world, np.float64)
     _set(prog, "u_res", (float(W), float(H)))
     _set(prog, "u_cam", tuple(float(x) for x in m.T.ravel()))

@@ -136,7 +136,7 @@ def _albedo_nodes(alb) -> list:
 
 def extract(scene) -> SceneData:
     import mitsuba as mi
-    from ..plugins.shape import fabrics_in
+    from ..tracing.registry import fabrics_in, shape_key
 
     sensors = scene.sensors()
     if not sensors:
@@ -209,10 +209,9 @@ def extract(scene) -> SceneData:
 
     fabrics = fabrics_in(scene)
     proxies = {id(f.proxy) for f in fabrics}
-    from ..plugins.shape import _shape_key
-    proxy_keys = {_shape_key(f.proxy) for f in fabrics}
+    proxy_keys = {shape_key(f.proxy) for f in fabrics}
     for s in scene.shapes():
-        if _shape_key(s) in proxy_keys:
+        if shape_key(s) in proxy_keys:
             continue
         name = s.class_name()
         if name != "Rectangle":

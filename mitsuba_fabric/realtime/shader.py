@@ -57,8 +57,10 @@ def _vec3(v) -> str:
 class ShaderSource:
     """Generated fragment shader body plus the textures it needs."""
 
-    def __init__(self, data, defects=(), ao_rays: int = AO_RAYS, footprint: float | None = None):
+    def __init__(self, data, defects=(), ao_rays: int = AO_RAYS, footprint: float | None = None,
+                 lod: bool = False):
         self.data = data
+        self.lod = lod
         self.defects = set(defects)
         unknown = self.defects - set(DEFECTS)
         if unknown:
@@ -103,6 +105,13 @@ class ShaderSource:
             o(code.source)
         o(shading.glsl_bsdfs(d.bsdfs, self.defects))
         o(self._tracer())
+        self.lod_textures = []
+        if self.lod:
+            from . import lod
+            for k, fd in enumerate(d.fabrics):
+                tex, scale, tiled = lod.statistics(fd, d.bsdfs)
+                self.lod_textures.append((f"u_f{k}_lod", tex, tiled))
+                o(lod.glsl(k, fd, tex.shape[:2], scale, tiled))
         o(self._scene())
         o(shading.glsl_lighting(d, self.ao_rays, self.defects))
         o(self._main())
@@ -209,15 +218,25 @@ void {p}_interaction(vec3 pl, vec3 dw, out vec3 pw, out vec3 nw, out vec3 sw, ou
         # nearest hit
         o("""
 struct Hit { bool valid; bool yarn; vec3 p; vec3 n; vec3 s; uint comp; float index; int type_id;
-             int fabric; int rect; float dist; float offset; int steps; };
+             int fabric; int rect; float dist; float offset; int steps; bool far; vec4 stat; };
+float g_pix;    // pixel angle of the camera ray (radians), for the far field
 Hit scene_intersect(vec3 ow, vec3 dw, float cone) {
   Hit h; h.valid = false; h.yarn = false; h.p = vec3(0.0); h.n = vec3(0.0); h.s = vec3(1.0, 0.0, 0.0);
+  h.far = false; h.stat = vec4(0.0);
   h.comp = 0u; h.index = -1.0; h.type_id = -1; h.fabric = -1; h.rect = -1; h.dist = BIG; h.offset = 0.0; h.steps = 0;
   float tr;""")
         for r in range(len(d.rects)):
             o(f"  tr = R{r}_hit(ow, dw); if (tr < h.dist) {{ h.dist = tr; h.rect = {r}; h.valid = true; h.n = R{r}_N; }}")
         for k in range(len(d.fabrics)):
-            o(f"""  {{
+            if self.lod:
+                o(f"""  {{
+    float tw; vec3 pw, nw; vec4 stat;
+    if (cone >= 0.0 && f{k}_far(ow, dw, g_pix, h.dist, tw, pw, nw, stat)) {{
+      h.valid = true; h.yarn = true; h.far = true; h.stat = stat; h.p = pw; h.n = nw; h.comp = 1u;
+      h.index = -1.0; h.fabric = {k}; h.rect = -1; h.dist = tw; h.offset = 0.0;
+    }}
+  }}""")
+            o(f"""  if (!h.far) {{
     float tw; vec3 pl; int st;
     bool hit = f{k}_trace(ow, dw, h.dist, cone, tw, pl, st);
     h.steps += st;
@@ -263,6 +282,7 @@ void main() {{
   vec3 ow = u_cam[3].xyz;
   vec3 dw = camera_dir(px);
   vec3 dx = camera_dir(px + vec2(1.0, 0.0));
+  g_pix = length(dx - dw);
   float cone = {fl(fp)} * length(dx - dw) / {lip};
   Hit h = scene_intersect(ow, dw, cone);
   vec3 rgb = shade(h, ow, dw, px);

@@ -169,8 +169,10 @@ float hash12(vec2 p) {
   p3 += dot(p3, p3.yzx + 33.33);
   return fract((p3.x + p3.y) * p3.z);
 }
+vec3 shade_far(Hit h, vec3 dw);
 vec3 shade(Hit h, vec3 ow, vec3 dw, vec2 px) {
   if (!h.valid) return AMBIENT;
+  if (h.far) return shade_far(h, dw);
   vec3 n = h.n;
   vec3 s = h.s;
   // one sample per pixel: a silhouette normal facing away from the camera (the reference
@@ -230,6 +232,56 @@ vec3 shade(Hit h, vec3 ow, vec3 dw, vec2 px) {
     vec3 alb = h.yarn ? bsdf_albedo(b, wi.z) : rho;
     L += AMBIENT * alb * (vis / {fl(ao_rays)});
   }}""")
+    elif amb:
+        o("  L += AMBIENT * (h.yarn ? bsdf_albedo(b, wi.z) : rho);   // no occlusion rays: unoccluded ambient")
     o("  return L;")
+    o("}")
+    o(_far_shading(data))
+    return "\n".join(out)
+
+
+def _far_shading(data) -> str:
+    """A far-field sheet: diffuse with the mean albedo over the covered fraction, lit by the
+    delta lights (shadowed by the boards only: a flat sheet does not shadow itself) and the
+    ambient light unoccluded; the boards behind show through the gaps, lit through them."""
+    out = []
+    o = out.append
+    o("vec3 shade_far(Hit h, vec3 dw) {")
+    o("  vec3 n = h.n; vec3 rho = h.stat.rgb; float cov = h.stat.a;")
+    o("  vec3 L = AMBIENT * rho;")
+    o("  vec3 so = h.p + n * 1e-4 * max(1.0, h.dist);")
+    for lt in data.lights:
+        o("  {")
+        if lt.kind == "directional":
+            o(f"    vec3 dir = -{_vec3(lt.direction)}; float dist = BIG; vec3 E = {_vec3(lt.value)};")
+        else:
+            o(f"    vec3 dv = {_vec3(lt.position)} - h.p; float dist = length(dv); vec3 dir = dv / dist;"
+              f" vec3 E = {_vec3(lt.value)} / (dist * dist);")
+            if lt.kind == "area":
+                o(f"    E *= max(dot(-dir, {_vec3(lt.direction)}), 0.0);")
+            if lt.kind == "spot":
+                cut, beam = math.acos(max(-1.0, min(1.0, lt.cos_cutoff))), math.acos(max(-1.0, min(1.0, lt.cos_beam)))
+                o(f"    float ct = dot(-dir, {_vec3(lt.direction)});")
+                o(f"    E *= ct >= {fl(lt.cos_beam)} ? 1.0 : (ct <= {fl(lt.cos_cutoff)} ? 0.0 : ({fl(cut)} - acos(ct)) / {fl(max(cut - beam, 1e-6))});")
+        o("    float c = dot(dir, n);")
+        o("    bool lit = c > 0.0;")
+        for r in range(len(data.rects)):
+            o(f"    lit = lit && !(R{r}_hit(so, dir) < dist);")
+        o("    if (lit) L += rho * (c / PI) * E;")
+        o("  }")
+    o("  vec3 behind = vec3(0.0); float tb = BIG; vec3 nb = vec3(0.0); vec3 rb = vec3(0.0);")
+    for r in range(len(data.rects)):
+        o(f"  {{ float t = R{r}_hit(h.p + dw * 1e-4 * max(1.0, h.dist), dw); if (t < tb) {{ tb = t; nb = R{r}_N; rb = R{r}_RHO; }} }}")
+    o("  if (tb < BIG) {")
+    o("    vec3 pb = h.p + dw * tb; if (dot(nb, dw) > 0.0) nb = -nb;")
+    o("    behind = AMBIENT * rb * (1.0 - cov);")
+    for lt in data.lights:
+        if lt.kind == "directional":
+            o(f"    {{ vec3 dir = -{_vec3(lt.direction)}; behind += rb * (max(dot(dir, nb), 0.0) / PI) * {_vec3(lt.value)} * (1.0 - cov); }}")
+        else:
+            o(f"    {{ vec3 dv = {_vec3(lt.position)} - pb; float d2 = dot(dv, dv); vec3 dir = dv / sqrt(d2);"
+              f" behind += rb * (max(dot(dir, nb), 0.0) / PI) * {_vec3(lt.value)} / d2 * (1.0 - cov); }}")
+    o("  } else behind = AMBIENT;")
+    o("  return cov * L + (1.0 - cov) * behind;")
     o("}")
     return "\n".join(out)
