@@ -50,6 +50,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", default="320x240,1280x720")
     ap.add_argument("--scenes", default="default,large_fabric,espolin_whole")
     ap.add_argument("--ao-rays", default="8,0", help="ambient-occlusion ray counts to time (8 = the oracle's)")
+    ap.add_argument("--lod", default="0", help="far-field modes to time: 0 off, 1 on (e.g. 0,1)")
     args = ap.parse_args(argv)
     import mitsuba_fabric as mf
     mf.set_variant("llvm_ad_rgb")
@@ -75,21 +76,22 @@ def main(argv=None) -> int:
                 data = scene_data.extract(R.load_scene(path, (w, h)))
                 load_s = time.perf_counter() - t0
                 for ao in (int(a) for a in args.ao_rays.split(",")):
-                    fr = render(data, frames=args.frames + 1, ctx=ctx, ao_rays=ao)
-                    ms = sorted(fr.ms[1:])
-                    med = ms[len(ms) // 2]
-                    rows.append((label, f"{w}x{h}", ao, med, 1000.0 / med, load_s))
-                    print(f"{label:30s} {w}x{h:<5d} AO {ao:2d} {med:10.1f} ms/frame  {1000.0 / med:7.3f} fps  "
-                          f"(scene load + pattern {load_s:.1f} s)", flush=True)
+                    for lod in (bool(int(x)) for x in args.lod.split(",")):
+                        fr = render(data, frames=args.frames + 1, ctx=ctx, ao_rays=ao, lod=lod)
+                        ms = sorted(fr.ms[1:])
+                        med = ms[len(ms) // 2]
+                        rows.append((label, f"{w}x{h}", ao, "on" if lod else "off", med, 1000.0 / med, load_s))
+                        print(f"{label:30s} {w}x{h:<5d} AO {ao:2d} LOD {'on ' if lod else 'off'} {med:10.1f} ms/frame  "
+                              f"{1000.0 / med:7.3f} fps  (scene load + pattern {load_s:.1f} s)", flush=True)
         finally:
             if tmp:
                 os.unlink(tmp)
                 tmp = None
     print()
-    print("| scene | resolution | AO rays | ms / frame (median) | fps |")
-    print("|---|---|---|---|---|")
-    for label, res, ao, med, fps, _ in rows:
-        print(f"| {label} | {res} | {ao} | {med:.1f} | {fps:.3f} |")
+    print("| scene | resolution | AO rays | LOD | ms / frame (median) | fps |")
+    print("|---|---|---|---|---|---|")
+    for label, res, ao, lod, med, fps, _ in rows:
+        print(f"| {label} | {res} | {ao} | {lod} | {med:.1f} | {fps:.3f} |")
     return 0
 
 
