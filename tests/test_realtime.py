@@ -253,3 +253,39 @@ def test_compare_profile_option(tmp_path):
     assert "deltae2000_mean" in rep["failed"] and r.returncode == 1
     r = subprocess.run(cmd + ["--profile", "nope"], capture_output=True, text=True)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "realtime" in r.stderr
+
+
+def test_far_field_statistics_name_the_yarn_on_top():
+    """The LOD texture's colour at a crossing is the albedo of the yarn the reference field finds
+    on top there (the yarn nearest to a point above the crossing centre), zones included."""
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    import mitsuba as mi
+    from mitsuba_fabric.realtime import lod
+    scene, data = _load(os.path.join(ROOT, "scenes", "espolin.xml"), (8, 8))
+    fd = data.fabrics[0]
+    desc = fd.inst.desc
+    tex, scale, tiled = lod.statistics(fd, data.bsdfs)
+    assert scale == 1
+    rng = np.random.default_rng(5)
+    i = rng.integers(0, desc.weft.count, 400)
+    j = rng.integers(0, desc.warp.count, 400)
+    x = (j - 0.5 * (desc.warp.count - 1)) * desc.warp.spacing
+    y = (i - 0.5 * (desc.weft.count - 1)) * desc.weft.spacing
+    # the yarn on top: the first one a ray straight down through the crossing centre meets
+    from mitsuba_fabric.tracing.sphere_trace import sphere_trace
+    ff = fd.inst.field()
+    z0 = float(desc.half_extents()[2]) + 1.0
+    o = mi.Point3f(x, y, np.full(400, z0))
+    d = mi.Vector3f(0.0, 0.0, -1.0)
+    hit, t, _ = sphere_trace(ff.distance, o, d, mi.Float(1.0), mi.Float(2.0 * z0), 1e-6, 0.0, 4096, 0.95, mi.Bool(True))
+    _, _, _, type_id, _ = ff.surface(o + d * t)
+    assert np.all(np.array(hit))
+    types = np.array(type_id)
+    alb = np.array([lod._albedo0(data.bsdfs[fd.fibre_bsdf[t]]) for t in range(len(desc.yarn_types))])
+    for t_id, t in enumerate(desc.yarn_types):
+        if t.has_cover:
+            alb[t_id] = t.cover_bandwidth * lod._albedo0(data.bsdfs[fd.cover_bsdf[t_id]]) + (1 - t.cover_bandwidth) * alb[t_id]
+    got = tex[i % tex.shape[0], j % tex.shape[1], :3]
+    agree = np.mean(np.all(np.abs(got - alb[types]) < 1e-5, axis=1))
+    assert agree > 0.95, agree

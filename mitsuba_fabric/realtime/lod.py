@@ -6,8 +6,8 @@ pixel covers at least :data:`LOD_SWITCH` crossings, by a flat sheet at the fabri
 per-crossing statistics mip-mapped from the same pattern the field reads:
 
 * colour: the directional albedo at normal incidence of the yarn on top at the crossing (warp
-  over, weft over, or the supplementary weft on the face; a covered yarn mixes its cover's
-  albedo in by the cover's bandwidth);
+  over, weft over, the supplementary weft on the face, the binding end at a face tie; a covered
+  yarn mixes its cover's albedo in by the cover's bandwidth);
 * coverage: the fraction of the crossing cell covered by yarns seen from the face,
   ``1 - (1 - 2 w_warp / s_warp) (1 - 2 w_weft / s_weft)`` (the gaps show what lies behind);
 * normal: the sheet's normal (the fabric's +z); the spread of the yarn normals is not used, so
@@ -120,8 +120,10 @@ def statistics(fd, bsdfs) -> tuple[np.ndarray, int, int, bool]:
                 c = s.lookup(I % sh if pat.tile else np.minimum(I, sh - 1),
                              J % sw if pat.tile else np.minimum(J, sw - 1)).astype(np.int64)
                 label, state = c & lmask, c >> pat.label_bits
-                face = (label > 0) & ((state == STATE_FACE) | (state == STATE_TIE_FACE))
-                top = np.where(face, ztype[label], top)
+                # on the face the supplementary weft is on top, except at a face tie, where the
+                # binding end passes over it
+                top = np.where((label > 0) & (state == STATE_FACE), ztype[label], top)
+                top = np.where((label > 0) & (state == STATE_TIE_FACE), wseq[J % len(wseq)], top)
         out[ii, :, :3] = type_alb[top]
     out[..., 3] = cover
     scale = 1
