@@ -89,3 +89,40 @@ def test_viewer_canvas_matches_headless_renderer(tmp_path):
     # the gate is not blind: the headless image of a port with the weave shifted by one end fails it
     shifted = eight_bit(render(data, defects=("weave_shift",)))
     assert not images_match(canvas, shifted)[0]
+
+
+def test_viewer_controls_redraw(tmp_path):
+    """Orbit, zoom and the warp toggle each redraw the canvas and change it; the frame-time
+    readout shows a number."""
+    _need_browser()
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    from playwright.sync_api import sync_playwright
+    from mitsuba_fabric.realtime.cli import load
+    from mitsuba_fabric.realtime.viewer import write_viewer
+    _, data = load(os.path.join(ROOT, "scenes", "reference", "plain_swatch_direct.xml"), SIZE)
+    write_viewer(data, str(tmp_path / "page"))
+    grab = """() => { const c = document.getElementById('c'); const gl = c.getContext('webgl2');
+        const a = new Uint8Array(c.width * c.height * 4); gl.readPixels(0, 0, c.width, c.height, gl.RGBA, gl.UNSIGNED_BYTE, a);
+        return Array.from(a); }"""
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 200, "height": 150})
+            page.goto("file://" + str(tmp_path / "page" / "index.html") + f"?size={SIZE[0]}x{SIZE[1]}")
+            page.wait_for_function("window.framesDrawn >= 1", timeout=600_000)
+            images = [np.array(page.evaluate(grab))]
+            assert page.inner_text("#ms").strip().endswith("ms") and page.inner_text("#ms")[0].isdigit()
+            box = page.locator("#c").bounding_box()
+            cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+            steps = [lambda: (page.mouse.move(cx, cy), page.mouse.down(), page.mouse.move(cx + 12, cy + 4), page.mouse.up()),
+                     lambda: (page.mouse.move(cx, cy), page.mouse.wheel(0, -400)),
+                     lambda: page.locator("#warp").uncheck()]
+            for k, act in enumerate(steps):
+                n = page.evaluate("window.framesDrawn")
+                act()
+                page.wait_for_function(f"window.framesDrawn > {n}", timeout=600_000)
+                images.append(np.array(page.evaluate(grab)))
+                assert np.any(images[-1] != images[-2]), f"control {k} did not change the image"
+        finally:
+            browser.close()

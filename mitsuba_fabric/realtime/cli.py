@@ -10,8 +10,8 @@ from .glsl_field import DEFECTS
 
 
 def _resolution(text):
-    from ..cli import _resolution as parse
-    return parse(text)
+    from ..jobs.arguments import resolution
+    return resolution(text)
 
 
 def _frames(text):
@@ -72,11 +72,17 @@ def add_subparsers(sub):
 
 def load(scene_path, resolution=None, defines=()):
     import mitsuba_fabric as mf
+    from .. import FabricError
     from ..jobs import render as R
-    from ..cli import _defines
     from . import scene_data
     mf.set_variant("llvm_ad_rgb")
-    scene = R.load_scene(scene_path, resolution, **_defines(list(defines)))
+    params = {}
+    for it in defines:
+        if "=" not in it:
+            raise FabricError(f"-D expects NAME=VALUE, got {it!r}")
+        k, v = it.split("=", 1)
+        params[k.strip()] = v.strip()
+    scene = R.load_scene(scene_path, resolution, **params)
     return scene, scene_data.extract(scene)
 
 

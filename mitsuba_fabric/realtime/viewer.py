@@ -7,7 +7,7 @@ tags, not fetched). Controls: drag = orbit about the target, shift-drag or right
 = zoom (exponential, from fibres to the whole fabric), checkboxes hide warp / weft / zones,
 the slider explodes the layers along z; the readout shows the frame time (ms, mean of the last
 30 frames). ``?scene_camera=1`` keeps the scene's own camera and renders one frame (used by the
-browser test)."""
+browser test); ``?size=WxH`` sets the canvas size."""
 from __future__ import annotations
 
 import argparse
@@ -45,8 +45,10 @@ const D = window.FABRIC_DATA;
 const params = new URLSearchParams(location.search);
 const fixedCamera = params.get("scene_camera") === "1";
 const canvas = document.getElementById("c");
-canvas.width = fixedCamera ? D.width : Math.min(window.innerWidth, 1280);
-canvas.height = fixedCamera ? D.height : Math.round(canvas.width * D.height / D.width);
+const size = (params.get("size") || "").split("x").map(Number);
+canvas.width = fixedCamera ? D.width : (size[0] || Math.min(window.innerWidth, 1280));
+canvas.height = fixedCamera ? D.height : (size[1] || Math.round(canvas.width * D.height / D.width));
+window.framesDrawn = 0;
 const gl = canvas.getContext("webgl2", {preserveDrawingBuffer: true, antialias: false});
 window.viewerStatus = "starting";
 if (!gl) { window.viewerStatus = "error: no WebGL2"; throw new Error("no WebGL2"); }
@@ -138,7 +140,7 @@ function frame() {
     const px = new Uint8Array(4); gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);   // wait for the frame
     times.push(performance.now() - t0); if (times.length > 30) times.shift();
     document.getElementById("ms").textContent = (times.reduce((a, b) => a + b, 0) / times.length).toFixed(1) + " ms";
-    window.viewerStatus = "drawn";
+    window.viewerStatus = "drawn"; window.framesDrawn += 1;
   }
   if (!fixedCamera) requestAnimationFrame(frame);
 }
@@ -184,8 +186,8 @@ def add_subparser(sub):
 
 
 def _res(text):
-    from ..cli import _resolution
-    return _resolution(text)
+    from ..jobs.arguments import resolution
+    return resolution(text)
 
 
 def cmd_viewer(args) -> int:
