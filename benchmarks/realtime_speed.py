@@ -50,6 +50,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", default="320x240,1280x720")
     ap.add_argument("--scenes", default="default,large_fabric,espolin_whole")
     ap.add_argument("--ao-rays", default="8,0", help="ambient-occlusion ray counts to time (8 = the oracle's)")
+    ap.add_argument("--footprint", type=float, default=None,
+                    help="pixel-footprint factor of the hit test (default: the scene's; 0 = exact geometry)")
     ap.add_argument("--lod", default="0", help="far-field modes to time: 0 off, 1 on (e.g. 0,1)")
     args = ap.parse_args(argv)
     import mitsuba_fabric as mf
@@ -60,7 +62,8 @@ def main(argv=None) -> int:
 
     sizes = [tuple(int(x) for x in s.split("x")) for s in args.sizes.split(",")]
     ctx = create_context()
-    print(f"device: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}); {os.cpu_count()} CPUs (shared machine)")
+    print(f"device: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}); {os.cpu_count()} CPUs (shared machine); "
+          f"footprint {'the scene' if args.footprint is None else args.footprint}")
     rows = []
     tmp = None
     for name in args.scenes.split(","):
@@ -77,7 +80,7 @@ def main(argv=None) -> int:
                 load_s = time.perf_counter() - t0
                 for ao in (int(a) for a in args.ao_rays.split(",")):
                     for lod in (bool(int(x)) for x in args.lod.split(",")):
-                        fr = render(data, frames=args.frames + 1, ctx=ctx, ao_rays=ao, lod=lod)
+                        fr = render(data, frames=args.frames + 1, ctx=ctx, ao_rays=ao, lod=lod, footprint=args.footprint)
                         ms = sorted(fr.ms[1:])
                         med = ms[len(ms) // 2]
                         rows.append((label, f"{w}x{h}", ao, "on" if lod else "off", med, 1000.0 / med, load_s))

@@ -228,7 +228,7 @@ def extract(scene) -> SceneData:
         cov = [bsdf_index(c) if c is not None else fib[i] for i, c in enumerate(f.cover_bsdfs)]
         fdata.append(FabricData(f, _mat(f.to_world).tolist(), fib, cov))
 
-    integ = scene.integrator()
-    return SceneData(cam, lights, ambient, rects, fdata, bsdfs,
-                     float(getattr(integ, "footprint", 0.0)), float(getattr(integ, "hit_threshold", 1e-3)),
-                     int(getattr(integ, "max_steps", 512)), float(getattr(integ, "relaxation", 0.95)))
+    from ..plugins.integrator import tracer_settings
+    st = tracer_settings(scene)
+    return SceneData(cam, lights, ambient, rects, fdata, bsdfs, float(st.footprint), float(st.hit_threshold),
+                     int(st.max_steps), float(st.relaxation))
