@@ -24,7 +24,7 @@ PAGE = r"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>mitsuba-fabric viewer: __TITLE__</title>
 <style>
  body { margin: 0; background: #222; color: #ddd; font: 13px sans-serif; }
- #ui { position: absolute; left: 8px; top: 8px; background: rgba(0,0,0,0.55); padding: 6px 8px; border-radius: 4px; }
+ #ui { padding: 6px 8px; }
  canvas { display: block; }
 </style></head>
 <body>
