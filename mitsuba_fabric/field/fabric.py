@@ -22,6 +22,19 @@ Fabric frame (millimetres), seen from the face (+z):
   layer lying over the ground on the face, under it on the back, and pressed into the ground shed
   under the binding warp at a tie.
 
+* ``zones.pick_position = "between"``: slot s of S supplementary wefts lies on its own pick at
+  ``y_i + (s + 1) / (S + 1) * weft.spacing``. At a crossing its centre line is
+  ``h_end +- (hh_warp + hz + 2 rank hz)`` from the end's height ``h_end`` at that pick (the end's own
+  path between ground picks i and i + 1): above the end on the face and at a back tie, below it on
+  the back and at a face tie; ``rank`` stacks the wefts of several slots met at one crossing (below
+  the end: a face-tied weft nearest, then back wefts by slot; above: back-tied wefts by slot, then
+  the face weft). Between crossings it stays level over ``TRANSITION_FLAT`` of an end's half-width
+  and changes height by a half cosine in between, so that it passes the ends in the gap between
+  them. Ties do not move the binding end off its ground heights; the ends run half a pick spacing
+  further to carry the last row's picks. The weft layer's compression flattens the supplementary
+  wefts where they change side of the ends (as for the ground).
+* ``clip`` (:class:`~mitsuba_fabric.model.clip.ClipPlane`): the field is ``max(d, plane)``.
+
 Yarn index convention (AOV ``yarn_index``): warp end j -> j, weft pick i -> n_ends + i,
 supplementary weft of zone k (0-based) in pick row i -> n_ends + n_picks * (1 + k) + i.
 
@@ -38,12 +51,18 @@ import drjit as dr
 import numpy as np
 
 from ..model.description import FabricDescription
-from ..model.pattern import TIE_BACK, TIE_FACE
+from ..model.pattern import STATE_BACK, STATE_FACE, STATE_TIE_BACK, STATE_TIE_FACE, TIE_BACK, TIE_FACE
 from ..model.yarn_type import COMPONENT_NONE, YarnType
 from . import sdf as op
 from .yarn import BOUND_MARGIN, YarnField
 
 BIG = 1e30
+# own pick position: fraction of an end's half-width over which a supplementary weft stays level
+# before passing to the other side of the ends (keeps it off the ends' shoulders)
+TRANSITION_FLAT = 0.8
+# a direction component below this counts as this small when dividing by it (free lengths along a
+# ray parallel to a plane are then finite: 1e6 times the distance)
+MIN_DIRECTION = 1e-6
 
 
 # ------------------------------------------------------------------------------------------------
@@ -145,6 +164,8 @@ class _LayerBase:
         self.max_half_width = max(f.yarn.half_width for f in self.fields)
         self.max_half_height = max(f.yarn.half_height for f in self.fields)
 
+    _direction = None
+
     def _coords(self, p):
         return (p.x, p.y) if self.warp_like else (p.y, p.x)
 
@@ -160,6 +181,13 @@ class _LayerBase:
         left = dr.select(j0 > 0, a - (x0 - self.s_a), BIG)
         right = dr.select(j1 < self.n_a - 1, (x1 + self.s_a) - a, BIG)
         return j0, j1, x0, x1, dr.minimum(left, right) - self.max_half_width
+
+    def _along_ray(self, d, axis):
+        """A distance to a set bounded by planes normal to the layer's across (0) or along (1)
+        axis, as a free length along the ray (the direction's component on that axis)."""
+        if self._direction is None:
+            return d
+        return d / dr.maximum(dr.abs(self._direction[axis]), MIN_DIRECTION)
 
     def _slope_lipschitz(self, slope, scale=1.0):
         """Largest Lipschitz factor over this layer's classes for a centre-line slope bound and a
@@ -180,8 +208,28 @@ class _LayerBase:
         margin = BOUND_MARGIN * yarn.half_width
         lip = max(1.0, k / self._min_scale) * slope_l      # the yarn field divides its own factors
         cy = w * k if sfac is None else w * (k / sfac)
+        if not want_surface and self._direction is not None and self.curvature is not None:
+            # free length along the ray: the direction stretched by the shear, the section scale
+            # and the twists (:meth:`YarnField.distance_along`)
+            da, dl, dz = (dr.abs(c) for c in self._direction)
+            curvature, max_slope = self.curvature, self.max_slope
+
+            def stretch(d, tau, da, dl, dz, dh):
+                slope = dr.minimum(dr.abs(dh) + curvature * dr.abs(d), max_slope)
+                m = dr.sqrt(dr.square(da) + dr.square(k * (dz + slope * dl)))
+                return dr.sqrt(dr.square(m + tau * dl) + dr.square(dl))
+            detail = f.distance_along(v, cy, zloc, ref, stretch, (da, dl, dz, dh + 0.0 * v))
+            # the box as two slabs, each a free length along the ray (the yarn lies in both)
+            box_along = dr.maximum((dr.abs(v) - yarn.half_width) / dr.maximum(da, MIN_DIRECTION),
+                                   (dr.abs(w) - hh) / dr.maximum(dz + max_slope * dl, MIN_DIRECTION))
+            return dr.maximum(dr.select(box > margin, box_along, detail), cut / dr.maximum(dl, MIN_DIRECTION))
         if not want_surface:
-            detail = f.distance(v, cy, zloc, ref) / lip
+            dy = f.distance(v, cy, zloc, ref)
+            if self.curvature is not None and self.max_slope > 0.0:
+                # the shear's factor along the segment to the nearest surface (shorter than |dy|)
+                lip = max(1.0, k / self._min_scale) * \
+                    op.shear_lipschitz_local(dh, self.curvature, dy, self.max_slope)
+            detail = dy / lip
             return dr.maximum(dr.select(box > margin, box, detail), cut)
         d, comp, (tx, ty, tz) = f.surface(v, cy, zloc, ref)
         # for choosing the yarn at a hit: far from it, its box distance *not* divided by the layer's
@@ -210,6 +258,8 @@ class _GroundLayer(_LayerBase):
         self.is_warp = is_warp
         self.layer = layer
         self.ff = ff
+        if is_warp and desc.own_pick_position:
+            self.half_len += 0.5 * self.s_c        # the ends also carry the last row's supplementary picks
         lv = desc.levels()
         pat = desc.pattern
         self.face_ties = is_warp and pat is not None and pat.face_ties
@@ -231,6 +281,9 @@ class _GroundLayer(_LayerBase):
         # centre-line slope bound: the half cosine between the extreme crossing heights
         dh_max = max(heights) - min(heights)
         slope = 0.5 * math.pi * dh_max / self.s_c
+        # |h''| of the half cosine; without compression the shear's factor is taken locally
+        self.curvature = 0.5 * math.pi ** 2 * dh_max / self.s_c ** 2 if self.compression == 0.0 else None
+        self.max_slope = slope
         c = self.compression
         if c > 0.0:
             hh = self.max_half_height
@@ -290,12 +343,56 @@ class _GroundLayer(_LayerBase):
         mi = self.mi
         return dr.gather(mi.Int32, self.ff.seq_tex(self.seq), mi.UInt32(j) % len(self.seq))
 
+    # ---- centre line ----------------------------------------------------------------------
+    def _flattening(self, t):
+        """Flattening weight cos^2(pi t) of a pressed crossing at t = 0 (and its slope along the
+        yarn), and whether crossing i0 (t < 1/2) or i1 is the nearer."""
+        g0 = 0.5 + 0.5 * dr.cos(2.0 * math.pi * t)
+        dg0 = -math.pi * dr.sin(2.0 * math.pi * t) / self.s_c
+        return g0, dg0, t < 0.5
+
+    def _centre_line(self, j, i0, i1, blend, dblend, g0=None, dg0=None, near0=None):
+        """Centre line of yarn ``j`` between crossings i0 and i1 (``blend`` the half-cosine weight
+        along the cell): (height h, slope dh, section scale sfac, its slope ds, contact side sigma,
+        flattening g and its slope dg); the last five are None without compression. A yarn type's
+        centre line is then ``h - sigma * c * g * half_height`` (the free side moves)."""
+        mi = self.mi
+        c = self.compression
+        sigma = g = dg = None
+        if self.varies or c > 0.0:
+            o0, t0 = self._over(j, i0)
+            o1, t1 = self._over(j, i1)
+        if self.varies:
+            h0, h1 = self._height_of(o0, t0), self._height_of(o1, t1)
+            h = h0 + (h1 - h0) * blend
+            dh = (h1 - h0) * dblend / self.s_c
+        else:
+            h, dh = mi.Float(self.constant_height), mi.Float(0.0)
+        sfac = ds = None
+        if c > 0.0:
+            # pressed: the yarn changes side at this crossing (neighbours clamped to the fabric, the
+            # same for both cells around a crossing, so the flattening is continuous)
+            last = self.n_c - 1.0
+            pressed0 = (o0 != self._over(j, dr.maximum(i0 - 1.0, 0.0))[0]) | \
+                (o0 != self._over(j, dr.minimum(i0 + 1.0, last))[0])
+            pressed1 = (o1 != self._over(j, dr.maximum(i1 - 1.0, 0.0))[0]) | \
+                (o1 != self._over(j, dr.minimum(i1 + 1.0, last))[0])
+            pressed = dr.select(near0, pressed0, pressed1)
+            sigma = dr.select(dr.select(near0, o0, o1), 1.0, -1.0)
+            g = dr.select(pressed, g0, 0.0)
+            dg = dr.select(pressed, dg0, 0.0)
+            sfac = 1.0 - c * g
+            ds = -c * dg
+        return h, dh, sfac, ds, sigma, g, dg
+
     # ---- field ----------------------------------------------------------------------------
-    def evaluate(self, p, want_surface=False):
+    def evaluate(self, p, want_surface=False, direction=None):
         mi = self.mi
         a, l = self._coords(p)
+        self._direction = None if direction is None else self._coords(direction) + (direction.z,)
         z = p.z - self.z_offset if self.z_offset != 0.0 else p.z
         j0, j1, x0, x1, best = self._across(a)
+        best = self._along_ray(best, 0)
         i0, i1, y0, _ = self._bracket(l, self.n_c, self.s_c, self.c_c)
         t = dr.clip((l - y0) / self.s_c, 0.0, 1.0)
         zloc = self.z_sign * (l - y0)
@@ -303,10 +400,9 @@ class _GroundLayer(_LayerBase):
         cut = dr.abs(l) - self.half_len
         blend, dblend = _blend(t)
         c = self.compression
+        g0 = dg0 = near0 = None
         if c > 0.0:
-            g0 = 0.5 + 0.5 * dr.cos(2.0 * math.pi * t)             # cos^2(pi t)
-            dg0 = -math.pi * dr.sin(2.0 * math.pi * t) / self.s_c
-            near0 = t < 0.5
+            g0, dg0, near0 = self._flattening(t)
         cand = mi.Float(BIG)
         comp = mi.UInt32(COMPONENT_NONE)
         index = mi.Float(-1.0)
@@ -314,30 +410,7 @@ class _GroundLayer(_LayerBase):
         type_id = mi.Int32(-1)
         for j, xj in ((j0, x0), (j1, x1)):
             v = a - xj
-            if self.varies or c > 0.0:
-                o0, t0 = self._over(j, i0)
-                o1, t1 = self._over(j, i1)
-            if self.varies:
-                h0, h1 = self._height_of(o0, t0), self._height_of(o1, t1)
-                h = h0 + (h1 - h0) * blend
-                dh = (h1 - h0) * dblend / self.s_c
-            else:
-                h, dh = mi.Float(self.constant_height), mi.Float(0.0)
-            sfac = ds = None
-            if c > 0.0:
-                # pressed: the yarn changes side at this crossing (neighbours clamped to the fabric, the
-                # same for both cells around a crossing, so the flattening is continuous)
-                last = self.n_c - 1.0
-                pressed0 = (o0 != self._over(j, dr.maximum(i0 - 1.0, 0.0))[0]) | \
-                    (o0 != self._over(j, dr.minimum(i0 + 1.0, last))[0])
-                pressed1 = (o1 != self._over(j, dr.maximum(i1 - 1.0, 0.0))[0]) | \
-                    (o1 != self._over(j, dr.minimum(i1 + 1.0, last))[0])
-                pressed = dr.select(near0, pressed0, pressed1)
-                sigma = dr.select(dr.select(near0, o0, o1), 1.0, -1.0)
-                g = dr.select(pressed, g0, 0.0)
-                dg = dr.select(pressed, dg0, 0.0)
-                sfac = 1.0 - c * g
-                ds = -c * dg
+            h, dh, sfac, ds, sigma, g, dg = self._centre_line(j, i0, i1, blend, dblend, g0, dg0, near0)
             t_of_j = self._type_of(j)
             cls_of_j = None
             if len(self.fields) > 1:
@@ -390,10 +463,42 @@ class _ZoneLayer(_LayerBase):
         self.states = sorted(pat.slot_states[slot])
         self.heights = {s: desc.zone_height(slot, s) for s in self.states}
         hs = list(self.heights.values()) or [0.0]
-        slope = 0.5 * math.pi * (max(hs) - min(hs)) / self.s_c
-        self._min_scale = 1.0
-        self.slope_l = self.box_l = op.shear_lipschitz(slope)
-        self.lipschitz = self._slope_lipschitz(slope)
+        self.own_pick = desc.own_pick_position
+        if self.own_pick:
+            lv = desc.levels()
+            hs = [lv.zone_face, lv.zone_back[-1]]
+            # each slot on its own pick: the slots' picks share the gap to the next ground pick evenly
+            self.pick_shift = (slot + 1) * self.s_a / (len(pat.slots) + 1)
+            self.end_blend = 0.5 - 0.5 * math.cos(math.pi * self.pick_shift / self.s_a)   # the ends' path there
+            self.warp_paths = ff.warp_paths
+            self.all_grids = [self.grid if s == slot else _Grid(self.mi, g, pat.tile)
+                              for s, g in enumerate(pat.slots)]
+            self.clearance = lv.zone_clearance
+            self.hz2 = 2.0 * lv.zone_half_height
+            # a supplementary weft passes from one side of the ends to the other in the gap between
+            # them: flat over the middle TRANSITION_FLAT of each end's half-width, then a half cosine
+            self.flat = min(0.4, TRANSITION_FLAT * lv.warp_half_width / self.s_c)
+        else:
+            self.flat = 0.0
+        s_eff = self.s_c * (1.0 - 2.0 * self.flat)       # length over which the height changes
+        slope = 0.5 * math.pi * (max(hs) - min(hs)) / s_eff
+        self.curvature = 0.5 * math.pi ** 2 * (max(hs) - min(hs)) / s_eff ** 2
+        self.max_slope = slope
+        # own picks: the weft layer's compression, where a supplementary weft changes side of the ends
+        # (the same flattening as the ground's, see _GroundLayer)
+        c = self.compression = desc.weft.compression if self.own_pick else 0.0
+        self._min_scale = 1.0 - c
+        if c > 0.0:
+            hh = self.max_half_height
+            s_slope = c * math.pi / self.s_c
+            self.box_l = op.shear_lipschitz(slope + 2.0 * hh * s_slope)
+            w_max = hh + BOUND_MARGIN * self.max_half_width * self.box_l
+            slope = slope + hh * s_slope + w_max * s_slope / (1.0 - c)
+            self.slope_l = op.shear_lipschitz(slope)
+            self.curvature = None
+        else:
+            self.slope_l = self.box_l = op.shear_lipschitz(slope)
+        self.lipschitz = self._slope_lipschitz(slope, 1.0 - c)
         mi = self.mi
         self.zone_type = mi.Int32([0] + [z.type_id for z in pat.zones])
         self.zone_class = mi.Int32([0] + [self.class_of[z.type_id] for z in pat.zones])
@@ -405,19 +510,80 @@ class _ZoneLayer(_LayerBase):
             h = dr.select(state == s, self.heights[s], h)
         return h
 
-    def evaluate(self, p, want_surface=False):
+    def _placed(self, i, j, code):
+        """Own pick position: centre-line height at crossing (row i, end j), against the end as it
+        lies between ground picks i and i + 1 at this slot's pick. Above the end (face, back tie) or below it
+        (back, face tie), stacked with the other slots' wefts there: below, a face-tied weft nearest
+        the end, then back wefts in slot order; above, back-tied wefts in slot order, then the face
+        weft."""
+        mi = self.mi
+        warp = self.warp_paths
+        o0, t0 = warp._over(j, i)
+        o1, t1 = warp._over(j, dr.minimum(i + 1.0, self.n_a - 1.0))
+        h0 = warp._height_of(o0, t0)
+        h_end = h0 + (warp._height_of(o1, t1) - h0) * self.end_blend
+        lmask = (1 << self.label_bits) - 1
+        state = code >> self.label_bits
+        rank = mi.Float(0.0)
+        for s, grid in enumerate(self.all_grids):
+            if s == self.slot:
+                continue
+            c = grid(i, j)
+            st = c >> self.label_bits
+            there = (c & lmask) != 0
+            tie_back, tie_face, back = there & (st == STATE_TIE_BACK), there & (st == STATE_TIE_FACE), \
+                there & (st == STATE_BACK)
+            below_me = s < self.slot
+            rank += dr.select((state == STATE_FACE) & tie_back, 1.0, 0.0)
+            rank += dr.select((state == STATE_TIE_BACK) & tie_back & below_me, 1.0, 0.0)
+            rank += dr.select((state == STATE_BACK) & (tie_face | (back & below_me)), 1.0, 0.0)
+        above = (state == STATE_FACE) | (state == STATE_TIE_BACK)
+        offset = self.clearance + rank * self.hz2
+        return h_end + dr.select(above, offset, -offset)
+
+    def _above(self, code):
+        state = code >> self.label_bits
+        return (state == STATE_FACE) | (state == STATE_TIE_BACK)
+
+    def _pressing(self, i, j0, j1, c0, c1, t):
+        """Compression at the nearer crossing (own picks): (g, dg/dl, sigma) as in _GroundLayer --
+        pressed where the same weft is on the other side of the ends at a neighbouring crossing."""
+        lmask = (1 << self.label_bits) - 1
+        cm = self.grid(i, dr.maximum(j0 - 1.0, 0.0))
+        cp = self.grid(i, dr.minimum(j1 + 1.0, self.n_c - 1.0))
+        k0, k1, km, kp = (c & lmask for c in (c0, c1, cm, cp))
+        a0, a1, am, ap = (self._above(c) for c in (c0, c1, cm, cp))
+        pressed0 = ((k0 == km) & (a0 != am)) | ((k0 == k1) & (a0 != a1))
+        pressed1 = ((k1 == k0) & (a1 != a0)) | ((k1 == kp) & (a1 != ap))
+        near0 = t < 0.5
+        pressed = dr.select(near0, pressed0, pressed1)
+        sigma = dr.select(dr.select(near0, a0, a1), 1.0, -1.0)
+        g = dr.select(pressed, 0.5 + 0.5 * dr.cos(2.0 * math.pi * t), 0.0)             # cos^2(pi t)
+        dg = dr.select(pressed, -math.pi * dr.sin(2.0 * math.pi * t) / self.s_c, 0.0)
+        return g, dg, sigma
+
+    def evaluate(self, p, want_surface=False, direction=None):
         mi = self.mi
         a, l = self._coords(p)                              # a = y (picks), l = x (ends)
+        self._direction = None if direction is None else self._coords(direction) + (direction.z,)
+        if self.own_pick:
+            a = a - self.pick_shift
         z = p.z - self.z_offset if self.z_offset != 0.0 else p.z
         i0, i1, y0, y1, best = self._across(a)
+        best = self._along_ray(best, 0)
         j0, j1, x0, x1 = self._bracket(l, self.n_c, self.s_c, self.c_c)
         half = 0.5 * self.s_c
         # runs not covering j0 or j1 end at least half a spacing away (flat cut planes)
         left = dr.select(j0 > 0, l - (x0 - half), BIG)
         right = dr.select(j1 < self.n_c - 1, (x1 + half) - l, BIG)
-        best = dr.minimum(best, dr.minimum(left, right))
+        best = dr.minimum(best, self._along_ray(dr.minimum(left, right), 1))
         t = dr.clip((l - x0) / self.s_c, 0.0, 1.0)
-        blend, dblend = _blend(t)
+        if self.flat > 0.0:
+            squeeze = 1.0 / (1.0 - 2.0 * self.flat)
+            blend, dblend = _blend(dr.clip((t - self.flat) * squeeze, 0.0, 1.0))
+            dblend = dblend * squeeze
+        else:
+            blend, dblend = _blend(t)
         zloc = l - x0
         ref = _PhaseRef(mi, j0, self.s_c, self.c_c, 1.0)
         end_cut = dr.abs(l) - self.half_len
@@ -431,8 +597,11 @@ class _ZoneLayer(_LayerBase):
             v = a - yi
             c0, c1 = self.grid(i, j0), self.grid(i, j1)
             k0, k1 = c0 & lmask, c1 & lmask
-            h0 = self._height(c0 >> self.label_bits)
-            h1 = self._height(c1 >> self.label_bits)
+            if self.own_pick:
+                h0, h1 = self._placed(i, j0, c0), self._placed(i, j1, c1)
+            else:
+                h0 = self._height(c0 >> self.label_bits)
+                h1 = self._height(c1 >> self.label_bits)
             same = k1 == k0
             # candidate A: the weft crossing j0 (and j1 if the same run); B: a different weft at j1
             hA1 = dr.select(same, h1, h0)
@@ -440,11 +609,21 @@ class _ZoneLayer(_LayerBase):
                       dr.maximum(end_cut, dr.select(same, -BIG, l - (x0 + half)))),
                      ((k1 != 0) & ~same, k1, h1, mi.Float(0.0),
                       dr.maximum(end_cut, (x1 - half) - l))]
+            sfac = ds = None
+            if self.compression > 0.0:
+                g, dg, sigma = self._pressing(i, j0, j1, c0, c1, t)
+                sfac, ds = 1.0 - self.compression * g, -self.compression * dg
             for valid, label, h, dh, cut in cands:
                 cls = dr.gather(mi.Int32, self.zone_class, mi.UInt32(label)) if len(self.fields) > 1 else None
-                w = z - h
                 for ci, f in enumerate(self.fields):
-                    r = self._yarn(f, v, w, zloc, ref, dh, None, None, self.slope_l, self.box_l, cut, want_surface)
+                    hc, dhc = h, dh
+                    if sfac is not None:
+                        # the free side moves towards the end: the centre line shifts by (1 - s) hh
+                        hh = f.yarn.half_height
+                        hc = h - sigma * (self.compression * g) * hh
+                        dhc = dh - sigma * (self.compression * dg) * hh
+                    w = z - hc
+                    r = self._yarn(f, v, w, zloc, ref, dhc, sfac, ds, self.slope_l, self.box_l, cut, want_surface)
                     d = r[0] if want_surface else r
                     ok = valid if cls is None else valid & (cls == ci)
                     d = dr.select(ok, d, BIG)
@@ -483,6 +662,10 @@ class FabricField:
         self.layers = [_GroundLayer(self, is_warp) for is_warp, layer in ((True, desc.warp), (False, desc.weft))
                        if layer.visible]
         if pat is not None and pat.visible:
+            if desc.own_pick_position:
+                # supplementary wefts are placed against the warp ends (visible or not)
+                self.warp_paths = next((x for x in self.layers if isinstance(x, _GroundLayer) and x.is_warp),
+                                       None) or _GroundLayer(self, True)
             self.layers += [_ZoneLayer(self, s) for s in range(len(pat.slots))]
         # geometric hit-threshold floor: a small fraction of the finest feature
         finest = min(min(t.fibre_r, t.cover_t or t.fibre_r, t.radius_height) for t in desc.yarn_types)
@@ -504,14 +687,24 @@ class FabricField:
         n += sum(len(k) * 4 for k in self._seq_cache)
         return n
 
-    def distance(self, p):
+    def distance(self, p, direction=None):
+        """Distance bound at ``p``; with a unit ``direction``, a bound on the free length along
+        the line ``p + t direction`` (both ways; larger, for tracing) instead of the free radius."""
         d = None
         for layer in self.layers:
-            dl = layer.evaluate(p)
+            dl = layer.evaluate(p, direction=direction)
             d = dl if d is None else dr.minimum(d, dl)
         if d is None:
             d = self.mi.Float(BIG)
-        return d
+        return self._clipped(p, d)
+
+    def _clipped(self, p, d):
+        """Intersection with the kept half-space of the clip plane: max(d, plane) is a lower bound of
+        the distance to the intersection (exact off the cut edges), Lipschitz 1; on the cut face the
+        yarn whose interior is cut is the one with the lowest d, so surface() names it."""
+        if self.desc.clip is None:
+            return d
+        return dr.maximum(d, self.desc.clip.signed(p.x, p.y, p.z))
 
     def surface(self, p):
         """At a hit point: (distance to the nearest evaluated yarn -- an estimate, not a bound, far
@@ -530,7 +723,7 @@ class FabricField:
             index = dr.select(closer, i, index)
             type_id = dr.select(closer, t, type_id)
             tangent = dr.select(closer, mi.Vector3f(*tan), tangent)
-        return best, comp, index, type_id, tangent
+        return self._clipped(p, best), comp, index, type_id, tangent
 
     def gradient(self, p, h):
         """Central-difference gradient by the tetrahedron technique (4 evaluations)."""

@@ -75,37 +75,44 @@ class _Level:
         self.rate = twist_rate(turns_per_mm)
         self.lipschitz = op.twist_lipschitz(self.rate, radius * (1.0 + BOUND_MARGIN))
 
-    def untwist(self, x, y, z, phase=None):
+    def local_lipschitz(self, r, d):
+        """Lipschitz factor of the twist valid for a detailed distance ``d`` (a bound in the
+        untwisted frame) at radius ``r``: see :func:`op.twist_lipschitz_local`."""
+        return op.twist_lipschitz_local(self.rate, r, d, self.radius)
+
+    def tau(self, r, d):
+        """|rate| times the largest radius along a segment shorter than |d| from radius r (the
+        twist's shear of a direction's axial component; see :func:`op.twist_lipschitz_local`)."""
         if self.rate == 0.0:
-            return x, y
-        angle = self.rate * z if phase is None else self.rate * z + phase
-        return op.rotate2(x, y, -angle)
-
-    def child(self, x, y, index):
-        """Point in the frame of child ``index`` (centre at the origin)."""
-        if self.count == 1:
-            return x, y
-        cx, cy = op.rotate2(x, y, -index * (2.0 * math.pi / self.count))
-        return cx - self.orbit, cy
-
-    def nearest(self, x, y):
-        if self.count == 1:
             return 0.0
-        return dr.round(dr.atan2(y, x) * (self.count / (2.0 * math.pi)))
+        return abs(self.rate) * dr.minimum(r + dr.abs(d), dr.maximum(r, self.radius))
 
-    def second(self, x, y, index):
-        sector = 2.0 * math.pi / self.count
-        return index + dr.select(dr.atan2(y, x) >= index * sector, 1.0, -1.0)
+    def twist_angle(self, z, phase=None):
+        if self.rate == 0.0:
+            return None
+        return self.rate * z if phase is None else self.rate * z + phase
 
-    def rest_bound(self, x, y, index):
-        """Lower bound on the distance to every child other than ``index`` and :meth:`second`:
-        their centres are at least one sector away in angle, and the distance to a centre on the
-        orbit grows with the angle between them."""
-        r = dr.sqrt(dr.square(x) + dr.square(y))
-        dtheta = min(2.0 * math.pi / self.count, math.pi)
-        # distance from the point to a centre at angle offset dtheta (law of cosines), minimised
-        chord = dr.sqrt(dr.maximum(r * r + self.orbit ** 2 - 2.0 * r * self.orbit * math.cos(dtheta), 0.0))
-        return chord - self.child_radius
+    def repeat(self, x, y, z, phase=None):
+        """Nearest child: (index, point relative to its centre, residual angle); one atan2 and
+        one sincos (:func:`op.op_polar_repeat` of the twisted ring). A single child lies on the
+        axis and is round: no rotation needed."""
+        if self.count == 1:
+            return 0.0, x, y, None
+        i, qx, qy, res = op.op_polar_repeat(x, y, self.count, self.twist_angle(z, phase))
+        return i, qx - self.orbit, qy, res
+
+    def neighbour(self, cx, cy, residual):
+        """The second-nearest child: (index offset, point relative to its centre)."""
+        step, bx, by = op.polar_neighbour(cx + self.orbit, cy, residual, self.count)
+        return step, bx - self.orbit, by
+
+    def rest_bound(self, r):
+        """Lower bound on the distance to every child other than the nearest two."""
+        return op.polar_rest_bound(r, self.count, self.orbit, self.child_radius)
+
+
+def _NO_TWIST(d):
+    return 0.0
 
 
 def _bounded(ring_distance, detail, lipschitz, margin):
@@ -163,13 +170,11 @@ class YarnField:
     def _ply(self, x, y, z, want_tangent, ph=None):
         """Fibres of one ply; (x, y) relative to the ply axis. Returns (d, tangent or None)."""
         lv = self.fibres
-        ux, uy = lv.untwist(x, y, z, ph)
-        i = lv.nearest(ux, uy)
-        cx, cy = lv.child(ux, uy, i)
+        i, cx, cy, _ = lv.repeat(x, y, z, ph)
         d_detail = dr.sqrt(dr.square(cx) + dr.square(cy)) - lv.child_radius   # exact, untwisted
         if lv.rate != 0.0:
-            ring = dr.sqrt(dr.square(x) + dr.square(y)) - lv.radius
-            d = _bounded(ring, d_detail, lv.lipschitz, BOUND_MARGIN * lv.radius)
+            r = dr.sqrt(dr.square(x) + dr.square(y))
+            d = _bounded(r - lv.radius, d_detail, lv.local_lipschitz(r, d_detail), BOUND_MARGIN * lv.radius)
         else:
             d = d_detail
         tangent = None
@@ -182,18 +187,16 @@ class YarnField:
             return self._ply(x, y, z, want_tangent, phases[1])
         lv = self.plies
         ph = phases[0]
-        ux, uy = lv.untwist(x, y, z, ph)
-        i0 = lv.nearest(ux, uy)
-        i1 = lv.second(ux, uy, i0)
-        ax, ay = lv.child(ux, uy, i0)
-        bx, by = lv.child(ux, uy, i1)
+        i0, ax, ay, res = lv.repeat(x, y, z, ph)
+        step, bx, by = lv.neighbour(ax, ay, res)
+        i1 = i0 + step
         da, ta = self._ply(ax, ay, z, want_tangent, phases[1])
         db, tb = self._ply(bx, by, z, want_tangent, phases[1])
         take_b = db < da
-        d_detail = dr.minimum(dr.minimum(da, db), lv.rest_bound(ux, uy, i0))
-        ring = dr.sqrt(dr.square(x) + dr.square(y)) - lv.radius
+        r = dr.sqrt(dr.square(x) + dr.square(y))
+        d_detail = dr.minimum(dr.minimum(da, db), lv.rest_bound(r))
         if lv.rate != 0.0:
-            d = _bounded(ring, d_detail, lv.lipschitz, BOUND_MARGIN * lv.radius)
+            d = _bounded(r - lv.radius, d_detail, lv.local_lipschitz(r, d_detail), BOUND_MARGIN * lv.radius)
         else:
             d = d_detail
         tangent = None
@@ -204,7 +207,9 @@ class YarnField:
         return d, tangent
 
     # ---- cover --------------------------------------------------------------------------
-    def cover(self, x, y, z, want_tangent=False, ph=None):
+    def cover(self, x, y, z, want_tangent=False, ph=None, lipschitz=True):
+        """Cover distance bound (``lipschitz=False``: the strip's detailed distance in its
+        untwisted frame, undivided)."""
         r = dr.sqrt(dr.square(x) + dr.square(y))
         shell = dr.abs(r - self.cover_rc) - 0.5 * self.cover_t        # exact onion, twist-invariant
         if self.cover_half_angle < math.pi:
@@ -216,7 +221,11 @@ class YarnField:
             r_ = dr.maximum(r, 1e-30)
             delta = dr.abs(dr.atan2(uy, ux)) - self.cover_half_angle
             wedge = dr.sign(delta) * r_ * dr.sin(dr.minimum(dr.abs(delta), 0.5 * math.pi))
-            d = _bounded(shell, dr.maximum(shell, wedge), self.cover_lipschitz, BOUND_MARGIN * self.R)
+            detail = dr.maximum(shell, wedge)
+            if not lipschitz:
+                return detail, None
+            lip = op.twist_lipschitz_local(self.cover_rate, r, detail, self.R + self.cover_t)
+            d = _bounded(shell, detail, lip, BOUND_MARGIN * self.R)
         else:
             d = shell
         tangent = None
@@ -244,6 +253,70 @@ class YarnField:
             true_fn=lambda x, y, z, *_: dr.sqrt(dr.square(x) + dr.square(y)) - r_out,
             false_fn=near,
             label="yarn_far_field")
+
+    def distance_along(self, x, y, z, ref, stretch, stretch_args):
+        """Like :meth:`distance`, but a bound on the free length *along a ray* (segment tracing,
+        Galin et al. 2020) and already divided by every factor: ``stretch(d, tau, *stretch_args)``
+        bounds how much the caller's map and then twists (summed ``tau``, see :meth:`_Level.tau`)
+        stretch the ray direction along any segment shorter than |d|. A ray across a twisted
+        yarn is barely stretched, whatever the twist; the full (isotropic) factor is only reached
+        along the yarn."""
+        r_out = self.yarn.outer_radius
+        far = dr.square(x) + dr.square(y) > dr.square(r_out * (1.0 + BOUND_MARGIN))
+        phases = self.phases(ref)
+        present = tuple(p for p in phases if p is not None)
+        n = len(present)
+
+        def far_fn(x, y, z, *rest):
+            d = dr.sqrt(dr.square(x) + dr.square(y)) - r_out
+            return d / stretch(d, 0.0, *rest[n:])
+
+        def near(x, y, z, *rest):
+            it = iter(rest[:n])
+            ph = tuple(None if p is None else next(it) for p in phases)
+            return self._near_along(x, y, z, ph, lambda d, tau: stretch(d, tau, *rest[n:]))
+
+        return dr.if_stmt(args=(x, y, z) + present + tuple(stretch_args), cond=far,
+                          true_fn=far_fn, false_fn=near, label="yarn_far_field_along")
+
+    def _fibres_along(self, x, y, z, ph, stretch, tau_outer, r_outer):
+        """Fibres of one ply along a ray; (x, y) relative to the ply axis, ``tau_outer(d)`` the
+        twists outside this ply."""
+        lv = self.fibres
+        _, cx, cy, _ = lv.repeat(x, y, z, ph)
+        d = dr.sqrt(dr.square(cx) + dr.square(cy)) - lv.child_radius
+        r = dr.sqrt(dr.square(x) + dr.square(y))
+        detail = d / stretch(d, tau_outer(d) + lv.tau(r, d))
+        if lv.rate == 0.0 and tau_outer is _NO_TWIST:
+            return detail
+        ring = r - lv.radius                          # exact in the ply frame
+        return dr.select(ring > BOUND_MARGIN * lv.radius, ring / stretch(ring, tau_outer(ring)), detail)
+
+    def _near_along(self, x, y, z, phases, stretch):
+        if self.plies is None:
+            d = self._fibres_along(x, y, z, phases[1], stretch, _NO_TWIST, None)
+        else:
+            lv = self.plies
+            r = dr.sqrt(dr.square(x) + dr.square(y))
+            _, ax, ay, res = lv.repeat(x, y, z, phases[0])
+            _, bx, by = lv.neighbour(ax, ay, res)
+            outer = lambda dd: lv.tau(r, dd)           # noqa: E731
+            da = self._fibres_along(ax, ay, z, phases[1], stretch, outer, r)
+            db = self._fibres_along(bx, by, z, phases[1], stretch, outer, r)
+            rest = lv.rest_bound(r)
+            d = dr.minimum(dr.minimum(da, db), rest / stretch(rest, outer(rest)))
+            ring = r - lv.radius
+            d = dr.select(ring > BOUND_MARGIN * lv.radius, ring / stretch(ring, 0.0), d)
+        if self.yarn.has_cover:
+            r = dr.sqrt(dr.square(x) + dr.square(y))
+            shell = dr.abs(r - self.cover_rc) - 0.5 * self.cover_t
+            dc = shell / stretch(shell, 0.0)
+            if self.cover_half_angle < math.pi:
+                dc_detail, _ = self.cover(x, y, z, ph=phases[2], lipschitz=False)
+                tau = abs(self.cover_rate) * dr.minimum(r + dr.abs(dc_detail), dr.maximum(r, self.R + self.cover_t))
+                dc = dr.select(shell > BOUND_MARGIN * self.R, dc, dc_detail / stretch(dc_detail, tau))
+            d = dr.minimum(d, dc)
+        return d
 
     def _near_distance(self, x, y, z, phases=(None, None, None)):
         d, _ = self.core(x, y, z, phases=phases)

@@ -13,6 +13,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from .clip import CLIP_KEYS, parse_clip
 from .description import FabricDescription, Layer
 from .errors import FabricError
 from .pattern import TECHNIQUE_ALIASES, TECHNIQUES, ZONE_OPTIONS, Zone, build_pattern, fit_masks
@@ -25,8 +26,8 @@ YARN_KEYS = {"radius", "radius_width", "radius_height", "plies", "ply_twist", "p
 ZONE_TYPE_KEYS = {"mask"}                          # <zone>.mask, besides the yarn-type keys
 ZONE_LAYER_KEYS = {"visible", "z_offset"} | set(ZONE_OPTIONS)
 FABRIC_KEYS = {"to_world", "gap", "crimp", "weave", "weave_convention", "weave_threshold", "compression",
-               "technique", "background", "figure_weave", "mask_fit", "zones"}
-RESERVED_NAMES = ("warp", "weft", "zones")
+               "technique", "background", "figure_weave", "mask_fit", "zones", "section"}
+RESERVED_NAMES = ("warp", "weft", "zones", "clip")
 MAX_YARNS_PER_LAYER = 1 << 24     # yarn indices stay exact in float32
 MAX_YARN_INDEX = 1 << 24          # n_ends + n_picks * (1 + zones): the yarn_index AOV is float32
 # a 'to_world' whose linear part has a smaller |determinant| is singular for the tracer's
@@ -183,7 +184,7 @@ def parse_fabric(props: Mapping[str, Any], resolve: Callable[[str], str] = _plai
                                   "name=\"silk.bsdf\"/> (yarn type 'silk')")
             raise FabricError(f"fabric: unknown parameter '{k}'; allowed: {', '.join(sorted(FABRIC_KEYS))}, "
                               "warp.*/weft.* (" + ", ".join(sorted(LAYER_KEYS)) + "), zones.* ("
-                              + ", ".join(sorted(ZONE_LAYER_KEYS)) + ") and <yarn>.* ("
+                              + ", ".join(sorted(ZONE_LAYER_KEYS)) + "), clip.{normal, point} and <yarn>.* ("
                               + ", ".join(sorted(YARN_KEYS)) + "; zones also mask)")
 
     # ---- layers ---------------------------------------------------------------------------
@@ -337,7 +338,7 @@ def parse_fabric(props: Mapping[str, Any], resolve: Callable[[str], str] = _plai
                                weave_args)
     desc = FabricDescription(
         yarn_types=tuple(types), warp=make_layer("warp", 0.5 * gap), weft=make_layer("weft", -0.5 * gap),
-        weave=weave, crimp=crimp, pattern=pattern)
+        weave=weave, crimp=crimp, pattern=pattern, clip=parse_clip(props, keys))
     to_world = np.eye(4)
     if "to_world" in keys:
         to_world = np.array(props["to_world"], dtype=np.float64)
