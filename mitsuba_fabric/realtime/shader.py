@@ -8,8 +8,8 @@ One GLSL body compiles as ``#version 330 core`` (desktop / Mesa llvmpipe) and as
    (the proxy) and, inside it, sphere tracing of the fabric field exactly as
    :func:`mitsuba_fabric.tracing.sphere_trace.sphere_trace` does (same hit floor, relaxation, step budget,
    escape logic; pixel footprint ``footprint * pixel angle / L``, 0 = exact geometry);
-3. at a yarn hit the same refinement as the reference tracer (two Newton steps along the
-   tetrahedron gradient), then the yarn's component, index, type and tangent;
+3. at a yarn hit the same projection onto the surface as the reference tracer (Newton steps
+   on the tetrahedron gradient), then the yarn's component, index, type and tangent;
 4. shading by direct light (see :mod:`mitsuba_fabric.realtime.shading`), shadows by a secondary
    sphere trace towards each light, ambient light occluded by a few traced rays.
 
@@ -23,6 +23,7 @@ import math
 import numpy as np
 
 from . import shading
+from ..tracing.scene_tracer import PROJECTION_STEPS
 from .glsl_field import DEFECTS, FieldGenerator, fl
 
 #: ambient-occlusion rays per shaded point (cosine-distributed, rotated per pixel)
@@ -178,8 +179,20 @@ vec3 {p}_grad(vec3 p) {{
 // hit refinement and attributes, as SceneTracer._yarn_interaction
 void {p}_interaction(vec3 pl, vec3 dw, out vec3 pw, out vec3 nw, out vec3 sw, out uint comp,
                      out float index, out int type_id, out float offset_w) {{
-  vec3 g = {p}_grad(pl);
-  for (int it = 0; it < 2; it++) pl -= normalize(g) * {p}_dist(pl);
+  // projection onto the surface, as SceneTracer._project: Newton steps p -= f g / |g|^2 with
+  // the gradient's magnitude, each clamped to L^2 |f|, until |f| < eps / 10
+  float dcur = {p}_dist(pl);
+  for (int it = 0; it < {PROJECTION_STEPS}; it++) {{
+    if (abs(dcur) <= 0.1 * {p}_EPS) break;
+    vec3 gg = {p}_grad(pl) / (4.0 * {p}_GH);
+    vec3 stp = gg * (dcur / max(dot(gg, gg), 1e-30));
+    float lim = {p}_LIP * {p}_LIP * abs(dcur);
+    float nn = length(stp);
+    if (nn > lim) stp *= lim / max(nn, 1e-30);
+    pl -= stp;
+    dcur = {p}_dist(pl);
+  }}
+  vec3 g;
   float best; vec3 tan;
   {p}_surface(pl, best, comp, index, type_id, tan);
   g = {p}_grad(pl);
