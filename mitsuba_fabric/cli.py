@@ -132,6 +132,8 @@ def main(argv=None) -> int:
     add_reference_commands(sub)
     from .jobs.export import add_subparser as add_export
     add_export(sub)
+    from mitsuba_fabric.realtime.cli import add_subparsers as add_realtime_commands
+    add_realtime_commands(sub)
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
     args.argv = argv[1:]            # the sub-command's own arguments (reports quote them)

@@ -720,6 +720,8 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
                    help="candidate variance model (default auto: robust = max(reference variance x "
                         "ref spp / cand spp, candidate's own pass variance); see docs/oracle.md)")
     p.add_argument("--quiet", "-q", action="store_true", help="print only the final result line")
+    p.add_argument("--profile", default="default", help="threshold profile: default, realtime "
+                   "(see mitsuba_fabric.oracle.profiles); --thresholds override it")
     return p
 
 
@@ -749,7 +751,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         cand = mio.read_image(args.candidate)
         ref = mio.read_image(args.reference)
-        report = compare_images(cand, ref, args.thresholds, args.metric,
+        from .profiles import PROFILES, profile_metrics, with_overrides
+        profile = getattr(args, "profile", "default")
+        if profile not in PROFILES:
+            return _err(f"--profile {profile}: unknown; allowed: {', '.join(PROFILES)}")
+        th = with_overrides(profile, args.thresholds, parse_thresholds)
+        report = compare_images(cand, ref, th, args.metric or profile_metrics(profile, cand, ref),
                                 dynamic_range=args.dynamic_range,
                                 variance_mode=getattr(args, "variance_mode", "auto"))
         report.candidate, report.reference = args.candidate, args.reference
