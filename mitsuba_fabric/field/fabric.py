@@ -206,7 +206,7 @@ class _LayerBase:
             # the box as two slabs, each a free length along the ray (the yarn lies in both)
             box_along = dr.maximum((dr.abs(v) - yarn.half_width) / dr.maximum(da, MIN_DIRECTION),
                                    (dr.abs(w) - hh) / dr.maximum(dz + max_slope * dl, MIN_DIRECTION))
-            return dr.maximum(dr.select(box > margin, box_along, detail), cut / dr.maximum(dl, MIN_DIRECTION))
+            return dr.maximum(dr.maximum(box_along, detail), cut / dr.maximum(dl, MIN_DIRECTION))
         if not want_surface:
             dy = f.distance(v, cy, zloc, ref)
             if self.curvature is not None and self.max_slope > 0.0:

@@ -260,7 +260,9 @@ class YarnField:
         bounds how much the caller's map and then twists (summed ``tau``, see :meth:`_Level.tau`)
         stretch the ray direction along any segment shorter than |d|. A ray across a twisted
         yarn is barely stretched, whatever the twist; the full (isotropic) factor is only reached
-        along the yarn."""
+        along the yarn. Every level takes the max with the exact distance to its bounding
+        cylinder (both are bounds everywhere, the local factors being valid at any radius; no
+        normals are taken from this field, so the kink of the max does not matter)."""
         r_out = self.yarn.outer_radius
         far = dr.square(x) + dr.square(y) > dr.square(r_out * (1.0 + BOUND_MARGIN))
         phases = self.phases(ref)
@@ -290,7 +292,7 @@ class YarnField:
         if lv.rate == 0.0 and tau_outer is _NO_TWIST:
             return detail
         ring = r - lv.radius                          # exact in the ply frame
-        return dr.select(ring > BOUND_MARGIN * lv.radius, ring / stretch(ring, tau_outer(ring)), detail)
+        return dr.maximum(ring / stretch(ring, tau_outer(ring)), detail)
 
     def _near_along(self, x, y, z, phases, stretch):
         if self.plies is None:
@@ -306,7 +308,7 @@ class YarnField:
             rest = lv.rest_bound(r)
             d = dr.minimum(dr.minimum(da, db), rest / stretch(rest, outer(rest)))
             ring = r - lv.radius
-            d = dr.select(ring > BOUND_MARGIN * lv.radius, ring / stretch(ring, 0.0), d)
+            d = dr.maximum(ring / stretch(ring, 0.0), d)
         if self.yarn.has_cover:
             r = dr.sqrt(dr.square(x) + dr.square(y))
             shell = dr.abs(r - self.cover_rc) - 0.5 * self.cover_t
@@ -314,7 +316,7 @@ class YarnField:
             if self.cover_half_angle < math.pi:
                 dc_detail, _ = self.cover(x, y, z, ph=phases[2], lipschitz=False)
                 tau = abs(self.cover_rate) * dr.minimum(r + dr.abs(dc_detail), dr.maximum(r, self.R + self.cover_t))
-                dc = dr.select(shell > BOUND_MARGIN * self.R, dc, dc_detail / stretch(dc_detail, tau))
+                dc = dr.maximum(dc, dc_detail / stretch(dc_detail, tau))
             d = dr.minimum(d, dc)
         return d
 
