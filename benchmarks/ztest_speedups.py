@@ -4,6 +4,7 @@ against renders saved before a change (the project's oracle, mitsuba_fabric.orac
     python benchmarks/ztest_speedups.py --save DIR        # before the change
     python benchmarks/ztest_speedups.py --against DIR     # after: exit 1 if any scene fails
     python benchmarks/ztest_speedups.py --against DIR --planted-defect   # must fail
+    python benchmarks/ztest_speedups.py --compare DIR_BEFORE DIR_AFTER    # two saved sets
 
 Each scene is rendered in PASSES independent passes (seed ``--seed``; use another seed after the
 change so that the two estimates are independent); the per-pixel variance of each mean comes
@@ -56,10 +57,26 @@ def _thicken(xml_path, tmp):
     return out
 
 
+def _with_footprint(xml_path, tmp, footprint):
+    """The scene with the fabric_path integrator's footprint set (replacing any given)."""
+    text = open(xml_path).read()
+    text = re.sub(r'<float name="footprint" value="[^"]*"/>', "", text)
+    text = re.sub(r'(<integrator type="fabric_path"[^>]*?)(/?)>',
+                  lambda m: m.group(1) + ">" + f'<float name="footprint" value="{footprint!r}"/>'
+                  + ("</integrator>" if m.group(2) else ""), text, count=1)
+    out = os.path.join(tmp, "fp_" + os.path.basename(xml_path))
+    with open(out, "w") as f:
+        f.write(text)
+    return out
+
+
 def render(path, res, seed):
     import mitsuba as mi
 
-    from mitsuba_fabric.jobs.render import load_scene
+    try:
+        from mitsuba_fabric.jobs.render import load_scene
+    except ImportError:                      # older layout
+        from mitsuba_fabric.render import load_scene
     scene = load_scene(path, res)
     imgs = [np.array(mi.render(scene, spp=SPP_PER_PASS, seed=seed * 1000 + k), np.float64)[..., :3]
             for k in range(PASSES)]
@@ -67,15 +84,35 @@ def render(path, res, seed):
     return p.mean(0), p.var(0, ddof=1) / PASSES
 
 
+def _report(name, r, mean, ref_mean):
+    d = r.details
+    print(f"{name}: {'pass' if r.passed else 'FAIL'}  failed {d['n_failed']}/{d['n_tests']}  "
+          f"max |z| {d['max_abs_z']:.2f}  mean {mean.mean():.4f} vs {ref_mean.mean():.4f}", flush=True)
+    return bool(r.passed)
+
+
 def main():
     ap = argparse.ArgumentParser()
     g = ap.add_mutually_exclusive_group(required=True)
     g.add_argument("--save")
     g.add_argument("--against")
+    g.add_argument("--compare", nargs=2, metavar=("REFERENCE_DIR", "CANDIDATE_DIR"),
+                   help="Z-test two saved sets (saved with different seeds) without rendering")
     ap.add_argument("--seed", type=int)
     ap.add_argument("--planted-defect", action="store_true")
     ap.add_argument("--only", help="comma-separated scene names")
+    ap.add_argument("--footprint", type=float, help="set the integrator's footprint in every scene")
     args = ap.parse_args()
+    if args.compare:
+        from mitsuba_fabric.oracle.ztest import ztest
+        ok = True
+        for name in sorted(f[:-4] for f in os.listdir(args.compare[0]) if f.endswith(".npz")):
+            ref = np.load(os.path.join(args.compare[0], name + ".npz"))
+            cand = np.load(os.path.join(args.compare[1], name + ".npz"))
+            ok &= _report(name, ztest(cand["mean"], ref["mean"], ref["var"], cand["var"], alpha=ALPHA,
+                                      reference_dof=PASSES - 1, candidate_dof=PASSES - 1),
+                          cand["mean"], ref["mean"])
+        return 0 if ok else 1
     import mitsuba_fabric as mf
     mf.set_variant("llvm_ad_rgb")
     from mitsuba_fabric.oracle.ztest import ztest
@@ -87,6 +124,8 @@ def main():
                 continue
             if args.planted_defect:
                 path = _thicken(path, tmp)
+            if args.footprint is not None:
+                path = _with_footprint(path, tmp, args.footprint)
             mean, var = render(path, res, seed)
             if args.save:
                 os.makedirs(args.save, exist_ok=True)
@@ -96,10 +135,7 @@ def main():
             ref = np.load(os.path.join(args.against, name + ".npz"))
             r = ztest(mean, ref["mean"], ref["var"], var, alpha=ALPHA,
                       reference_dof=PASSES - 1, candidate_dof=PASSES - 1)
-            d = r.details
-            print(f"{name}: {'pass' if r.passed else 'FAIL'}  failed {d['n_failed']}/{d['n_tests']}  "
-                  f"max |z| {d['max_abs_z']:.2f}  mean {mean.mean():.4f} vs {ref['mean'].mean():.4f}")
-            ok &= bool(r.passed)
+            ok &= _report(name, r, mean, ref["mean"])
     return 0 if ok else 1
 
 

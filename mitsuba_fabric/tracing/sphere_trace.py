@@ -48,6 +48,9 @@ BISECTION_STEPS = 24
 #: field divided by L the overlap holds for omega <= 2 L / (L + 1), so 1.6 is safe from L ~ 4 up
 #: and the approach needs about half the steps of omega ~ 1.
 OVER_RELAXATION = 1.6
+#: After a failed over-relaxed step the ray's excess omega - 1 shrinks by this factor: rays in a
+#: stiff field (where omega = 1.6 keeps failing) settle near plain steps, the others keep 1.6.
+OVER_RELAXATION_BACKOFF = 0.8
 
 
 def slab_interval(o, d, half_extents):
@@ -88,7 +91,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
     t_in = Float(t_end)                           # first point past a crossing (sign march)
     bracketed = dr.zeros(Bool, dr.width(t))
     band = dr.zeros(Bool, dr.width(t)) | (cone_l > 0.0)   # footprint band: stop in it, no confirming
-    omega = OVER_RELAXATION if over_relaxation is None else over_relaxation
+    omega = dr.full(Float, OVER_RELAXATION if over_relaxation is None else over_relaxation, dr.width(t))
     f_prev = dr.zeros(Float, dr.width(t))
     relaxed_step = dr.zeros(Float, dr.width(t))        # > 0: the last step was over-relaxed
     while active:
@@ -101,6 +104,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         failed = (relaxed_step > 0.0) & ((f < 0.0) | (f + f_prev < relaxed_step))
         t = dr.select(failed, t - relaxed_step + relaxation * f_prev, t)
         relaxed_step = dr.select(failed, 0.0, relaxed_step)
+        omega = dr.select(failed, 1.0 + OVER_RELAXATION_BACKOFF * (omega - 1.0), omega)
         escaped |= ~failed & (f > 2.0 * eps)
         close = ~failed & ~marching & (f < eps) & escaped
         if march_step > 0.0:
@@ -119,7 +123,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         step = dr.select(escaped, relaxation * f, dr.maximum(f, eps))
         step = dr.select(marching, dr.maximum(step, march_step), step)
         # (an uncertified step never leaves the span: near its end take the plain step)
-        relaxed = ~failed & ~marching & escaped & (omega > relaxation) & (t + omega * f <= t_end)
+        relaxed = ~failed & ~marching & escaped & (omega > 1.0) & (t + omega * f <= t_end)
         step = dr.select(relaxed, omega * f, step)
         f_prev = dr.select(failed, f_prev, f)
         relaxed_step = dr.select(relaxed, step, 0.0)
