@@ -51,10 +51,20 @@ def _thicken(xml_path, tmp):
         return f'{m.group(1)}{float(m.group(2)) * 1.03:.6g}"'
     text = re.sub(r'(name="[\w]+\.(?:radius|radius_width|radius_height|fibre_radius|ply_radius)" value=")'
                   r'([0-9.eE+-]+)"', bump, text)
+    _beside(xml_path, tmp)
     out = os.path.join(tmp, "defect_" + os.path.basename(xml_path))
     with open(out, "w") as f:
         f.write(text)
     return out
+
+
+def _beside(xml_path, tmp):
+    """Files the scene names relative to itself (masks) stay reachable from its edited copy."""
+    for name in os.listdir(os.path.dirname(os.path.abspath(xml_path))):
+        src = os.path.join(os.path.dirname(os.path.abspath(xml_path)), name)
+        dst = os.path.join(tmp, name)
+        if os.path.isdir(src) and not os.path.exists(dst):
+            os.symlink(src, dst)
 
 
 def _with_footprint(xml_path, tmp, footprint):
@@ -64,6 +74,7 @@ def _with_footprint(xml_path, tmp, footprint):
     text = re.sub(r'(<integrator type="fabric_path"[^>]*?)(/?)>',
                   lambda m: m.group(1) + ">" + f'<float name="footprint" value="{footprint!r}"/>'
                   + ("</integrator>" if m.group(2) else ""), text, count=1)
+    _beside(xml_path, tmp)
     out = os.path.join(tmp, "fp_" + os.path.basename(xml_path))
     with open(out, "w") as f:
         f.write(text)
