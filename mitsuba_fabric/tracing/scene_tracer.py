@@ -134,7 +134,7 @@ class SceneTracer:
         return len(fabrics) == len(self.targets) and all(t.inst is f for t, f in zip(self.targets, fabrics))
 
     # ---- one fabric, one segment -----------------------------------------------------------
-    def _trace_segment(self, f, ray, t_limit, cone, active):
+    def _trace_segment(self, f, ray, t_limit, cone, active, locate=True):
         """Sphere-trace fabric f along ``ray`` up to world distance ``t_limit``.
         Returns (hit, t_world, steps, local hit point, exhausted). ``cone`` (footprint radians) needs no
         conversion: a footprint of cone * t is the same angle in local and world units."""
@@ -147,7 +147,7 @@ class SceneTracer:
         t1 = dr.minimum(t1, t_limit * scale)
         hit, t, steps, exhausted = sphere_trace(
             lambda p: f.field.distance(p, d), o, d, t0, t1, f.eps_abs, cone, self.max_steps, self.relaxation,
-            active & (t0 <= t1), lipschitz=f.field.lipschitz, march_step=f.march_step)
+            active & (t0 <= t1), lipschitz=f.field.lipschitz, march_step=f.march_step, locate=locate)
         return hit, t / scale, steps, o + d * t, exhausted
 
     @dr.syntax
@@ -309,7 +309,7 @@ class SceneTracer:
             yarn = mi.Bool(False)
             for f in self.targets:
                 mine = todo & (key == f.key)
-                hit, _, _, _, lost = self._trace_segment(f, ray, ray.maxt, 0.0, mine)
+                hit, _, _, _, lost = self._trace_segment(f, ray, ray.maxt, 0.0, mine, locate=False)
                 yarn |= hit & mine
                 exhausted |= lost & mine
             blocked |= yarn

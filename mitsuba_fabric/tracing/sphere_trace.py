@@ -67,7 +67,7 @@ def slab_interval(o, d, half_extents):
 
 @dr.syntax
 def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relaxation, active,
-                 lipschitz=1.0, march_step=0.0, over_relaxation=None):
+                 lipschitz=1.0, march_step=0.0, over_relaxation=None, locate=True):
     """March along ``o + t d`` (``d`` unit) from ``t_start`` to ``t_end``.
 
     ``distance`` is a callable ``Point -> Float``: a lower bound of the distance, divided by
@@ -142,7 +142,8 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
     # bisect the bracketed crossings, t_out (origin's side) < root <= t_in, to 2^-12 march steps
     it = dr.zeros(dr.uint32_array_t(Float), dr.width(t))
     tol = march_step * BISECTION_TOLERANCE
-    while bracketed & (it < BISECTION_STEPS) & (t_in - t_out > tol):
+    # (``locate=False``: a yes/no query such as a shadow ray needs the bracket, not the root)
+    while bracketed & (it < (BISECTION_STEPS if locate else 0)) & (t_in - t_out > tol):
         mid = 0.5 * (t_out + t_in)
         past = side * distance(o + d * mid) < 0.0
         t_in = dr.select(past, mid, t_in)
