@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..field.fabric import BIG, _GroundLayer, _ZoneLayer
+from ..field.fabric import BIG, MIN_DIRECTION, _GroundLayer, _ZoneLayer
 from ..model.pattern import TIE_BACK, TIE_FACE
 from ..field.yarn import BOUND_MARGIN, COMPONENT_COVER, COMPONENT_FIBRE
 
@@ -135,6 +135,11 @@ class FieldGenerator:
     def generate(self) -> FieldCode:
         ff, desc, o, p = self.ff, self.desc, self.out, self.p
         o(f"// ---- fabric {p}: {desc.warp.count} ends x {desc.weft.count} picks")
+        # local Lipschitz factor of a twist / shear (sdf.twist_lipschitz_local, shear_lipschitz_local)
+        o(f"float {p}_twl(float rate, float r, float d, float radius) {{"
+          " float h = 0.5 * abs(rate) * min(r + abs(d), max(r, radius)); return h + sqrt(1.0 + h * h); }")
+        o(f"float {p}_shl(float slope, float curvature, float d, float max_slope) {{"
+          " float h = 0.5 * min(abs(slope) + curvature * abs(d), max_slope); return h + sqrt(1.0 + h * h); }")
         # weave unit
         pw, ew = desc.weave.shape
         self.weave_shape = (pw, ew)
@@ -166,6 +171,13 @@ class FieldGenerator:
         o(f"  float d = {fl(BIG)};")
         for n, k in zip(names, kinds):
             o(f"  if (u_hide.{xyz[k]} == 0) d = min(d, {n}_dist(p - vec3(0.0, 0.0, u_explode.{xyz[k]})));")
+        o("  return d;")
+        o("}")
+        # free length along a (local, unit) ray direction: FabricField.distance(p, direction)
+        o(f"float {p}_dista(vec3 p, vec3 dir) {{")
+        o(f"  float d = {fl(BIG)};")
+        for n, k in zip(names, kinds):
+            o(f"  if (u_hide.{xyz[k]} == 0) d = min(d, {n}_dista(p - vec3(0.0, 0.0, u_explode.{xyz[k]}), dir));")
         o("  return d;")
         o("}")
         o(f"void {p}_surface(vec3 p, out float best, out uint comp, out float index, out int type_id, out vec3 tan) {{")
@@ -260,7 +272,8 @@ class FieldGenerator:
             L.append(f"  float dd = sqrt(cx * cx + cy * cy) - {fl(lv.child_radius)};")
             if rate != 0.0:
                 L.append(f"  float ring = sqrt(x * x + y * y) - {fl(lv.radius)};")
-                L.append(f"  float d = ring > {fl(BOUND_MARGIN * lv.radius)} ? ring : dd / {fl(lv.lipschitz)};")
+                L.append(f"  float d = ring > {fl(BOUND_MARGIN * lv.radius)} ? ring :"
+                         f" dd / {self.p}_twl({fl(lv.rate)}, sqrt(x * x + y * y), dd, {fl(lv.radius)});")
             else:
                 L.append("  float d = dd;")
             if want_t:
@@ -325,7 +338,8 @@ class FieldGenerator:
             L.append("  float dd = min(min(da, db), rest);")
             if rate != 0.0:
                 L.append(f"  float ring = sqrt(x * x + y * y) - {fl(lv.radius)};")
-                L.append(f"  float dcore = ring > {fl(BOUND_MARGIN * lv.radius)} ? ring : dd / {fl(lv.lipschitz)};")
+                L.append(f"  float dcore = ring > {fl(BOUND_MARGIN * lv.radius)} ? ring :"
+                         f" dd / {self.p}_twl({fl(lv.rate)}, sqrt(x * x + y * y), dd, {fl(lv.radius)});")
             else:
                 L.append("  float dcore = dd;")
             if want_t:
@@ -348,7 +362,8 @@ class FieldGenerator:
                     L.append("  float vx = x, vy = y;")
                 L.append(f"  float delta = abs(atan(vy, vx)) - {fl(f.cover_half_angle)};")
                 L.append(f"  float wedge = sign(delta) * max(rr, 1e-30) * sin(min(abs(delta), {fl(0.5 * math.pi)}));")
-                L.append(f"  float dcov = shell > {fl(BOUND_MARGIN * f.R)} ? shell : max(shell, wedge) / {fl(f.cover_lipschitz)};")
+                L.append(f"  float cdet = max(shell, wedge); float dcov = shell > {fl(BOUND_MARGIN * f.R)} ? shell :"
+                         f" cdet / {self.p}_twl({fl(f.cover_rate)}, rr, cdet, {fl(f.R + f.cover_t)});")
             else:
                 L.append("  float dcov = shell;")
             if want_t:
@@ -373,6 +388,108 @@ class FieldGenerator:
             o(f"  if (dcov < d) {{ d = dcov; comp = {COMPONENT_COVER}u; t = tcov; }}")
         o("  return d;")
         o("}")
+        if layer.curvature is not None:
+            self.yarn_along_fns(name, f, layer, has_cover, ph, phase_lines)
+
+    def yarn_along_fns(self, name, f, layer, has_cover, ph, phase_lines):
+        """Emit ``float NAME_da(x, y, z, ref, vec4 sa)``: :meth:`YarnField.distance_along`, a bound
+        on the free length along a ray (already divided), with the layer's stretch of the ray
+        direction ``sa = (|d_across|, |d_along|, |d_z|, dh)`` (``_LayerBase._yarn``)."""
+        o = self.out
+        yarn = f.yarn
+        k = yarn.radius_width / yarn.radius_height
+        if "radii_swapped" in self.defects:
+            k = 1.0 / k
+        o(f"float {name}_st(float d, float tau, vec4 sa) {{")
+        o(f"  float slope = min(abs(sa.w) + {fl(layer.curvature)} * abs(d), {fl(layer.max_slope)});")
+        o(f"  float m = sqrt(sa.x * sa.x + pow({fl(k)} * (sa.z + slope * sa.y), 2.0));")
+        o("  return sqrt((m + tau * sa.y) * (m + tau * sa.y) + sa.y * sa.y);")
+        o("}")
+        fib = f.fibres
+        frate = abs(fib.rate)
+        plies = f.plies
+        orate = abs(plies.rate) if plies is not None else 0.0
+
+        def tau(rate, r, d, radius):
+            return "0.0" if rate == 0.0 else f"{fl(rate)} * min({r} + abs({d}), max({r}, {fl(radius)}))"
+
+        # fibres of one ply along the ray (YarnField._fibres_along); rout: radius in the yarn
+        o(f"float {name}_plyA(float x, float y, float z, float ph_fib, vec4 sa, float rout) {{")
+        rate = self.rate(fib.rate)
+        o("  float ux = x, uy = y;")
+        if rate != 0.0:
+            o(f"  {{ float a = {fl(rate)} * z + ph_fib; float c = cos(a), s = sin(a);"
+              " ux = c * x + s * y; uy = -s * x + c * y; }")
+        if fib.count > 1:
+            sector = 2.0 * math.pi / fib.count
+            o(f"  float i = roundEven(atan(uy, ux) * {fl(fib.count / (2.0 * math.pi))});")
+            o(f"  float ca = cos(i * {fl(sector)}), sa_ = sin(i * {fl(sector)});")
+            o(f"  float cx = ca * ux + sa_ * uy - {fl(fib.orbit)}, cy = -sa_ * ux + ca * uy;")
+        else:
+            o("  float cx = ux, cy = uy;")
+        o(f"  float dd = sqrt(cx * cx + cy * cy) - {fl(fib.child_radius)};")
+        o("  float r = sqrt(x * x + y * y);")
+        to = "0.0" if plies is None else tau(orate, "rout", "dd", plies.radius)
+        o(f"  float det = dd / {name}_st(dd, {to} + {tau(frate, 'r', 'dd', fib.radius)}, sa);")
+        if fib.rate == 0.0 and plies is None:
+            o("  return det;")
+        else:
+            o(f"  float ring = r - {fl(fib.radius)};")
+            tor = "0.0" if plies is None else tau(orate, "rout", "ring", plies.radius)
+            o(f"  return max(ring / {name}_st(ring, {tor}, sa), det);")
+        o("}")
+        r_out = yarn.outer_radius
+        o(f"float {name}_da(float x, float y, float z, uint ref, vec4 sa) {{")
+        o("  float r2 = x * x + y * y;")
+        o(f"  if (r2 > {fl((r_out * (1.0 + BOUND_MARGIN)) ** 2)}) {{ float d = sqrt(r2) - {fl(r_out)};"
+          f" return d / {name}_st(d, 0.0, sa); }}")
+        for ln in phase_lines():
+            o(ln)
+        fib_arg = "ph_fib" if "fib" in ph else "0.0"
+        if plies is None:
+            o(f"  float dcore = {name}_plyA(x, y, z, {fib_arg}, sa, 0.0);")
+        else:
+            lv = plies
+            prate = self.rate(lv.rate)
+            sector = 2.0 * math.pi / lv.count
+            o("  float ux = x, uy = y;")
+            if prate != 0.0:
+                o(f"  {{ float a = {fl(prate)} * z + ph_ply; float c = cos(a), s = sin(a);"
+                  " ux = c * x + s * y; uy = -s * x + c * y; }")
+            o("  float th = atan(uy, ux);")
+            o(f"  float i0 = roundEven(th * {fl(lv.count / (2.0 * math.pi))});")
+            o(f"  float i1 = i0 + (th >= i0 * {fl(sector)} ? 1.0 : -1.0);")
+            o(f"  float c0 = cos(i0 * {fl(sector)}), s0 = sin(i0 * {fl(sector)});")
+            o(f"  float c1 = cos(i1 * {fl(sector)}), s1 = sin(i1 * {fl(sector)});")
+            o(f"  float ax = c0 * ux + s0 * uy - {fl(lv.orbit)}, ay = -s0 * ux + c0 * uy;")
+            o(f"  float bx = c1 * ux + s1 * uy - {fl(lv.orbit)}, by = -s1 * ux + c1 * uy;")
+            o("  float r = sqrt(x * x + y * y);")
+            o(f"  float da = {name}_plyA(ax, ay, z, {fib_arg}, sa, r), db = {name}_plyA(bx, by, z, {fib_arg}, sa, r);")
+            dtheta = min(2.0 * math.pi / lv.count, math.pi)
+            o(f"  float rest = sqrt(max(r * r + {fl(lv.orbit ** 2)} - {fl(2.0 * lv.orbit * math.cos(dtheta))} * r, 0.0))"
+              f" - {fl(lv.child_radius)};")
+            o(f"  float dcore = min(min(da, db), rest / {name}_st(rest, {tau(orate, 'r', 'rest', lv.radius)}, sa));")
+            o(f"  float ring = r - {fl(lv.radius)};")
+            o(f"  dcore = max(ring / {name}_st(ring, 0.0, sa), dcore);")
+        if has_cover:
+            crate = self.rate(f.cover_rate)
+            o("  float rr = sqrt(x * x + y * y);")
+            o(f"  float shell = abs(rr - {fl(f.cover_rc)}) - {fl(0.5 * f.cover_t)};")
+            o(f"  float dcov = shell / {name}_st(shell, 0.0, sa);")
+            if f.cover_half_angle < math.pi:
+                if crate != 0.0:
+                    o(f"  float ca_ = {fl(crate)} * z + ph_cov; float cc = cos(ca_), cs = sin(ca_);"
+                      " float vx = cc * x + cs * y, vy = -cs * x + cc * y;")
+                else:
+                    o("  float vx = x, vy = y;")
+                o(f"  float delta = abs(atan(vy, vx)) - {fl(f.cover_half_angle)};")
+                o(f"  float wedge = sign(delta) * max(rr, 1e-30) * sin(min(abs(delta), {fl(0.5 * math.pi)}));")
+                o("  float cdet = max(shell, wedge);")
+                o(f"  dcov = max(dcov, cdet / {name}_st(cdet, {tau(abs(f.cover_rate), 'rr', 'cdet', f.R + f.cover_t)}, sa));")
+            o("  return min(dcore, dcov);")
+        else:
+            o("  return dcore;")
+        o("}")
 
     def yarn_call(self, name, f, layer, want_surface, sfac, ds, target):
         """GLSL statements for ``_LayerBase._yarn``: needs v, w, zloc, ref, dh[, cut] in scope and
@@ -387,9 +504,24 @@ class FieldGenerator:
         margin = BOUND_MARGIN * yarn.half_width
         lip = max(1.0, (R1 / R2) / layer._min_scale) * layer.slope_l
         cy = f"w * {fl(k)}" if sfac is None else f"w * ({fl(k)} / {sfac})"
+        if want_surface == "along":
+            # _LayerBase._yarn with a direction: the box as two slabs, each a free length along
+            # the ray, and the yarn's own free length (sd = |direction| in the layer's axes)
+            mn = fl(MIN_DIRECTION)
+            return [f"  {{ float detail = {name}_da(v, {cy}, zloc, ref, vec4(sd, dh));",
+                    f"    float box_along = max((abs(v) - {fl(yarn.half_width)}) / max(sd.x, {mn}),"
+                    f" (abs(w) - {fl(hh)}) / max(sd.z + {fl(layer.max_slope)} * sd.y, {mn}));",
+                    f"    {target} = max(max(box_along, detail), cut / max(sd.y, {mn})); }}"]
         L = [f"  {{ float box = max(abs(v) - {fl(yarn.half_width)}, (abs(w) - {fl(hh)} * {sf}) / {fl(layer.box_l)});"]
         if not want_surface:
-            L.append(f"    float dd = box > {fl(margin)} ? box : {name}_d(v, {cy}, zloc, ref) / {fl(lip)};")
+            if layer.curvature is not None and layer.max_slope > 0.0:
+                # the shear's factor along the segment to the nearest surface (shorter than |dy|)
+                kk = max(1.0, (R1 / R2) / layer._min_scale)
+                L.append(f"    float dd = box;")
+                L.append(f"    if (!(box > {fl(margin)})) {{ float dy = {name}_d(v, {cy}, zloc, ref);"
+                         f" dd = dy / ({fl(kk)} * {self.p}_shl(dh, {fl(layer.curvature)}, dy, {fl(layer.max_slope)})); }}")
+            else:
+                L.append(f"    float dd = box > {fl(margin)} ? box : {name}_d(v, {cy}, zloc, ref) / {fl(lip)};")
             L.append(f"    {target} = max(dd, cut); }}")
             return L
         L.append(f"    uint cc; vec3 tt; float ds_ = {name}_s(v, {cy}, zloc, ref, cc, tt);")
@@ -451,17 +583,23 @@ class FieldGenerator:
         if multi_cls:
             cls = [layer.class_of[t] for t in seq]
             o(f"const int {lname}_cls[{len(seq)}] = int[{len(seq)}]({', '.join(str(c) for c in cls)});")
-        for want_surface in (False, True):
+        for want_surface in (False, True, "along"):
             self._ground_eval(lname, layer, want_surface, seq, multi_cls)
 
     def _ground_eval(self, lname, layer, want_surface, seq, multi_cls):
         o = self.out
+        along = want_surface == "along"
+        want_surface = bool(want_surface) and not along
         if want_surface:
             o(f"void {lname}_surf(vec3 p, inout float cand, inout uint comp, inout float index, inout int type_id, inout vec3 tan) {{")
+        elif along:
+            o(f"float {lname}_dista(vec3 p, vec3 dir) {{")
         else:
             o(f"float {lname}_dist(vec3 p) {{")
         a, l = ("p.x", "p.y") if layer.warp_like else ("p.y", "p.x")
         o(f"  float a = {a}, l = {l};")
+        if along:
+            o(f"  vec3 sd = abs(vec3({a.replace('p.', 'dir.')}, {l.replace('p.', 'dir.')}, dir.z));")
         o(f"  float z = p.z - {fl(layer.z_offset)};")
         na, sa, ca = layer.n_a, layer.s_a, layer.c_a
         nc, sc, cc = layer.n_c, layer.s_c, layer.c_c
@@ -472,6 +610,8 @@ class FieldGenerator:
             o(f"  float left = j0 > 0.0 ? a - (x0 - {fl(sa)}) : {fl(BIG)};")
             o(f"  float right = j1 < {fl(na - 1)} ? (x1 + {fl(sa)}) - a : {fl(BIG)};")
             o(f"  float best = min(left, right) - {fl(layer.max_half_width)};")
+            if along:
+                o(f"  best /= max(sd.x, {fl(MIN_DIRECTION)});")
         o(f"  float fc = floor(l / {fl(sc)} + {fl(cc)});")
         o(f"  float i0 = clamp(fc, 0.0, {fl(nc - 1)}), i1 = clamp(fc + 1.0, 0.0, {fl(nc - 1)});")
         o(f"  float y0 = (i0 - {fl(cc)}) * {fl(sc)};")
@@ -526,7 +666,8 @@ class FieldGenerator:
                 o("      uint comp_; vec3 tan_;")
                 body = self.yarn_call(f"{lname}_c{ci}", f, layer, True, sfac, ds, "dsel")
             else:
-                body = self.yarn_call(f"{lname}_c{ci}", f, layer, False, sfac, ds, "dsel")
+                mode = "along" if along and layer.curvature is not None else False
+                body = self.yarn_call(f"{lname}_c{ci}", f, layer, mode, sfac, ds, "dsel")
             for ln in body:
                 o("    " + ln.replace("dh *", "dhc *"))
             if multi_cls:
@@ -558,14 +699,19 @@ class FieldGenerator:
             o(f"  h = state == {s}u ? {fl(layer.heights[s])} : h;")
         o("  return h;")
         o("}")
-        for want_surface in (False, True):
+        for want_surface in (False, True, "along"):
             self._zone_eval(lname, layer, want_surface)
 
     def _zone_eval(self, lname, layer, want_surface):
         o = self.out
         grid = f"{self.p}_slot{layer.slot}"
+        along = want_surface == "along"
+        want_surface = bool(want_surface) and not along
         if want_surface:
             o(f"void {lname}_surf(vec3 p, inout float cand, inout uint comp, inout float index, inout int type_id, inout vec3 tan) {{")
+        elif along:
+            o(f"float {lname}_dista(vec3 p, vec3 dir) {{")
+            o("  vec3 sd = abs(vec3(dir.y, dir.x, dir.z));")
         else:
             o(f"float {lname}_dist(vec3 p) {{")
         o("  float a = p.y, l = p.x;")
@@ -585,7 +731,10 @@ class FieldGenerator:
             o(f"  float best = min(left, right) - {fl(layer.max_half_width)};")
             o(f"  float lc = j0 > 0.0 ? l - (x0 - {fl(half)}) : {fl(BIG)};")
             o(f"  float rc = j1 < {fl(nc - 1)} ? (x1 + {fl(half)}) - l : {fl(BIG)};")
-            o("  best = min(best, min(lc, rc));")
+            if along:
+                o(f"  best = min(best / max(sd.x, {fl(MIN_DIRECTION)}), min(lc, rc) / max(sd.y, {fl(MIN_DIRECTION)}));")
+            else:
+                o("  best = min(best, min(lc, rc));")
         o(f"  float t = clamp((l - x0) / {fl(sc)}, 0.0, 1.0);")
         o(f"  float blend = 0.5 - 0.5 * cos({fl(math.pi)} * t), dblend = {fl(0.5 * math.pi)} * sin({fl(math.pi)} * t);")
         o("  float zloc = l - x0;")
@@ -614,7 +763,8 @@ class FieldGenerator:
             o("        float dsel;")
             if want_surface:
                 o("        uint comp_; vec3 tan_;")
-            for ln in self.yarn_call(f"{lname}_c{ci}", f, layer, want_surface, None, None, "dsel"):
+            mode = "along" if along and layer.curvature is not None else want_surface
+            for ln in self.yarn_call(f"{lname}_c{ci}", f, layer, mode, None, None, "dsel"):
                 o("      " + ln)
             ok = "valid" if len(layer.fields) == 1 else f"valid && cls == {ci}"
             o(f"        if (!({ok})) dsel = {fl(BIG)};")

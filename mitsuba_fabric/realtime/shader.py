@@ -23,7 +23,8 @@ import math
 import numpy as np
 
 from . import shading
-from ..tracing.scene_tracer import PROJECTION_STEPS
+from ..tracing import sphere_trace as ST
+from ..tracing.scene_tracer import MARCH_STEP_FRACTION, PROJECTION_STEPS
 from .glsl_field import DEFECTS, FieldGenerator, fl
 
 #: ambient-occlusion rays per shaded point (cosine-distributed, rotated per pixel)
@@ -134,9 +135,14 @@ class ShaderSource:
             o(f"const float {p}_EPS = {fl(code.eps_abs)};")
             o(f"const float {p}_GH = {fl(code.grad_h)};")
             o(f"const float {p}_LIP = {fl(code.lipschitz)};")
+            lipdiv = "1.0" if "footprint_not_divided" in self.defects else f"{p}_LIP"
+            omega, relax, backoff = fl(ST.OVER_RELAXATION), fl(d.relaxation), fl(ST.OVER_RELAXATION_BACKOFF)
+            max_steps, budget, bisect = d.max_steps, ST.SIGN_MARCH_BUDGET, ST.BISECTION_STEPS
+            march = fl(MARCH_STEP_FRACTION * fd.inst.field().feature_size)
+            min_ulps, bis_tol = fl(ST.MARCH_MIN_ULPS * ST.ULP), fl(ST.BISECTION_TOLERANCE)
             o(f"""
 // sphere tracing of fabric {k} along a world ray, as mitsuba_fabric.tracing.sphere_trace.sphere_trace
-bool {p}_trace(vec3 ow, vec3 dw, float tmax_w, float cone, out float t_w, out vec3 pl, out int steps) {{
+bool {p}_trace(vec3 ow, vec3 dw, float tmax_w, float cone, bool locate, out float t_w, out vec3 pl, out int steps) {{
   vec3 o = ({p}_TL * vec4(ow, 1.0)).xyz;
   vec3 dd = mat3({p}_TL) * dw;
   float scale = length(dd);
@@ -150,21 +156,51 @@ bool {p}_trace(vec3 ow, vec3 dw, float tmax_w, float cone, out float t_w, out ve
   float t1 = min(min(min(tmx.x, tmx.y), tmx.z), tmax_w * scale);
   steps = 0; t_w = 0.0; pl = o;
   if (!(t0 <= t1)) return false;
+  // the field is the free length along the ray (both ways), divided by its Lipschitz factor;
+  // the footprint band on it is cone * t / L, so that the true band is cone * t
+  float cone_l = cone / {lipdiv};
   float t = t0;
-  float f0 = {p}_dist(o + d * t);
+  float f0 = {p}_dista(o + d * t, d);
   float side = f0 < 0.0 ? -1.0 : 1.0;
-  bool escaped = (t0 > 0.0) || (abs(f0) > 2.0 * ({p}_EPS + cone * t));
-  bool hit = false;
-  for (int s = 0; s < {d.max_steps}; s++) {{
-    float f = side * {p}_dist(o + d * t);
-    float eps = {p}_EPS + cone * t;
-    escaped = escaped || (f > 2.0 * eps);
-    bool close = (f < eps) && escaped;
+  bool escaped = (t0 > 0.0) || (abs(f0) > 2.0 * ({p}_EPS + cone_l * t));
+  bool band = cone_l > 0.0;      // footprint band: stop in it; else confirm by the sign march
+  bool hit = false, marching = false, bracketed = false;
+  float t_out = t, t_in = t1;
+  float omega = {omega}, f_prev = 0.0, relaxed_step = 0.0;
+  for (int s = 0; s < {max_steps} + {budget}; s++) {{
+    float f = side * {p}_dista(o + d * t, d);
+    float eps = {p}_EPS + cone_l * t;
+    // an over-relaxed step is certified when the free spheres at both ends overlap; else back to
+    // the plain step from the previous point
+    bool failed = relaxed_step > 0.0 && (f < 0.0 || f + f_prev < relaxed_step);
+    if (failed) {{ t = t - relaxed_step + {relax} * f_prev; relaxed_step = 0.0; omega = 1.0 + {backoff} * (omega - 1.0); }}
+    escaped = escaped || (!failed && f > 2.0 * eps);
+    bool close = !failed && !marching && (f < eps) && escaped;
     steps += 1;
-    if (close) {{ hit = true; break; }}
-    t += escaped ? {fl(d.relaxation)} * f : max(f, eps);
+    if (close && band) {{ hit = true; break; }}
+    marching = marching || close;
+    bool crossed = !failed && marching && (f < 0.0);
+    if (crossed) {{ bracketed = true; t_in = t; break; }}
+    t_out = t;
+    float stp = escaped ? {relax} * f : max(f, eps);
+    if (marching) stp = max(stp, max({march}, {min_ulps} * abs(t)));
+    bool relaxed = !failed && !marching && escaped && omega > 1.0 && t + omega * f <= t1;
+    if (relaxed) stp = omega * f;
+    if (!failed) f_prev = f;
+    relaxed_step = relaxed ? stp : 0.0;
+    if (!failed) t += stp;
     if (t > t1) break;
-    if (steps >= {d.max_steps}) {{ hit = true; break; }}
+    if (!marching && steps >= {max_steps}) marching = true;   // sphere-tracing budget spent
+  }}
+  if (bracketed) {{
+    // bisect the bracketed crossing t_out < root <= t_in (a yes/no query needs only the bracket)
+    for (int it = 0; it < {bisect}; it++) {{
+      if (!locate || !(t_in - t_out > {march} * {bis_tol})) break;
+      float mid = 0.5 * (t_out + t_in);
+      bool past = side * {p}_dista(o + d * mid, d) < 0.0;
+      if (past) t_in = mid; else t_out = mid;
+    }}
+    t = t_out; hit = true;
   }}
   t_w = t / scale; pl = o + d * t;
   return hit;
@@ -251,7 +287,7 @@ Hit scene_intersect(vec3 ow, vec3 dw, float cone) {
   }}""")
             o(f"""  if (!h.far) {{
     float tw; vec3 pl; int st;
-    bool hit = f{k}_trace(ow, dw, h.dist, cone, tw, pl, st);
+    bool hit = f{k}_trace(ow, dw, h.dist, cone, true, tw, pl, st);
     h.steps += st;
     if (hit) {{
       vec3 pw, nw, sw; uint comp; float index; int tid; float off;
@@ -268,15 +304,13 @@ Hit scene_intersect(vec3 ow, vec3 dw, float cone) {
         for r in range(len(d.rects)):
             o(f"  if (R{r}_hit(ow, dw) < maxt) return true;")
         for k in range(len(d.fabrics)):
-            o(f"  if (f{k}_trace(ow, dw, maxt, 0.0, tw, pl, st)) return true;")
+            o(f"  if (f{k}_trace(ow, dw, maxt, 0.0, false, tw, pl, st)) return true;")
         o("  return false;")
         o("}")
         return "\n".join(out)
 
     def _main(self) -> str:
         fp = self.footprint
-        lip = "1.0" if ("footprint_not_divided" in self.defects or not self.fields) else \
-            fl(max(c.lipschitz for c in self.fields))
         srgb = "srgb_twice" in self.defects
         return f"""
 vec3 camera_dir(vec2 px) {{
@@ -296,7 +330,7 @@ void main() {{
   vec3 dw = camera_dir(px);
   vec3 dx = camera_dir(px + vec2(1.0, 0.0));
   g_pix = length(dx - dw);
-  float cone = {fl(fp)} * length(dx - dw) / {lip};
+  float cone = {fl(fp)} * length(dx - dw);   // each fabric divides it by its own L
   Hit h = scene_intersect(ow, dw, cone);
   vec3 rgb = shade(h, ow, dw, px);
   {'rgb = srgb_encode(rgb);' if srgb else ''}
