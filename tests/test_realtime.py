@@ -130,32 +130,82 @@ def judge(cand, ref, metrics=None):
 # ------------------------------------------------------------------------------------------------
 
 
-def test_glsl_field_equals_python_field(ctx):
-    """The generated field, evaluated by the GPU driver, describes the same surfaces as
-    FabricField at random points (same sign of the distance, never a larger bound; same
-    component and yarn index near the yarns), for ground layers, covers, plies and a technique
-    with zones, ties and compression."""
+#: Rounding steps between a point and the coordinates a yarn's distance is computed in (layer
+#: axes, bracket offset, height blend and section scale, twist and polar-repeat rotations, the
+#: final sqrt and subtraction): each rounds to at most an ulp of the largest coordinate, the
+#: fabric's half-extent (twist angles are reduced per cell, so their error, times a yarn radius,
+#: is far below it).
+FIELD_ROUNDING_STEPS = 16
+FIELD_SCENES = ["scenes/reference/yarn_closeup_direct.xml", "scenes/reference/metal_thread_direct.xml",
+                "scenes/espolin.xml"]
+
+
+def field_disagreements(ff, pts, g, p, py_at):
+    """Where the GLSL field ``g`` and the Python field ``p`` (dicts of probe.py) differ beyond
+    float noise. The noise band: every coordinate is within FIELD_ROUNDING_STEPS ulps of the
+    fabric's half-extent of its exact value, and the undivided field changes by at most its
+    Lipschitz factor L times that, so both bounds lie within ``band`` of the exact-arithmetic
+    bound. Checks: the same bound (within band) everywhere; the same sign outside the band; the
+    same yarn index, component and type at points inside a yarn (there the containing yarn is
+    the one named), and at points near a yarn where no other candidate is within noise: where
+    the Python field names the same yarn at offsets of 2 band along each axis (candidate bounds
+    are 1-Lipschitz, so a tie within noise would show there)."""
+    h = np.array(ff.desc.half_extents())
+    band = ff.lipschitz * FIELD_ROUNDING_STEPS * float(np.spacing(np.float32(np.max(h))))
+    out = []
+    gd, pd = g["distance"], p["distance"]
+    if not np.all(np.abs(gd - pd) <= band):
+        out.append(f"bound differs by up to {np.max(np.abs(gd - pd)):.3g} > band {band:.3g}")
+    clear = np.abs(pd) > band
+    if np.any(np.sign(gd[clear]) != np.sign(pd[clear])):
+        out.append(f"sign differs at {np.sum(np.sign(gd[clear]) != np.sign(pd[clear]))} points")
+    stable = np.ones(len(pts), bool)
+    for axis in range(3):
+        for s_ in (-2.0, 2.0):
+            q = pts.copy()
+            q[:, axis] += s_ * band
+            pq = py_at(q)
+            for k in ("yarn_index", "component", "type_id"):
+                stable &= pq[k] == p[k]
+    inside = pd < -band
+    near = np.abs(p["surface_distance"]) < 0.5 * ff.feature_size
+    judged = inside | (near & stable)
+    for k in ("yarn_index", "component", "type_id"):
+        bad = judged & (g[k] != p[k])
+        if np.any(bad):
+            out.append(f"{k} differs at {np.sum(bad)} of {np.sum(judged)} unambiguous points")
+    return out
+
+
+def _field_cases(ctx, defects=()):
     from mitsuba_fabric.tracing.registry import fabrics_in
     from mitsuba_fabric.realtime.probe import glsl_field_at, python_field_at
     rng = np.random.default_rng(3)
-    for path in ["scenes/reference/yarn_closeup_direct.xml", "scenes/reference/metal_thread_direct.xml",
-                 "scenes/espolin.xml"]:
+    for path in FIELD_SCENES:
         scene, _ = _load(os.path.join(ROOT, path), (8, 8))
         ff = fabrics_in(scene)[0].field()
         h = np.array(ff.desc.half_extents())
-        pts = (rng.random((8192, 3)) * 2 - 1) * h
-        g, p = glsl_field_at(ff, pts, ctx=ctx), python_field_at(ff, pts)
-        # both are lower bounds of the distance to the same surfaces (the reference's bound may be
-        # tighter): the same inside / outside everywhere except within float noise of a surface
-        scale = float(np.max(h))
-        clear = np.abs(p["distance"]) > 1e-5 * scale
-        assert np.all(np.sign(g["distance"][clear]) == np.sign(p["distance"][clear])), path
-        assert np.all(np.abs(g["distance"][clear]) <= np.abs(p["distance"][clear]) * 1.0001 + 1e-5 * scale) or \
-            np.max(np.abs(g["distance"] - p["distance"])) < 1e-5 * scale, path
-        near = np.abs(p["surface_distance"]) < 0.5 * ff.feature_size
-        agree = np.mean(g["yarn_index"][near] == p["yarn_index"][near])
-        assert agree > 0.99, (path, agree)       # bounds differ near a yarn, so does the nearer candidate, rarely
-        assert np.mean(g["component"][near] == p["component"][near]) > 0.99, path
+        pts = ((rng.random((8192, 3)) * 2 - 1) * h).astype(np.float32)
+        yield path, ff, pts, glsl_field_at(ff, pts, defects=defects, ctx=ctx), python_field_at(ff, pts), \
+            (lambda q, ff=ff: python_field_at(ff, q))
+
+
+def test_glsl_field_equals_python_field(ctx):
+    """The generated field, evaluated by the GPU driver, is FabricField up to float noise at random
+    points (the same bound, inside / outside, yarn index, component and type where unambiguous),
+    for ground layers, covers, plies and a technique with zones, ties and compression."""
+    for path, ff, pts, g, p, py_at in _field_cases(ctx):
+        assert field_disagreements(ff, pts, g, p, py_at) == [], path
+        # a planted defect of the port's attributes: yarn index one off
+        off = dict(g, yarn_index=g["yarn_index"] + 1.0)
+        assert any("yarn_index" in m for m in field_disagreements(ff, pts, off, p, py_at)), path
+
+
+@pytest.mark.parametrize("defect", ["twist_sign", "weave_shift"])
+def test_field_check_flags_planted_defect(ctx, defect):
+    found = [m for path, ff, pts, g, p, py_at in _field_cases(ctx, (defect,))
+             for m in field_disagreements(ff, pts, g, p, py_at)]
+    assert found, defect
 
 
 @pytest.mark.parametrize("name", DIRECT)
@@ -179,15 +229,7 @@ DEFECT_CASES = {
 }
 
 
-# The reference tracer's footprint band now stops inside the band along the ray's free length
-# without a confirming march; the port still implements the earlier band (|f| < eps + cone t / L
-# on the plain sphere trace), so at footprint 2 the correct port does not match it either.
-_BAND_CHANGED = pytest.mark.xfail(strict=True, reason="port's footprint band predates the reference "
-                                  "tracer's free-length band; exact geometry (footprint 0) is unaffected")
-
-
-@pytest.mark.parametrize("defect", [pytest.param(d, marks=_BAND_CHANGED) if d == "footprint_not_divided" else d
-                                    for d in sorted(DEFECT_CASES)])
+@pytest.mark.parametrize("defect", sorted(DEFECT_CASES))
 def test_planted_defect_is_flagged(ctx, defect):
     name, fp, metrics = DEFECT_CASES[defect]
     ref, data = reference(name, footprint=fp)
