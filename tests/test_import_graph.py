@@ -25,6 +25,7 @@ LAYERS = {
     "mitsuba_fabric.plugins": 5,
     "mitsuba_fabric": 6,
     "mitsuba_fabric.jobs": 7,
+    "mitsuba_fabric.realtime": 7,     # the real-time port is a rendering job beside render/export
     "mitsuba_fabric.cli": 8,
 }
 #: Layers that must stay importable without Mitsuba / Dr.Jit (plain data, images, metrics).
