@@ -38,7 +38,12 @@ def ctx():
 _CACHE: dict = {}
 
 
-REFERENCE_SPP = 128
+#: Samples per pixel of the fresh radiance truth (one render per scene per session, cached in
+#: _CACHE). Its own Monte Carlo noise must leave the radiance gates their power: a 32-spp render
+#: against a 128-spp one of the same scene (four direct scenes, 128 x 96) measured FLIP mean
+#: 0.023-0.069 (gate 0.2), CIEDE2000 mean 0.64-2.2 (gate 6), p95 3.2-6.3 (gate 25), while the
+#: radiance defects move CIEDE2000 by ~20 units; the AOV truth is noise-free (pixel centres).
+REFERENCE_SPP = 32
 
 
 def _load(path, resolution=None, footprint=None):
@@ -213,6 +218,7 @@ def test_port_passes_realtime_profile(ctx, name):
     ref, data = reference(name)
     cand = port(data, ctx)
     rep = judge(cand, ref)
+    print(rep.summary())
     assert rep.passed, rep.summary()
 
 
