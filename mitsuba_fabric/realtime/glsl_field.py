@@ -402,7 +402,7 @@ class FieldGenerator:
             k = 1.0 / k
         o(f"float {name}_st(float d, float tau, vec4 sa) {{")
         o(f"  float slope = min(abs(sa.w) + {fl(layer.curvature)} * abs(d), {fl(layer.max_slope)});")
-        o(f"  float m = sqrt(sa.x * sa.x + pow({fl(k)} * (sa.z + slope * sa.y), 2.0));")
+        o(f"  float q = {fl(k)} * (sa.z + slope * sa.y); float m = sqrt(sa.x * sa.x + q * q);")
         o("  return sqrt((m + tau * sa.y) * (m + tau * sa.y) + sa.y * sa.y);")
         o("}")
         fib = f.fibres
