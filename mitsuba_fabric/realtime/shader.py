@@ -6,8 +6,10 @@ One GLSL body compiles as ``#version 330 core`` (desktop / Mesa llvmpipe) and as
 1. the camera ray of the scene's perspective sensor through the pixel centre;
 2. analytic ray / rectangle tests for the boards, a slab test against each fabric's bounding box
    (the proxy) and, inside it, sphere tracing of the fabric field exactly as
-   :func:`mitsuba_fabric.tracing.sphere_trace.sphere_trace` does (same hit floor, relaxation, step budget,
-   escape logic; pixel footprint ``footprint * pixel angle / L``, 0 = exact geometry);
+   :func:`mitsuba_fabric.tracing.sphere_trace.sphere_trace` does: the field's free length along
+   the ray, over-relaxed steps, the same hit floor, relaxation, step budget and escape logic;
+   without a footprint, hits confirmed by the sign march and bisected; with one, a stop in the
+   band ``footprint * pixel angle / L`` (L: each fabric's Lipschitz factor);
 3. at a yarn hit the same projection onto the surface as the reference tracer (Newton steps
    on the tetrahedron gradient), then the yarn's component, index, type and tangent;
 4. shading by direct light (see :mod:`mitsuba_fabric.realtime.shading`), shadows by a secondary
