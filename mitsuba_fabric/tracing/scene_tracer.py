@@ -24,10 +24,27 @@ from ..model.settings import TracerSettings
 from ..variant import variant_class
 from .registry import fabrics_in, shape_key
 
-#: Normals are central differences with a step of 1e-3 of the finest feature, but never below 16
-#: float32 ulps of the fabric's extent; beyond a tenth of the feature they average over the
-#: fibre's curvature and creases, and the tracer warns (a precision limit of large fabrics).
+#: Normals are central differences with a step of 1e-3 of the finest normal scale (see
+#: :func:`normal_scale`), but never below 16 float32 ulps of the fabric's extent; beyond a tenth of
+#: that scale they average over the fibres' curvature and creases, and the tracer warns (a
+#: precision limit of large fabrics).
 NORMAL_STEP_LIMIT = 0.1
+
+
+def normal_scale(desc, feature_size):
+    """Finest scale a normal must resolve (mm): the field's finest feature, or, where smaller, the
+    axial distance between neighbouring children of a twisted ring, ``1 / (count |turns|)``. At
+    helix angles near 90 degrees the fibres of a ring wind almost across the axis and the creases
+    between them are that far apart, far closer than a fibre radius: on a 9-fibre ply at 50
+    turns/mm (2.2 um apart against a 51 um fibre radius) a step of 1e-3 fibre radius left S/Z-mirrored
+    normals 2.9 degrees apart at p99, 1e-3 of this scale 0.18 degrees."""
+    scale = float(feature_size)
+    for t in desc.yarn_types:
+        levels = [(t.fibres, t.fibre_twist)] + ([(t.plies, t.ply_twist)] if t.has_plies else [])
+        for count, turns in levels:
+            if count > 1 and turns != 0.0:
+                scale = min(scale, 1.0 / (count * abs(turns)))
+    return scale
 
 
 class FabricPrecisionWarning(UserWarning):
@@ -63,18 +80,24 @@ class FabricTarget:
         extent = max(self.half)
         self.eps_abs = max(hit_threshold * self.field.feature_size / self.field.lipschitz,
                            8.0 * 2.0 ** -23 * extent)
-        # normal by central differences: small against the finest feature, large against float ulps
-        self.grad_h = max(1e-3 * self.field.feature_size, 16.0 * 2.0 ** -23 * extent)
-        if self.grad_h > NORMAL_STEP_LIMIT * self.field.feature_size:
+        # normal by central differences: small against the finest normal scale, large against
+        # float ulps
+        ulp_floor = 16.0 * 2.0 ** -23 * extent
+        self.normal_scale = normal_scale(inst.desc, self.field.feature_size)
+        self.grad_h = max(1e-3 * self.normal_scale, ulp_floor)
+        if self.grad_h > NORMAL_STEP_LIMIT * self.normal_scale:
             warnings.warn(FabricPrecisionWarning(
                 f"fabric: half-extent {extent:.0f} mm: float32 positions there are "
                 f"{float(np.spacing(np.float32(extent))):.1e} mm apart, so normals are finite "
-                f"differences over {self.grad_h / self.field.feature_size:.0%} of the finest feature "
-                f"({self.field.feature_size:.3g} mm) and are unreliable far from the fabric's centre; "
-                f"use fewer yarns or a coarser finest feature"), stacklevel=2)
+                f"differences over {self.grad_h / self.normal_scale:.0%} of the finest normal scale "
+                f"({self.normal_scale:.3g} mm: fibre radius, or the axial spacing of twisted fibres) "
+                f"and are unreliable far from the fabric's centre; use fewer yarns, less twist or "
+                f"a coarser finest feature"), stacklevel=2)
         # secondary rays leave a yarn hit from this far off the surface (local mm), not from
-        # Mitsuba's |p|-relative ray epsilon, which in a metre-scale scene exceeds a fibre
-        self.spawn_offset = 2.0 * self.grad_h
+        # Mitsuba's |p|-relative ray epsilon, which in a metre-scale scene exceeds a fibre; tied to
+        # the finest feature, not to the (possibly much finer) normal scale, so that it stays
+        # well above the hit floor
+        self.spawn_offset = 2.0 * max(1e-3 * self.field.feature_size, ulp_floor)
         # sign-march step once the sphere-tracing budget is spent: a fraction of the finest feature
         self.march_step = MARCH_STEP_FRACTION * self.field.feature_size
         self.fibre_bsdfs = mi.BSDFPtr(inst.fibre_bsdfs)

@@ -210,6 +210,16 @@ def load(xml: str):
     return load_scene_string(xml, source="stability case")
 
 
+def trace_aovs_warned(scene, sensor_index=0, **tracer):
+    """:func:`trace_aovs` and the precision-limit warnings (FabricPrecisionWarning) it raised."""
+    import warnings
+    from ...tracing.scene_tracer import FabricPrecisionWarning
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", FabricPrecisionWarning)
+        d = trace_aovs(scene, sensor_index, **tracer)
+    return d, sorted({str(w.message) for w in caught if issubclass(w.category, FabricPrecisionWarning)})
+
+
 def trace_aovs(scene, sensor_index=0, keep_points=False, **tracer):
     """Pixel-centre AOVs (depth, normal, yarn_index, component, sdf_steps, exhausted; with
     ``keep_points`` the world ``position``) through sensor ``sensor_index``, with tracer settings
@@ -311,7 +321,7 @@ def truth_trace(scene, sensor_index=0, step_fraction=TRUTH_STEP_FRACTION):
     dt = step_fraction * float(field.feature_size)
     hit, t = _sign_march(field, o, d, t0, t1, dt)
     p = o + t[:, None] * d
-    n_local = _gradient_direction(field, p, float(field.feature_size), max(np.abs(half)))
+    n_local = _gradient_direction(field, p, _crease_scale(inst.desc, float(field.feature_size)), max(np.abs(half)))
     # normals transform by the inverse transpose
     n = n_local @ Minv[:3, :3]
     n /= np.maximum(np.linalg.norm(n, axis=1), 1e-30)[:, None]
@@ -363,6 +373,17 @@ def _sign_march_kernel(field, o, d, t0, t1, dt):
         lo = dr.select(inside, lo, mid)
         i += 1
     return hit, lo, hi
+
+
+def _crease_scale(desc, feature):
+    """The finest feature, or the axial distance between the neighbouring children of a twisted
+    ring (``1 / (count |turns|)``) where smaller: the creases between fibres wound at a helix angle
+    near 90 degrees are that close."""
+    for t in desc.yarn_types:
+        for count, turns in ((t.fibres, t.fibre_twist), (t.plies if t.plies > 1 else 1, t.ply_twist)):
+            if count > 1 and turns:
+                feature = min(feature, 1.0 / (count * abs(turns)))
+    return feature
 
 
 def _gradient_direction(field, p, feature, extent):
@@ -483,12 +504,7 @@ def check_truth(case: Case, tracer=None) -> dict:
     t_render = time.perf_counter() - t0
     rendered = integ.budget_exhausted
     t0 = time.perf_counter()
-    import warnings
-    from ...tracing.scene_tracer import FabricPrecisionWarning
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", FabricPrecisionWarning)
-        d = trace_aovs(scene)
-    limits = sorted({str(w.message) for w in caught if issubclass(w.category, FabricPrecisionWarning)})
+    d, limits = trace_aovs_warned(scene)
     t_trace = time.perf_counter() - t0
     t0 = time.perf_counter()
     truth = truth_trace(scene)
@@ -529,17 +545,23 @@ def check_translation(case: Case) -> dict:
     pa = (*_crossing_xy(ja, ia, BIG, s), 0.0)
     pb = (*_crossing_xy(jb, ib, BIG, s), 0.0)
     scene = load(scene_xml(case, fabric_xml(case, BIG), [_cam(case.view, pa), _cam(case.view, pb)]))
-    a = trace_aovs(scene, 0, **TIGHT_TRACER)
-    b = trace_aovs(scene, 1, **TIGHT_TRACER)
+    a, la = trace_aovs_warned(scene, 0, **TIGHT_TRACER)
+    b, lb = trace_aovs_warned(scene, 1, **TIGHT_TRACER)
     r = compare_aovs(a, b, index_offsets=(jb - ja, ib - ia))
     r["default_tracer"] = compare_aovs(trace_aovs(scene, 0), trace_aovs(scene, 1), index_offsets=(jb - ja, ib - ia))
+    limits = sorted(set(la) | set(lb))
+    # normals are gated unless the tracer warned that float32 positions make them finite
+    # differences over more than a tenth of the finest normal scale (a documented limit)
+    normal_ok = r["normal_deg_p95"] <= TOL["translation_normal_p95_deg_max"] or bool(limits)
     ok = (r["iou"] >= TOL["translation_iou_min"] and r["component_agreement"] >= TOL["translation_component_min"]
-          and r["depth_rel_p99"] <= TOL["translation_depth_rel_p99_max"]
-          and r["normal_deg_p95"] <= TOL["translation_normal_p95_deg_max"]
+          and r["depth_rel_p99"] <= TOL["translation_depth_rel_p99_max"] and normal_ok
           and r.get("yarn_index_consistent", 1.0) >= TOL["translation_component_min"])
     far = max(abs(pb[0]), abs(pb[1])) * case.scale
-    return {"passed": bool(ok), "shift_yarns": [jb - ja, ib - ia], "patch_b_mm": [pb[0], pb[1]],
-            "ulp_at_patch_b": float(np.spacing(np.float32(far))), **r}
+    out = {"passed": bool(ok), "shift_yarns": [jb - ja, ib - ia], "patch_b_mm": [pb[0], pb[1]],
+           "ulp_at_patch_b": float(np.spacing(np.float32(far))), **r}
+    if limits:
+        out["precision_limit"] = limits[0]
+    return out
 
 
 def _negate_twists(yarn: dict) -> dict:
@@ -563,11 +585,16 @@ def check_mirror(case: Case) -> dict:
         bf = {k: v[:, ::-1] for k, v in b.items()}
         bf["normal"] = bf["normal"] * np.array([1.0, 1.0, -1.0])
         return bf
-    a = trace_aovs(sa, **TIGHT_TRACER)
-    r = compare_aovs(a, flip(trace_aovs(sb, **TIGHT_TRACER)))
+    a, la = trace_aovs_warned(sa, **TIGHT_TRACER)
+    bm, lb = trace_aovs_warned(sb, **TIGHT_TRACER)
+    r = compare_aovs(a, flip(bm))
     r["default_tracer"] = compare_aovs(trace_aovs(sa), flip(trace_aovs(sb)))
+    limits = sorted(set(la) | set(lb))
+    normal_ok = r["normal_deg_p99"] <= TOL["mirror_normal_p99_deg_max"] or bool(limits)
     ok = (r["iou"] >= TOL["mirror_iou_min"] and r["depth_rel_p99"] <= TOL["mirror_depth_rel_p99_max"]
-          and r["normal_deg_p99"] <= TOL["mirror_normal_p99_deg_max"])
+          and normal_ok)
+    if limits:
+        r["precision_limit"] = limits[0]
     twisted = any(c.yarn.get(k, 0.0) for k in ("ply_twist", "fibre_twist", "cover_twist"))
     # the mirror must matter: without it (Z-twist seen by the same camera) the images differ
     sz = load(scene_xml(c, fab_b, [(o, t, u, fov)]))
@@ -636,6 +663,8 @@ def _brief(name, r):
         s += f", index {r.get('yarn_index_consistent', 1.0):.4f}, shift {r['shift_yarns']}, ulp {r['ulp_at_patch_b']:.1e} mm"
     if name == "mirror":
         s += f" (unmirrored: {r['unmirrored_normal_deg_p95']:.1f} deg)"
+    if r.get("precision_limit"):
+        s += " [normal not gated: precision limit warned]"
     return s
 
 
