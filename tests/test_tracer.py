@@ -332,3 +332,44 @@ def test_unresolved_rays_are_counted_in_the_render_summary(mi, tmp_path, monkeyp
     assert aovs["exhausted"].any() and (aovs["yarn_index"][aovs["exhausted"]] < 0).all()
     # every camera ray through the box is unresolved: 2 spp per such pixel
     assert counts["camera"] == 2 * int(aovs["exhausted"].sum()), (counts, int(aovs["exhausted"].sum()))
+
+
+def test_unresolved_shadow_and_bounce_rays_are_counted(mi, tmp_path, monkeypatch, capsys):
+    """A floor under the fabric, seen by a camera between the two (camera rays never enter the
+    fabric's box) and lit by a point light above the fabric: the floor's shadow rays and its bounce
+    rays cross the fabric. With both budgets forced tiny those, and only those, are unresolved and
+    counted by kind in the render summary; with the default budgets none are."""
+    from mitsuba_fabric import cli
+    from mitsuba_fabric.jobs.reference import stability as S
+    from mitsuba_fabric.tracing import sphere_trace as ST
+    case = S.CASES_BY_NAME["fibres_1"]
+    fabric = S.fabric_xml(case, case.counts)
+
+    def xml(extra=""):
+        return f'''<scene version="3.0.0">
+<integrator type="fabric_path"><integer name="max_depth" value="3"/>{extra}</integrator>
+<sensor type="perspective"><float name="fov" value="40"/>
+  <transform name="to_world"><lookat origin="0, 0, -0.8" target="0, 0, -2" up="0, 1, 0"/></transform>
+  <sampler type="independent"><integer name="sample_count" value="2"/></sampler>
+  <film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="6"/></film>
+</sensor>
+<emitter type="point"><point name="position" x="0.2" y="0.1" z="6"/><rgb name="intensity" value="40"/></emitter>
+<shape type="rectangle"><transform name="to_world"><scale value="3"/><translate z="-2"/></transform>
+  <bsdf type="diffuse"/></shape>
+{fabric}
+</scene>'''
+    scene_path = tmp_path / "s.xml"
+
+    def render(out, text):
+        scene_path.write_text(text)
+        assert cli.main(["render", str(scene_path), "--spp", "2", "--passes", "1", "-o", str(tmp_path / out),
+                         "--no-progress"]) == 0
+        line = [ln for ln in capsys.readouterr().out.splitlines() if "out of step budget" in ln]
+        assert len(line) == 1, line
+        return {k: int(v) for k, v in re.findall(r"(camera|bounce|shadow) (\d+)", line[0])}
+    assert render("ok", xml()) == {"camera": 0, "bounce": 0, "shadow": 0}
+    monkeypatch.setattr(ST, "SIGN_MARCH_BUDGET", 0)
+    counts = render("lost", xml('<integer name="max_steps" value="1"/>'))
+    assert counts["camera"] == 0, counts
+    # every pixel sees the floor and its shadow ray to the light crosses the fabric's box
+    assert counts["shadow"] > 0 and counts["bounce"] > 0, counts
