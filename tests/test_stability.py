@@ -216,18 +216,41 @@ def test_mirror_check_needs_the_mirror(mi):
     assert r["unmirrored_normal_deg_p95"] > 20.0, "S and Z yarns look alike: the S/Z check would be vacuous"
 
 
-def test_precision_limit_is_warned_for_the_far_corner_not_for_a_small_fabric(mi):
-    """The normal gate is waived only where the tracer warns that float32 positions make normals
-    finite differences over more than a tenth of a fibre: the 8192 x 5346 fabric, not a 5 x 5 one."""
+def _precision_warnings(case, counts):
+    """FabricPrecisionWarning messages raised when the tracer for ``case``'s yarns in a fabric of
+    ``counts`` is built (no kernel is compiled)."""
     import warnings
-    from mitsuba_fabric.tracing.scene_tracer import FabricPrecisionWarning
-    case = small("far_corner")
-    for counts, expect in ((S.BIG, True), (case.counts, False)):
-        scene = S.load(S.scene_xml(case, S.fabric_xml(case, counts), [S._cam(case.view, (0, 0, 0))]))
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", FabricPrecisionWarning)
-            S.trace_aovs(scene)
-        got = [w for w in caught if issubclass(w.category, FabricPrecisionWarning)]
-        assert bool(got) == expect, (counts, [str(w.message) for w in got])
-        if expect:
-            assert "half-extent" in str(got[0].message) and "unreliable" in str(got[0].message)
+    from mitsuba_fabric.tracing.registry import fabrics_in
+    from mitsuba_fabric.tracing.scene_tracer import FabricPrecisionWarning, SceneTracer
+    scene = S.load(S.scene_xml(case, S.fabric_xml(case, counts), [S._cam(case.view, (0, 0, 0))]))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", FabricPrecisionWarning)
+        SceneTracer(fabrics_in(scene))
+    return [str(w.message) for w in caught if issubclass(w.category, FabricPrecisionWarning)]
+
+
+@pytest.mark.parametrize("name, big_warns", [("far_corner", True), ("twist_radius_10", True),
+                                             ("fibre_twist_radius_10", True), ("fibres_1", False),
+                                             ("cover_bandwidth_0", False)])
+def test_precision_limit_is_warned_only_where_normals_lose_detail(mi, name, big_warns):
+    """The translation / mirror / truth normal gates are waived only where the tracer warns that
+    float32 positions make normals finite differences over more than a tenth of the finest normal
+    scale (fibre radius, or the axial spacing of stiffly twisted fibres): the 8192 x 5346 fabric of
+    the stiff and fine yarns -- not the same yarns in a 5 x 5 fabric, and not the coarse
+    fibres_1 / cover_bandwidth_0 yarns even in the big fabric, whose normal gates therefore apply."""
+    case = S.CASES_BY_NAME[name]
+    big = _precision_warnings(case, S.BIG)
+    assert bool(big) == big_warns, big
+    assert _precision_warnings(case, case.counts) == []
+    if big_warns:
+        assert "half-extent" in big[0] and "unreliable" in big[0] and "normal scale" in big[0], big[0]
+
+
+def test_translation_normal_gate_applies_without_the_warning(mi, monkeypatch):
+    """The waiver follows the warning, not the case: with the warning suppressed the stiff yarn's
+    far-corner normals fail the translation check."""
+    from mitsuba_fabric.tracing import scene_tracer
+    monkeypatch.setattr(scene_tracer, "NORMAL_STEP_LIMIT", float("inf"))
+    r = S.check_translation(small("fibre_twist_radius_10", res=(12, 9)))
+    assert "precision_limit" not in r
+    assert r["normal_deg_p95"] > S.TOL["translation_normal_p95_deg_max"] and not r["passed"], r
