@@ -128,8 +128,11 @@ def stability_table(paths):
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for c in rep["cases"]:
         t = c.get("truth")
-        other = ", ".join(f"{k} {'pass' if c[k]['passed'] else 'FAIL'}" for k in ("translation", "mirror", "scale")
-                          if k in c)
+        other = ", ".join(f"{k} {'pass' if c[k]['passed'] else 'FAIL'}"
+                          + (" (normal not gated: precision limit warned)" if c[k].get("precision_limit") else "")
+                          + (f" (depth rel p99 {c[k]['depth_rel_p99']:.1e})" if not c[k]["passed"]
+                             and "depth_rel_p99" in c[k] else "")
+                          for k in ("translation", "mirror", "scale") if k in c)
         if t is None or "error" in t:
             print(f"| {c['case']} | {t.get('error') if t else '-'} |" + " |" * 10 + f" {other} |")
             continue
