@@ -52,6 +52,9 @@ BISECTION_STEPS = 24
 #: field divided by L the overlap holds for omega <= 2 L / (L + 1), so 1.6 is safe from L ~ 4 up
 #: and the approach needs about half the steps of omega ~ 1.
 OVER_RELAXATION = 1.6
+#: After a failed over-relaxed step the ray's excess omega - 1 shrinks by this factor: rays in a
+#: stiff field (where omega = 1.6 keeps failing) settle near plain steps, the others keep 1.6.
+OVER_RELAXATION_BACKOFF = 0.8
 
 
 def slab_interval(o, d, half_extents):
@@ -68,7 +71,7 @@ def slab_interval(o, d, half_extents):
 
 @dr.syntax
 def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relaxation, active,
-                 lipschitz=1.0, march_step=0.0, over_relaxation=None):
+                 lipschitz=1.0, march_step=0.0, over_relaxation=None, locate=True):
     """March along ``o + t d`` (``d`` unit) from ``t_start`` to ``t_end``.
 
     ``distance`` is a callable ``Point -> Float``: a lower bound of the distance, divided by
@@ -92,7 +95,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
     t_in = Float(t_end)                           # first point past a crossing (sign march)
     bracketed = dr.zeros(Bool, dr.width(t))
     band = dr.zeros(Bool, dr.width(t)) | (cone_l > 0.0)   # footprint band: stop in it, no confirming
-    omega = OVER_RELAXATION if over_relaxation is None else over_relaxation
+    omega = dr.full(Float, OVER_RELAXATION if over_relaxation is None else over_relaxation, dr.width(t))
     f_prev = dr.zeros(Float, dr.width(t))
     relaxed_step = dr.zeros(Float, dr.width(t))        # > 0: the last step was over-relaxed
     while active:
@@ -105,6 +108,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         failed = (relaxed_step > 0.0) & ((f < 0.0) | (f + f_prev < relaxed_step))
         t = dr.select(failed, t - relaxed_step + relaxation * f_prev, t)
         relaxed_step = dr.select(failed, 0.0, relaxed_step)
+        omega = dr.select(failed, 1.0 + OVER_RELAXATION_BACKOFF * (omega - 1.0), omega)
         escaped |= ~failed & (f > 2.0 * eps)
         close = ~failed & ~marching & (f < eps) & escaped
         if march_step > 0.0:
@@ -123,7 +127,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         step = dr.select(escaped, relaxation * f, dr.maximum(f, eps))
         step = dr.select(marching, dr.maximum(step, dr.maximum(march_step, MARCH_MIN_ULPS * ULP * dr.abs(t))), step)
         # (an uncertified step never leaves the span: near its end take the plain step)
-        relaxed = ~failed & ~marching & escaped & (omega > relaxation) & (t + omega * f <= t_end)
+        relaxed = ~failed & ~marching & escaped & (omega > 1.0) & (t + omega * f <= t_end)
         step = dr.select(relaxed, omega * f, step)
         f_prev = dr.select(failed, f_prev, f)
         relaxed_step = dr.select(relaxed, step, 0.0)
@@ -142,7 +146,8 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
     # bisect the bracketed crossings, t_out (origin's side) < root <= t_in, to 2^-12 march steps
     it = dr.zeros(dr.uint32_array_t(Float), dr.width(t))
     tol = march_step * BISECTION_TOLERANCE
-    while bracketed & (it < BISECTION_STEPS) & (t_in - t_out > tol):
+    # (``locate=False``: a yes/no query such as a shadow ray needs the bracket, not the root)
+    while bracketed & (it < (BISECTION_STEPS if locate else 0)) & (t_in - t_out > tol):
         mid = 0.5 * (t_out + t_in)
         past = side * distance(o + d * mid) < 0.0
         t_in = dr.select(past, mid, t_in)
