@@ -6,7 +6,7 @@ import os
 import sys
 import time
 
-from .jobs.arguments import OneLineParser, positive, resolution, writable_output
+from .jobs.arguments import OneLineParser, positive, resolution, scene_defines, writable_output
 from .jobs.arguments import seed as _seed
 from .jobs.arguments import spp as _spp
 
@@ -32,16 +32,6 @@ def _add_render(sub):
     p.set_defaults(func=cmd_render)
 
 
-def _defines(items):
-    out = {}
-    for it in items:
-        if "=" not in it:
-            raise ValueError(f"-D expects NAME=VALUE, got {it!r}")
-        k, v = it.split("=", 1)
-        out[k.strip()] = v.strip()
-    return out
-
-
 def cmd_render(args) -> int:
     import mitsuba_fabric as mf
     from .model.errors import FabricError
@@ -62,7 +52,7 @@ def cmd_render(args) -> int:
             print(f"error: {why}", file=sys.stderr)
             return 2
     try:
-        defines = _defines(args.defines)
+        defines = scene_defines(args.defines)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -90,3 +90,14 @@ class OneLineParser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} -h)\n")
+
+
+def scene_defines(items: list[str]) -> dict[str, str]:
+    """``-D NAME=VALUE`` options as a dict of scene ``<default>`` parameters."""
+    out = {}
+    for it in items:
+        if "=" not in it:
+            raise ValueError(f"-D expects NAME=VALUE, got {it!r}")
+        k, v = it.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out

@@ -253,10 +253,10 @@ def cmd_export(args) -> int:
             return 2
     mf.set_variant(mf.default_variant())
     from mitsuba_fabric.jobs import render as R
-    from mitsuba_fabric.cli import _defines
+    from mitsuba_fabric.jobs.arguments import scene_defines
     from mitsuba_fabric.tracing.registry import fabrics_in
     try:
-        scene = R.load_scene(args.scene, None, **_defines(args.defines))
+        scene = R.load_scene(args.scene, None, **scene_defines(args.defines))
         fabrics = fabrics_in(scene)
         if not fabrics:
             raise ExportError(f"export: {args.scene} contains no fabric")
