@@ -71,7 +71,7 @@ def test_viewer_canvas_matches_headless_renderer(tmp_path):
     import mitsuba_fabric as mf
     mf.set_variant("llvm_ad_rgb")
     from mitsuba_fabric.imageio import srgb_oetf
-    from mitsuba_fabric.realtime.cli import load
+    from mitsuba_fabric.realtime.scene_data import load
     from mitsuba_fabric.realtime.renderer import render
     from mitsuba_fabric.realtime.viewer import write_viewer
     scene = os.path.join(ROOT, "scenes", "reference", "plain_swatch_direct.xml")
@@ -98,7 +98,7 @@ def test_viewer_controls_redraw(tmp_path):
     import mitsuba_fabric as mf
     mf.set_variant("llvm_ad_rgb")
     from playwright.sync_api import sync_playwright
-    from mitsuba_fabric.realtime.cli import load
+    from mitsuba_fabric.realtime.scene_data import load
     from mitsuba_fabric.realtime.viewer import write_viewer
     _, data = load(os.path.join(ROOT, "scenes", "reference", "plain_swatch_direct.xml"), SIZE)
     write_viewer(data, str(tmp_path / "page"))

@@ -70,22 +70,6 @@ def add_subparsers(sub):
         pass
 
 
-def load(scene_path, resolution=None, defines=()):
-    import mitsuba_fabric as mf
-    from .. import FabricError
-    from ..jobs import render as R
-    from . import scene_data
-    mf.set_variant("llvm_ad_rgb")
-    params = {}
-    for it in defines:
-        if "=" not in it:
-            raise FabricError(f"-D expects NAME=VALUE, got {it!r}")
-        k, v = it.split("=", 1)
-        params[k.strip()] = v.strip()
-    scene = R.load_scene(scene_path, resolution, **params)
-    return scene, scene_data.extract(scene)
-
-
 def cmd_realtime(args) -> int:
     from .. import FabricError
     from ..imageio import write_exr, write_png_srgb
@@ -95,6 +79,7 @@ def cmd_realtime(args) -> int:
         print(f"error: output directory does not exist: {out_dir}", file=sys.stderr)
         return 2
     try:
+        from .scene_data import load
         _, data = load(args.scene, args.resolution, args.defines)
         from .renderer import render
         frame = render(data, frames=args.frames, defects=args.defect, footprint=args.footprint,

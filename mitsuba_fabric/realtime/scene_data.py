@@ -232,3 +232,18 @@ def extract(scene) -> SceneData:
     st = tracer_settings(scene)
     return SceneData(cam, lights, ambient, rects, fdata, bsdfs, float(st.footprint), float(st.hit_threshold),
                      int(st.max_steps), float(st.relaxation))
+
+
+def load(scene_path, resolution=None, defines=()):
+    """Load a scene file (``defines``: NAME=VALUE parameters) and extract the port's data."""
+    import mitsuba_fabric as mf
+    from ..jobs import render as R
+    mf.set_variant("llvm_ad_rgb")
+    params = {}
+    for it in defines:
+        if "=" not in it:
+            raise FabricError(f"-D expects NAME=VALUE, got {it!r}")
+        k, v = it.split("=", 1)
+        params[k.strip()] = v.strip()
+    scene = R.load_scene(scene_path, resolution, **params)
+    return scene, extract(scene)

@@ -192,7 +192,7 @@ def _res(text):
 
 def cmd_viewer(args) -> int:
     from .. import FabricError
-    from .cli import load
+    from .scene_data import load
     parent = os.path.dirname(os.path.abspath(args.output))
     if not os.path.isdir(parent):
         print(f"error: parent directory does not exist: {parent}", file=sys.stderr)
