@@ -435,13 +435,12 @@ class _GroundLayer(_LayerBase):
                 # coarse hit far from every surface -- a big footprint -- still names a sensible yarn)
                 closer = d < cand
                 cand = dr.select(closer, d, cand)
-                if want_surface:
-                    _, cc, tan = r
-                    t_here = t_of_j if t_of_j is not None else mi.Int32(self.type_ids[0])
-                    comp = dr.select(closer, mi.UInt32(cc), comp)
-                    index = dr.select(closer, j, index)
-                    type_id = dr.select(closer, t_here, type_id)
-                    tangent = tuple(dr.select(closer, b, a_) for a_, b in zip(tangent, tan))
+                _, cc, tan = r
+                t_here = t_of_j if t_of_j is not None else mi.Int32(self.type_ids[0])
+                comp = dr.select(closer, mi.UInt32(cc), comp)
+                index = dr.select(closer, j, index)
+                type_id = dr.select(closer, t_here, type_id)
+                tangent = tuple(dr.select(closer, b, a_) for a_, b in zip(tangent, tan))
         if not want_surface:
             return best
         offset = 0 if self.is_warp else self.n_ends
@@ -632,12 +631,11 @@ class _ZoneLayer(_LayerBase):
                         continue
                     closer = d < cand
                     cand = dr.select(closer, d, cand)
-                    if want_surface:
-                        _, cc, tan = r
-                        comp = dr.select(closer, mi.UInt32(cc), comp)
-                        index = dr.select(closer, mi.Float(label) * self.n_picks + i, index)
-                        type_id = dr.select(closer, dr.gather(mi.Int32, self.zone_type, mi.UInt32(label)), type_id)
-                        tangent = tuple(dr.select(closer, b, a_) for a_, b in zip(tangent, tan))
+                    _, cc, tan = r
+                    comp = dr.select(closer, mi.UInt32(cc), comp)
+                    index = dr.select(closer, mi.Float(label) * self.n_picks + i, index)
+                    type_id = dr.select(closer, dr.gather(mi.Int32, self.zone_type, mi.UInt32(label)), type_id)
+                    tangent = tuple(dr.select(closer, b, a_) for a_, b in zip(tangent, tan))
         if not want_surface:
             return best
         return cand, comp, mi.UInt32(index) + self.n_ends, type_id, tangent

@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- Reference scene "espolin": an espolin (brocaded silk): the geometry of scenes/espolin.xml
-     (issue 3's scene; masks from scenes/masks/): 48 x 36 yarns at 0.4 mm, a crimson tabby ground
+     (masks from scenes/masks/): 48 x 36 yarns at 0.4 mm, a crimson tabby ground
      with a flower brocaded in three pictorial zones, each with its own discontinuous
      supplementary weft: pink silk petals (a ring: the weft passes on the back under the centre),
      two green leaves on the same picks (one weft floats on the back between them) and a gilt heart
