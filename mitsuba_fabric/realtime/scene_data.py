@@ -239,11 +239,10 @@ def load(scene_path, resolution=None, defines=()):
     import mitsuba_fabric as mf
     from ..jobs import render as R
     mf.set_variant("llvm_ad_rgb")
-    params = {}
-    for it in defines:
-        if "=" not in it:
-            raise FabricError(f"-D expects NAME=VALUE, got {it!r}")
-        k, v = it.split("=", 1)
-        params[k.strip()] = v.strip()
+    from ..jobs.arguments import scene_defines
+    try:
+        params = scene_defines(list(defines))
+    except ValueError as e:
+        raise FabricError(str(e)) from None
     scene = R.load_scene(scene_path, resolution, **params)
     return scene, extract(scene)
