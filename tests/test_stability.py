@@ -105,9 +105,8 @@ def test_missed_gate_catches_a_tracer_without_the_inside_predicate(stiff, monkey
     from mitsuba_fabric.tracing import scene_tracer
     real = scene_tracer.sphere_trace
 
-    def unsigned(distance, o, d, t0, t1, eps, cone, max_steps, relaxation, active, lipschitz=1.0, march_step=0.0):
-        return real(lambda p: dr.abs(distance(p)), o, d, t0, t1, eps, cone, max_steps, 1.5, active,
-                    lipschitz=lipschitz, march_step=march_step)
+    def unsigned(distance, o, d, t0, t1, eps, cone, max_steps, relaxation, active, **kwargs):
+        return real(lambda p: dr.abs(distance(p)), o, d, t0, t1, eps, cone, max_steps, 1.5, active, **kwargs)
     monkeypatch.setattr(scene_tracer, "sphere_trace", unsigned)
     scene, _, truth = stiff
     bad = S.trace_aovs(scene)
@@ -127,9 +126,9 @@ def _budget_as_hit(monkeypatch, budget):
     from mitsuba_fabric.tracing import scene_tracer
     real = scene_tracer.sphere_trace
 
-    def legacy(distance, o, d, t0, t1, eps, cone, max_steps, relaxation, active, lipschitz=1.0, march_step=0.0):
+    def legacy(distance, o, d, t0, t1, eps, cone, max_steps, relaxation, active, **kwargs):
         hit, t, steps, exhausted = real(distance, o, d, t0, t1, eps, cone, budget, relaxation, active,
-                                        lipschitz=lipschitz, march_step=0.0)
+                                        **dict(kwargs, march_step=0.0))
         return hit | exhausted, t, steps, exhausted & False
     monkeypatch.setattr(scene_tracer, "sphere_trace", legacy)
 
@@ -147,8 +146,8 @@ def test_exhausted_gate_catches_unresolved_rays(stiff, monkeypatch):
     from mitsuba_fabric.tracing import scene_tracer
     real = scene_tracer.sphere_trace
 
-    def no_march(distance, o, d, t0, t1, eps, cone, max_steps, relaxation, active, lipschitz=1.0, march_step=0.0):
-        return real(distance, o, d, t0, t1, eps, cone, 24, relaxation, active, lipschitz=lipschitz, march_step=0.0)
+    def no_march(distance, o, d, t0, t1, eps, cone, max_steps, relaxation, active, **kwargs):
+        return real(distance, o, d, t0, t1, eps, cone, 24, relaxation, active, **dict(kwargs, march_step=0.0))
     monkeypatch.setattr(scene_tracer, "sphere_trace", no_march)
     scene, _, truth = stiff
     bad = S.trace_aovs(scene)
