@@ -1,5 +1,7 @@
 """Benchmark: mean sphere-tracing steps per camera ray on the scene of ``vs_native_curves.py``
-(prints figures; not a test). The step count is the machine-independent part of the tracing cost.
+(prints figures; not a test). The step count is the machine-independent part of the tracing cost;
+the CPU time per sample (median of 3 warm renders with AOVs off, process CPU time of all threads)
+is the rest of it, field evaluations of the hits included.
 
     python benchmarks/camera_steps.py [--res 64] [--spp 4] [--omegas 0.95,1.6]
 
@@ -10,6 +12,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
+import time
 import sys
 
 import numpy as np
@@ -35,10 +39,18 @@ def main():
     for om in [float(x) for x in a.omegas.split(",")]:
         if st is not None and hasattr(st, "OVER_RELAXATION"):
             st.OVER_RELAXATION = om
+        scene = mi.load_string(text)
+        mi.render(scene, spp=a.spp, seed=0)       # kernel compilation
+        cpu = []
+        for k in range(3):
+            c = time.process_time()
+            mi.render(scene, spp=a.spp, seed=k + 1)
+            cpu.append(time.process_time() - c)
+        us = statistics.median(cpu) / (a.res * a.res * a.spp) * 1e6
         img = np.array(mi.render(mi.load_string(aov), spp=a.spp, seed=0))
         steps = img[..., -1]
         print(f"omega {om}: camera steps mean {steps.mean():.1f} max {steps.max():.0f} "
-              f"img mean {img[..., :3].mean():.4f}", flush=True)
+              f"img mean {img[..., :3].mean():.4f}   {us:.2f} CPU us/sample", flush=True)
 
 
 if __name__ == "__main__":
