@@ -24,7 +24,10 @@ bound of the true distance (its Lipschitz factor L divided out), so a step never
   grazing incidence, or through a stiff field whose bound is far below the distance) is not a hit.
   It continues with a *sign march*: steps of ``max(march_step, relaxation * |f|)`` -- never shorter
   than a fixed fraction of the finest feature, never longer than the safe sphere step -- until the
-  sign of the field (exact, unlike its magnitude) flips; the crossing is then bisected. A ray that
+  sign of the field (exact, unlike its magnitude) flips; the crossing is then located inside its
+  bracket (Illinois regula falsi: every probe's sign keeps the bracket, the field's values only
+  place the probe, so a crossing is never left, and a smooth crossing takes two or three probes
+  where bisection takes twelve). A ray that
   also spends the sign march's budget (``SIGN_MARCH_BUDGET`` steps) is *unresolved*: reported as
   such (``exhausted``), never as a hit.
 """
@@ -41,10 +44,13 @@ SIGN_MARCH_BUDGET = 16384
 #: 800 mm wide seen from 1.5 m) a fraction of a fibre is below t's resolution and t + step == t.
 MARCH_MIN_ULPS = 4.0
 ULP = 2.0 ** -23
-#: Bisection of a bracketed crossing stops at this fraction of the march step (~6e-5 of the finest
-#: feature: far below any pixel) or after BISECTION_STEPS halvings (float ulps).
+#: Location of a bracketed crossing stops when the bracket is below this fraction of the march step
+#: (~6e-5 of the finest feature: far below any pixel) or after BISECTION_STEPS probes (float ulps)...
 BISECTION_TOLERANCE = 2.0 ** -12
 BISECTION_STEPS = 24
+#: ... or at a probe on the origin's side whose |f| is below this fraction of the hit floor: the
+#: scene tracer's projection onto the surface stops at the same level, so probing further is wasted.
+ROOT_TOLERANCE = 0.1
 
 
 #: Over-relaxed sphere tracing (Keinert et al. 2014, "Enhanced sphere tracing"): steps of
@@ -97,6 +103,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
     band = dr.zeros(Bool, dr.width(t)) | (cone_l > 0.0)   # footprint band: stop in it, no confirming
     omega = dr.full(Float, OVER_RELAXATION if over_relaxation is None else over_relaxation, dr.width(t))
     f_prev = dr.zeros(Float, dr.width(t))
+    f_in = dr.zeros(Float, dr.width(t))               # field at t_in (f_prev then holds it at t_out)
     relaxed_step = dr.zeros(Float, dr.width(t))        # > 0: the last step was over-relaxed
     while active:
         f = side * distance(o + d * t)
@@ -122,6 +129,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         crossed = ~failed & marching & (f < 0.0)  # the sign march went through a surface
         bracketed |= crossed
         t_in = dr.select(crossed, t, t_in)
+        f_in = dr.select(crossed, f, f_in)
         t_out = dr.select(crossed, t_out, t)
         # before escaping, creep out at least eps per step (the band is 2 eps thick)
         step = dr.select(escaped, relaxation * f, dr.maximum(f, eps))
@@ -129,7 +137,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         # (an uncertified step never leaves the span: near its end take the plain step)
         relaxed = ~failed & ~marching & escaped & (omega > 1.0) & (t + omega * f <= t_end)
         step = dr.select(relaxed, omega * f, step)
-        f_prev = dr.select(failed, f_prev, f)
+        f_prev = dr.select(failed | crossed, f_prev, f)
         relaxed_step = dr.select(relaxed, step, 0.0)
         t = dr.select(close | crossed | failed, t, t + step)
         steps += 1
@@ -143,15 +151,33 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         out_of_march = active & (steps >= max_steps + SIGN_MARCH_BUDGET)
         exhausted |= out_of_march
         active &= ~out_of_march
-    # bisect the bracketed crossings, t_out (origin's side) < root <= t_in, to 2^-12 march steps
+    # locate the bracketed crossings, t_out (origin's side) < root <= t_in, by Illinois regula
+    # falsi: the probe interpolates the field's values at the bracket's ends, the probe's sign
+    # replaces one end, and an end kept twice in a row has its value halved (so both ends converge)
     it = dr.zeros(dr.uint32_array_t(Float), dr.width(t))
     tol = march_step * BISECTION_TOLERANCE
+    f_tol = ROOT_TOLERANCE * eps_abs
+    f_out = dr.maximum(f_prev, 0.0)               # (values only place the probe; signs decide)
+    f_in = dr.minimum(f_in, 0.0)
+    kept_in = dr.zeros(Bool, dr.width(t))         # the last probe replaced t_out (t_in was kept)
+    kept_out = dr.zeros(Bool, dr.width(t))
+    located = dr.zeros(Bool, dr.width(t))
     # (``locate=False``: a yes/no query such as a shadow ray needs the bracket, not the root)
-    while bracketed & (it < (BISECTION_STEPS if locate else 0)) & (t_in - t_out > tol):
-        mid = 0.5 * (t_out + t_in)
-        past = side * distance(o + d * mid) < 0.0
+    while bracketed & ~located & (it < (BISECTION_STEPS if locate else 0)) & (t_in - t_out > tol):
+        w = t_in - t_out
+        frac = f_out / dr.maximum(f_out - f_in, 1e-30)
+        # a probe at an end gains nothing: fall back to the midpoint there
+        frac = dr.select((frac > 0.0) & (frac < 1.0), frac, 0.5)
+        mid = dr.maximum(dr.minimum(t_out + w * frac, t_in), t_out)
+        fm = side * distance(o + d * mid)
+        past = fm < 0.0
         t_in = dr.select(past, mid, t_in)
         t_out = dr.select(past, t_out, mid)
+        f_out = dr.select(past, dr.select(kept_out, 0.5 * f_out, f_out), fm)
+        f_in = dr.select(past, fm, dr.select(kept_in, 0.5 * f_in, f_in))
+        kept_out = past
+        kept_in = ~past
+        located = ~past & (fm < f_tol)
         it += 1
     t = dr.select(bracketed, t_out, t)
     hit |= bracketed
