@@ -351,3 +351,33 @@ def test_far_field_statistics_name_the_yarn_on_top():
     got = tex[i % tex.shape[0], j % tex.shape[1], :3]
     agree = np.mean(np.all(np.abs(got - alb[types]) < 1e-5, axis=1))
     assert agree > 0.95, agree
+
+
+def _fibre_scene(tmp_path, name="yarn_closeup_direct"):
+    """A copy of a direct reference scene with its yarn BSDF switched to ``mode="fibre"``."""
+    src = open(os.path.join(ROOT, "scenes", "reference", f"{name}.xml")).read()
+    tag = '<bsdf type="yarn" name="silk.bsdf">'
+    assert tag in src
+    out = tmp_path / f"{name}_fibre.xml"
+    out.write_text(src.replace(tag, tag + '\n<string name="mode" value="fibre"/>'))
+    return str(out)
+
+
+def test_port_fibre_mode_passes_realtime_profile(ctx, tmp_path):
+    """A fibre-mode yarn (hair lobes) rendered by the port passes the realtime profile against a
+    fresh Mitsuba render of the same scene, and the port's surface model on the same scene is
+    clearly further from that truth (the port shades the fibre mode, not the surface model)."""
+    import dataclasses
+    ref, data = reference(_fibre_scene(tmp_path), resolution=(64, 48))
+    assert any(b.kind == 3 for b in data.bsdfs)
+    cand = port(data, ctx)
+    rep = judge(cand, ref)
+    print(rep.summary())
+    assert rep.passed, rep.summary()
+    surf = dataclasses.replace(data, bsdfs=[dataclasses.replace(b, kind=0) if b.kind == 3 else b
+                                            for b in data.bsdfs])
+    other = judge(port(surf, ctx), ref)
+    print(other.summary())
+    assert not other.passed, other.summary()
+    de_fibre, de_surface = (next(c.value for c in r.checks if c.name == "deltae2000_mean") for r in (rep, other))
+    assert de_surface > 2.0 * de_fibre, (de_surface, de_fibre)

@@ -43,7 +43,7 @@ def _albedo0(p) -> np.ndarray:
     e = p.albedo[-1] if p.albedo else 0.0
     a = np.zeros(3)
     m = p.metallicity
-    if p.kind == 0 and m > 0:
+    if p.kind in (0, 3) and m > 0:
         a += m * rho
     if p.kind == 1:
         for w, eta, k, tint in p.conductors:

@@ -64,7 +64,8 @@ class Rect:
 
 @dataclass
 class BSDFParams:
-    """One BSDF in the shader's table (kind 0 = yarn surface, 1 = metal_cover, 2 = diffuse)."""
+    """One BSDF in the shader's table (kind 0 = yarn surface, 1 = metal_cover, 2 = diffuse,
+    3 = yarn fibre mode: hair lobes + metal GGX)."""
     kind: int
     rho: list                # yarn reflectance / metal_cover dielectric reflectance / diffuse
     metallicity: float = 0.0
@@ -74,6 +75,14 @@ class BSDFParams:
     albedo: list = field(default_factory=list)      # E(sqrt(cos)) on 64 nodes (phi-averaged)
     e_avg: float = 0.0
     conductors: list = field(default_factory=list)   # [(weight, eta rgb, k rgb, tint rgb)]
+    # fibre mode (hair.cpp's derived constants): absorption per fibre radius, longitudinal
+    # variance v0 of R, logistic scale s, sin / cos of 2^k times the cuticle tilt (k = 0, 1, 2)
+    sigma_a: list = field(default_factory=list)
+    hair_v: float = 0.0
+    hair_s: float = 0.0
+    tilt_sin: list = field(default_factory=list)
+    tilt_cos: list = field(default_factory=list)
+    fibre_albedo: list = field(default_factory=list)  # rgb on FIBRE_ALBEDO_NODES, row = sqrt(cos)
 
 
 @dataclass
@@ -118,13 +127,80 @@ def _bsdf_params(b) -> BSDFParams:
         if alb is None and b.m < 1.0:
             from ..plugins.bsdfs.lobes import SpecularAlbedo
             alb = SpecularAlbedo(b.eta, b.alpha_u, b.alpha_v)
-        return BSDFParams(0, rho, float(b.m), float(b.alpha_u), float(b.alpha_v), float(b.eta),
-                          _albedo_nodes(alb), float(alb.e_avg) if alb is not None else 0.0)
+        p = BSDFParams(0, rho, float(b.m), float(b.alpha_u), float(b.alpha_v), float(b.eta),
+                       _albedo_nodes(alb), float(alb.e_avg) if alb is not None else 0.0)
+        if b.mode == "fibre":
+            _fibre_params(p, b, rho)
+        return p
     params = mi.traverse(b)
     for key in ("reflectance.value", "diffuse_reflectance.value"):
         if key in params:
             return BSDFParams(2, _rgb(params[key]))
     raise FabricError(f"realtime: BSDF {cls} is not supported (use diffuse, yarn or metal_cover)")
+
+
+def _fibre_params(p: BSDFParams, b, rho) -> None:
+    """The hair lobes' constants, derived from the yarn BSDF exactly as Mitsuba's hair.cpp does."""
+    import math
+    import mitsuba as mi
+    from ..plugins.bsdfs.yarn import _SigmaAImpl
+    p.kind = 3
+    sa = b.sigma_a
+    if hasattr(sa, "inv_poly"):          # derived from the colour (Chiang et al. eq. 9)
+        p.sigma_a = [(math.log(min(max(c, _SigmaAImpl.A_MIN), 1.0)) * sa.inv_poly) ** 2 for c in rho]
+    else:
+        params = mi.traverse(sa)
+        key = next((k for k in params.keys() if k.endswith("value")), None)
+        if key is None:
+            raise FabricError("realtime: a spatially varying yarn sigma_a is not supported")
+        p.sigma_a = _rgb(params[key])
+    r = float(b.hair_roughness)
+    p.hair_v = (0.726 * r + 0.812 * r ** 2 + 3.7 * r ** 20) ** 2
+    a = float(b.azimuthal_roughness)
+    p.hair_s = math.sqrt(math.pi / 8.0) * (0.265 * a + 1.194 * a ** 2 + 5.372 * a ** 22)
+    s0 = math.sin(math.radians(float(b.scale_tilt)))
+    sn, cs = [s0], [math.sqrt(max(0.0, 1.0 - s0 * s0))]
+    for _ in range(2):
+        sk, ck = sn[-1], cs[-1]
+        sn.append(2.0 * ck * sk)
+        cs.append(ck * ck - sk * sk)
+    p.tilt_sin, p.tilt_cos = sn, cs
+    p.fibre_albedo = _fibre_albedo(b)
+
+
+#: (sqrt(cos theta_i), phi_i) nodes of the fibre mode's front-hemisphere albedo table, and the
+#: (cos theta_o, phi_o) midpoint grid it is integrated on (fine enough for the narrowest R lobe
+#: the hair roughness clamp allows at the shader's resolution of a few degrees)
+FIBRE_ALBEDO_NODES = (16, 32)
+FIBRE_ALBEDO_GRID = (48, 96)
+
+
+def _fibre_albedo(b) -> list:
+    """The reference BSDF's own albedo into the front hemisphere (wo.z > 0), where the yarn's
+    body does not shadow the scattered light: integral of eval(wi, wo) over wo.z > 0."""
+    import math
+    import drjit as dr
+    import mitsuba as mi
+    nu, nv = FIBRE_ALBEDO_NODES
+    gc, gp = FIBRE_ALBEDO_GRID
+    iu, iv = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    ct_i = np.clip((iu / (nu - 1)) ** 2, 1e-3, 1.0).ravel()
+    ph_i = (2 * math.pi * iv / nv).ravel()
+    kc, kp = np.meshgrid((np.arange(gc) + 0.5) / gc, 2 * math.pi * (np.arange(gp) + 0.5) / gp, indexing="ij")
+    ct_o, ph_o = kc.ravel(), kp.ravel()
+    ni, no = len(ct_i), len(ct_o)
+    I, O = np.repeat(np.arange(ni), no), np.tile(np.arange(no), ni)
+    st_i, st_o = np.sqrt(1 - ct_i ** 2), np.sqrt(1 - ct_o ** 2)
+    wi = mi.Vector3f(st_i[I] * np.cos(ph_i[I]), st_i[I] * np.sin(ph_i[I]), ct_i[I])
+    wo = mi.Vector3f(st_o[O] * np.cos(ph_o[O]), st_o[O] * np.sin(ph_o[O]), ct_o[O])
+    si = dr.zeros(mi.SurfaceInteraction3f, ni * no)
+    si.sh_frame = mi.Frame3f(mi.Vector3f(1, 0, 0), mi.Vector3f(0, 1, 0), mi.Vector3f(0, 0, 1))
+    si.n = mi.Normal3f(0, 0, 1)
+    si.wi = wi
+    v = b.eval(mi.BSDFContext(), si, wo)
+    rgb = np.stack([np.array(v.x), np.array(v.y), np.array(v.z)], -1).reshape(ni, no, 3)
+    alb = rgb.sum(1) * (1.0 / gc) * (2 * math.pi / gp)
+    return [float(x) for x in alb.ravel()]
 
 
 def _albedo_nodes(alb) -> list:

@@ -8,8 +8,18 @@ BSDFs (local frame: x = fibre / strip tangent, z = shading normal; all values ar
     + m F_schlick(rho, wi.h) D G / (4 cos_i), anisotropic GGX (Smith separable G). E is the
     reference's own tabulated albedo of the white dielectric lobe, *averaged over azimuth*
     (one 64-node curve instead of the 64 x 33 table: the approximation of the port).
-    ``mode="fibre"`` yarns are shaded with the same surface model (an approximation: the
-    near-field hair lobes are not ported).
+``yarn`` ``mode="fibre"``
+    (1 - m) f_hair + m F_schlick(rho, wi.h) D G / (4 cos_i): f_hair is the reference's
+    Chiang et al. 2016 model as Mitsuba's ``hair`` evaluates it (hair frame = (-t, s, n), offset
+    h = sin(gamma_i) from wi and n): the R, TT and TRT lobes, each a rough-fibre longitudinal
+    lobe M_p (variance v0, v0 / 4, 4 v0) about the cone tilted by 2 alpha, -alpha, -4 alpha
+    (cuticle scales), times the attenuation A_p (dielectric Fresnel at cos theta_i cos gamma_i,
+    absorption exp(-sigma_a 2 cos gamma_t / cos theta_t)) and the trimmed-logistic azimuthal
+    lobe N_p about the specular azimuth; plus the residual lobe (p >= 3, uniform in azimuth).
+    Light only reaches the side of the tangent plane that faces it (the delta lights' wl.z > 0
+    test): the fibre's own body shadows light from behind it in the reference too. Ambient
+    albedo: the reference BSDF's own albedo into the front hemisphere wo.z > 0 (the yarn's body
+    blocks the rest), tabulated on 16 x 32 (sqrt cos theta_i, phi_i) nodes, bilinear.
 ``metal_cover``
     m sum_c w_c tint F_conductor(eta_c, k_c; wi.h) D G / (4 cos_i) + (1 - m) (dielectric
     part as above), with the RGB complex IORs Mitsuba's ``roughconductor`` itself uses.
@@ -29,10 +39,77 @@ from __future__ import annotations
 import math
 
 from .glsl_field import fl
+from .scene_data import FIBRE_ALBEDO_NODES
 
 
 def _vec3(v):
     return "vec3(" + ", ".join(fl(x) for x in v) + ")"
+
+
+def _hair_args(p) -> str:
+    return (f"{_vec3(p.sigma_a)}, {fl(p.eta)}, {fl(p.hair_v)}, {fl(p.hair_s)}, "
+            f"{_vec3(p.tilt_sin)}, {_vec3(p.tilt_cos)}")
+
+
+#: Chiang et al. 2016 as Mitsuba's hair.cpp evaluates it (our local frame in, hair frame inside).
+HAIR_GLSL = """
+float hair_i0(float x) {
+  float r = 1.0, x2 = x * x, xi = x2, den = 4.0;
+  for (int i = 1; i <= 10; i++) { float f = float(i) + 1.0; r += xi / den; xi *= x2; den *= 4.0 * f * f; }
+  return r;
+}
+float hair_log_i0(float x) {
+  return x > 12.0 ? x + 0.5 * (log(1.0 / (2.0 * PI * x)) + 1.0 / (8.0 * x)) : log(hair_i0(x));
+}
+// rough-fibre longitudinal density (d'Eon et al. 2011), sin = component along the tangent
+float hair_Mp(float sti, float cti, float sto, float cto, float v) {
+  float kappa = 1.0 / v, c = sti * sto * kappa, s = cti * cto * kappa;
+  if (kappa > 10.0) return exp(-c + hair_log_i0(s) - kappa + 0.6931 + log(0.5 * kappa)) / (2.0 * PI);
+  return exp(-c) * hair_i0(s) * kappa / (2.0 * sinh(kappa)) / (2.0 * PI);
+}
+float hair_Np(float dphi, float p, float s, float gi, float gt) {
+  float phi = dphi - (2.0 * p * gt - 2.0 * gi + p * PI);
+  phi = mod(phi + PI, 2.0 * PI) - PI;
+  float e = exp(-abs(phi) / s);
+  float norm = 1.0 / (1.0 + exp(-PI / s)) - 1.0 / (1.0 + exp(PI / s));
+  return e / (s * (1.0 + e) * (1.0 + e)) / norm;
+}
+struct HairGeo { float gi, h, sti, cti, gt; vec3 a[4]; };
+HairGeo hair_geo(vec3 w, vec3 sigma_a, float eta) {
+  HairGeo g;
+  float proj = sqrt(w.x * w.x + w.z * w.z);
+  float gam = proj > 0.0 ? acos(clamp(w.z / proj, -1.0, 1.0)) : 0.0;
+  g.gi = w.x < 0.0 ? gam : -gam;
+  g.h = sin(g.gi);
+  g.sti = w.y; g.cti = sqrt(max(1.0 - w.y * w.y, 0.0));
+  float stt = g.sti / eta, ctt = sqrt(max(1.0 - stt * stt, 0.0));
+  float etap = sqrt(max(eta * eta - g.sti * g.sti, 0.0)) / g.cti;
+  float sgt = g.h / etap, cgt = sqrt(max(1.0 - sgt * sgt, 0.0));
+  g.gt = asin(clamp(sgt, -1.0, 1.0));
+  vec3 T = exp(-sigma_a * (2.0 * cgt / ctt));
+  float f = fresnel_diel(g.cti * sqrt(max(1.0 - g.h * g.h, 0.0)), eta);
+  g.a[0] = vec3(f);
+  g.a[1] = (1.0 - f) * (1.0 - f) * T;
+  g.a[2] = g.a[1] * T * f;
+  g.a[3] = g.a[2] * f * T / (1.0 - T * f);
+  return g;
+}
+vec3 hair_eval(vec3 wi_, vec3 wo_, vec3 sigma_a, float eta, float v0, float s, vec3 sn, vec3 cs) {
+  vec3 wi = vec3(-wi_.y, wi_.x, wi_.z), wo = vec3(-wo_.y, wo_.x, wo_.z);
+  HairGeo g = hair_geo(wi, sigma_a, eta);
+  float sto = wo.y, cto = sqrt(max(1.0 - wo.y * wo.y, 0.0));
+  float dphi = atan(wo.z, wo.x) - atan(wi.z, wi.x);
+  // cuticle tilt: R about -2 alpha, TT about +alpha, TRT about +4 alpha (hair.cpp's reframe)
+  float s0 = g.sti * cs.y - g.cti * sn.y, c0 = abs(g.cti * cs.y + g.sti * sn.y);
+  float s1 = g.sti * cs.x + g.cti * sn.x, c1 = abs(g.cti * cs.x - g.sti * sn.x);
+  float s2 = g.sti * cs.z + g.cti * sn.z, c2 = abs(g.cti * cs.z - g.sti * sn.z);
+  vec3 v = hair_Mp(s0, c0, sto, cto, v0) * 2.0 * PI * g.a[0] * hair_Np(dphi, 0.0, s, g.gi, g.gt)
+         + hair_Mp(s1, c1, sto, cto, 0.25 * v0) * 2.0 * PI * g.a[1] * hair_Np(dphi, 1.0, s, g.gi, g.gt)
+         + hair_Mp(s2, c2, sto, cto, 4.0 * v0) * 2.0 * PI * g.a[2] * hair_Np(dphi, 2.0, s, g.gi, g.gt)
+         + hair_Mp(g.sti, g.cti, sto, cto, 4.0 * v0) * g.a[3];
+  return any(isnan(v)) || any(isinf(v)) ? vec3(0.0) : v;
+}
+"""
 
 
 def glsl_bsdfs(bsdfs, defects=()) -> str:
@@ -88,12 +165,25 @@ float fresnel_cond1(float ci, float eta, float k) {
 vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {
   return vec3(fresnel_cond1(ci, eta.x, k.x), fresnel_cond1(ci, eta.y, k.y), fresnel_cond1(ci, eta.z, k.z));
 }""")
+    if any(p.kind == 3 for p in bsdfs):
+        o(HAIR_GLSL)
     for b, p in enumerate(bsdfs):
         if p.kind in (0, 1):
             o(f"const float B{b}_E[64] = float[64]({', '.join(fl(x) for x in p.albedo)});")
             o(f"float B{b}_alb(float c) {{ float t = sqrt(clamp(c, 0.0, 1.0)) * 63.0;"
               f" int i = int(clamp(floor(t), 0.0, 62.0)); float f = t - float(i);"
               f" return mix(B{b}_E[i], B{b}_E[i + 1], f); }}")
+        if p.kind == 3:
+            nu, nv = FIBRE_ALBEDO_NODES
+            vals = ", ".join(_vec3(p.fibre_albedo[3 * i:3 * i + 3]) for i in range(nu * nv))
+            o(f"const vec3 B{b}_FA[{nu * nv}] = vec3[{nu * nv}]({vals});")
+            o(f"vec3 B{b}_fibre_alb(vec3 w) {{"
+              f" float u = sqrt(clamp(w.z, 0.0, 1.0)) * {fl(nu - 1)}; int i = int(clamp(floor(u), 0.0, {fl(nu - 2)}));"
+              f" float fu = u - float(i);"
+              f" float v = fract(atan(w.y, w.x) / (2.0 * PI)) * {fl(nv)}; int j = int(floor(v)) % {nv}; float fv = v - floor(v);"
+              f" int j1 = (j + 1) % {nv};"
+              f" return mix(mix(B{b}_FA[i * {nv} + j], B{b}_FA[i * {nv} + j1], fv),"
+              f" mix(B{b}_FA[(i + 1) * {nv} + j], B{b}_FA[(i + 1) * {nv} + j1], fv), fu); }}")
     # eval and albedo dispatch
     o("vec3 bsdf_eval(int b, vec3 wi, vec3 wo) {")
     o("  if (wi.z <= 0.0 || wo.z <= 0.0) return vec3(0.0);")
@@ -103,6 +193,14 @@ vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {
         rho = _vec3(p.rho)
         if p.kind == 2:
             o(f"    return {rho} * (wo.z / PI);")
+        elif p.kind == 3:
+            m = p.metallicity
+            if m < 1.0:
+                o(f"    v += {fl(1.0 - m)} * hair_eval(wi, wo, {_hair_args(p)});")
+            if m > 0.0:
+                o(f"    float base = mf_base(wi, wo, {fl(p.alpha_u)}, {fl(p.alpha_v)}, wih);")
+                o(f"    v += {fl(m)} * schlick({rho}, wih) * base;")
+            o("    return v;")
         else:
             o(f"    float base = mf_base(wi, wo, {fl(p.alpha_u)}, {fl(p.alpha_v)}, wih);")
             m = p.metallicity
@@ -120,13 +218,17 @@ vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {
         o("  }")
     o("  return v;")
     o("}")
-    o("vec3 bsdf_albedo(int b, float ci) {")
+    o("vec3 bsdf_albedo(int b, vec3 wi) {")
+    o("  float ci = wi.z;")
     o("  if (ci <= 0.0) return vec3(0.0);")
     for b, p in enumerate(bsdfs):
         rho = _vec3(p.rho)
         o(f"  if (b == {b}) {{")
         if p.kind == 2:
             o(f"    return {rho};")
+        elif p.kind == 3:
+            m = p.metallicity
+            o(f"    return B{b}_fibre_alb(wi);")
         else:
             m = p.metallicity
             o("    vec3 a = vec3(0.0);")
@@ -229,11 +331,11 @@ vec3 shade(Hit h, vec3 ow, vec3 dw, vec2 px) {
       vec3 d = normalize(s * dl.x + t * dl.y + n * dl.z);
       if (!scene_occluded(h.p + n * off, d, BIG)) vis += 1.0;
     }}
-    vec3 alb = h.yarn ? bsdf_albedo(b, wi.z) : rho;
+    vec3 alb = h.yarn ? bsdf_albedo(b, wi) : rho;
     L += AMBIENT * alb * (vis / {fl(ao_rays)});
   }}""")
     elif amb:
-        o("  L += AMBIENT * (h.yarn ? bsdf_albedo(b, wi.z) : rho);   // no occlusion rays: unoccluded ambient")
+        o("  L += AMBIENT * (h.yarn ? bsdf_albedo(b, wi) : rho);   // no occlusion rays: unoccluded ambient")
     o("  return L;")
     o("}")
     o(_far_shading(data))
