@@ -126,3 +126,27 @@ def test_viewer_controls_redraw(tmp_path):
                 assert np.any(images[-1] != images[-2]), f"control {k} did not change the image"
         finally:
             browser.close()
+
+
+def test_viewer_canvas_fibre_mode_matches_headless_renderer(tmp_path):
+    """The fibre-mode (hair lobe) shading compiles as WebGL2 and draws what the headless
+    renderer draws: yarn_closeup_direct with its silk yarn switched to mode="fibre"."""
+    _need_browser()
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    from mitsuba_fabric.imageio import srgb_oetf
+    from mitsuba_fabric.realtime.scene_data import load
+    from mitsuba_fabric.realtime.renderer import render
+    from mitsuba_fabric.realtime.viewer import write_viewer
+    src = open(os.path.join(ROOT, "scenes", "reference", "yarn_closeup_direct.xml")).read()
+    tag = '<bsdf type="yarn" name="silk.bsdf">'
+    scene = tmp_path / "fibre.xml"
+    scene.write_text(src.replace(tag, tag + '<string name="mode" value="fibre"/>'))
+    _, data = load(str(scene), SIZE)
+    assert any(b.kind == 3 for b in data.bsdfs)
+    write_viewer(data, str(tmp_path / "page"))
+    canvas = canvas_pixels(str(tmp_path / "page"))
+    head = np.round(srgb_oetf(render(data).rgb) * 255.0).astype(np.uint8)
+    ok, mean, far = images_match(canvas, head)
+    print(f"fibre canvas vs headless: mean |diff| {mean:.3f} codes, {far:.2%} pixels > {FAR_CODES} codes")
+    assert ok, f"canvas vs headless: mean |diff| {mean:.2f} codes, {far:.1%} pixels > {FAR_CODES} codes"
