@@ -276,7 +276,8 @@ def test_to_dict_is_complete_plain_data():
     assert set(data["levels"]) >= {"zone_face", "zone_tie_face", "warp_tie_face", "zone_back"}
 
 
-def op_count(mi, desc):
+def kernels(mi, desc):
+    """The kernels Dr.Jit launches to evaluate the field of ``desc``: (operation count, hashes)."""
     import drjit as dr
     F = FabricField(desc)
     p = mi.Point3f(dr.linspace(mi.Float, -1, 1, 1000), 0.1, 0.05)
@@ -287,25 +288,31 @@ def op_count(mi, desc):
         hist = dr.kernel_history()
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, False)
-    return sum(k["operation_count"] for k in hist)
+    return sum(k["operation_count"] for k in hist), tuple(str(k["hash"]) for k in hist)
+
+
+def op_count(mi, desc):
+    return kernels(mi, desc)[0]
 
 
 def test_absent_features_generate_no_code(mi):
     W = weave_unit("twill")
-    base = op_count(mi, FabricDescription((TWISTED,), Layer(4, 0.5, (0,)), Layer(4, 0.5, (0,)), weave=W, crimp=0.1))
-    neutral = op_count(mi, FabricDescription((TWISTED,), Layer(4, 0.5, (0,), crimp=0.1, compression=0.0, z_offset=0.0),
-                                             Layer(4, 0.5, (0,)), weave=W, crimp=0.1))
-    assert neutral == base
-    pressed = op_count(mi, FabricDescription((TWISTED,), Layer(4, 0.5, (0,), compression=0.2), Layer(4, 0.5, (0,)),
-                                             weave=W, crimp=0.1))
-    assert pressed > base + 20
+    base = kernels(mi, FabricDescription((TWISTED,), Layer(4, 0.5, (0,)), Layer(4, 0.5, (0,)), weave=W, crimp=0.1))
+    neutral = kernels(mi, FabricDescription((TWISTED,), Layer(4, 0.5, (0,), crimp=0.1, compression=0.0, z_offset=0.0),
+                                            Layer(4, 0.5, (0,)), weave=W, crimp=0.1))
+    assert neutral == base                      # the same kernel, not just as many operations
+    # the control: a layer that is compressed compiles another kernel (compression replaces the
+    # local crimp-curvature bound, so the operation count alone need not change)
+    pressed = kernels(mi, FabricDescription((TWISTED,), Layer(4, 0.5, (0,), compression=0.2), Layer(4, 0.5, (0,)),
+                                            weave=W, crimp=0.1))
+    assert pressed[1] != base[1]
     # a background mask without any figure is no damask: no pattern texture, no code
     assert build_pattern((4, 4), technique="damask", background=np.ones((4, 4), bool)).ground is None
     # two yarn types equal in geometry share one field
     other = YarnType(**(TWISTED.to_dict() | {"name": "z", "bsdf": 1}))
     two = op_count(mi, FabricDescription((TWISTED, other), Layer(4, 0.5, (0, 1)), Layer(4, 0.5, (0,)), weave=W,
                                          crimp=0.1))
-    assert two < base + 0.1 * base
+    assert two < base[0] + 0.1 * base[0]
 
 
 @pytest.mark.parametrize("neutral", [{"compression": 0.0}, {"warp.z_offset": 0.0}, {"technique": "none"},
