@@ -381,3 +381,57 @@ def test_port_fibre_mode_passes_realtime_profile(ctx, tmp_path):
     assert not other.passed, other.summary()
     de_fibre, de_surface = (next(c.value for c in r.checks if c.name == "deltae2000_mean") for r in (rep, other))
     assert de_surface > 2.0 * de_fibre, (de_surface, de_fibre)
+
+
+def _crossing_mean_normals(ff, desc, i, j, rays=16, seed=9):
+    """Mean normal of the yarns seen from the face over crossing cells (pick i, end j): jittered
+    downward rays of the reference tracer's field, its gradient at the hits (gaps skipped)."""
+    import drjit as dr
+    import mitsuba as mi
+    from mitsuba_fabric.tracing.sphere_trace import sphere_trace
+    from mitsuba_fabric.tracing.scene_tracer import normal_scale
+    rng = np.random.default_rng(seed)
+    n, g = len(i), rays * rays
+    u = (np.arange(rays) + rng.random((n, rays, rays))) / rays - 0.5
+    v = (np.arange(rays)[:, None] + rng.random((n, rays, rays))) / rays - 0.5
+    x = ((np.repeat(j, g) - 0.5 * (desc.warp.count - 1)) + u.reshape(-1)) * desc.warp.spacing
+    y = ((np.repeat(i, g) - 0.5 * (desc.weft.count - 1)) + v.reshape(-1)) * desc.weft.spacing
+    z0 = float(desc.half_extents()[2]) + 1.0
+    o = mi.Point3f(x, y, np.full(len(x), z0))
+    d = mi.Vector3f(0.0, 0.0, -1.0)
+    hit, t = sphere_trace(ff.distance, o, d, mi.Float(1.0), mi.Float(2.0 * z0), 1e-6, 0.0, 4096, 0.95,
+                          mi.Bool(True))[:2]
+    nn = dr.normalize(ff.gradient(o + d * t, 1e-3 * normal_scale(desc, ff.feature_size)))
+    N = np.stack([np.array(nn.x), np.array(nn.y), np.array(nn.z)], -1).reshape(n, g, 3)
+    h = np.array(hit).reshape(n, g)
+    return np.array([N[k][h[k]].mean(axis=0) for k in range(n)])
+
+
+def test_far_field_mean_normals_match_the_field():
+    """The LOD texture's mean normal at a crossing is the mean of the normals that downward rays
+    of the reference tracer meet over that crossing (espolin: zones, ties): off by less than
+    half of what the flat sheet's normal (+z) is off. Planted defect: crossings classed by their
+    own top yarn alone (not their neighbours, which set the crimp's slope) are not."""
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    from mitsuba_fabric.realtime import lod
+    scene, data = _load(os.path.join(ROOT, "scenes", "espolin.xml"), (8, 8))
+    fd = data.fabrics[0]
+    desc = fd.inst.desc
+    tex, scale, tiled = lod.statistics(fd, data.bsdfs)
+    assert scale == 1
+    rng = np.random.default_rng(6)
+    i = rng.integers(0, desc.weft.count, 200)
+    j = rng.integers(0, desc.warp.count, 200)
+    ref = _crossing_mean_normals(fd.inst.field(), desc, i, j)
+
+    def err(m):
+        return float(np.mean(np.linalg.norm(m - ref, axis=1)))
+    got = tex[i % tex.shape[0], j % tex.shape[1], 4:7]
+    bad_tex = lod.statistics(fd, data.bsdfs, defects=("normal_hood_ignored",))[0]
+    bad = bad_tex[i % tex.shape[0], j % tex.shape[1], 4:7]
+    flat = err(np.array([0.0, 0.0, 1.0]))
+    print(f"mean normal error: texture {err(got):.4f}, classed without neighbours {err(bad):.4f}, "
+          f"flat sheet {flat:.4f}")
+    assert err(got) < 0.5 * flat
+    assert not err(bad) < 0.5 * flat

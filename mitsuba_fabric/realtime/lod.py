@@ -10,8 +10,15 @@ per-crossing statistics mip-mapped from the same pattern the field reads:
   yarn mixes its cover's albedo in by the cover's bandwidth);
 * coverage: the fraction of the crossing cell covered by yarns seen from the face,
   ``1 - (1 - 2 w_warp / s_warp) (1 - 2 w_weft / s_weft)`` (the gaps show what lies behind);
-* normal: the sheet's normal (the fabric's +z); the spread of the yarn normals is not used, so
-  the far field is shaded as a diffuse sheet with the mean colour.
+* normal: the mean of the yarn normals seen from the face over the crossing cell (an
+  unnormalised vector: its length is 1 for a flat sheet and shrinks as the normals spread, as in
+  Toksvig's filtering). Crossings share it by class (the yarn type on top and whether it runs
+  along the warp or the weft: zones and ties included, at the crossing and its four neighbours,
+  whose states set the crimp's slope there); each class's mean is measured once on the
+  fabric's own field, by :data:`NORMAL_RAYS` x :data:`NORMAL_RAYS` downward rays over one crossing
+  of that class. The sheet is shaded as a diffuse surface with the mean colour, and its cosine
+  term uses the mean normal: the average of n . l over the cell, exact while no visible normal
+  faces away from the light.
 
 The statistics texture holds one texel per crossing of the pattern's repeat (weave unit x
 tiled mask), or of the whole fabric for an untiled pattern, halved until both sides fit
@@ -31,6 +38,12 @@ from ..model.pattern import STATE_FACE, STATE_TIE_FACE, TIE_BACK, TIE_FACE
 #: switch to the far field where a pixel spans at least this many crossings (the yarn-level
 #: detail is then below the pixel: nothing the eye could resolve is lost)
 LOD_SWITCH = 1.0
+#: downward rays per side of a crossing cell measuring a class's mean normal (64 normals per class)
+NORMAL_RAYS = 8
+#: central-difference step of the normals, in units of the finest scale a normal must resolve
+#: (the reference tracer's normal scale; see ``tracing.scene_tracer.normal_scale``)
+GRADIENT_STEP = 1e-3
+GRADIENT_MIN_ULPS = 64
 #: largest side of the statistics texture (texels)
 MAX_SIDE = 4096
 
@@ -55,9 +68,10 @@ def _albedo0(p) -> np.ndarray:
     return a
 
 
-def statistics(fd, bsdfs) -> tuple[np.ndarray, int, int, bool]:
-    """(texture (H, W, 4) float32 rgb = albedo, a = coverage; scale = crossings per texel;
-    tiled?) for fabric ``fd`` (a scene_data.FabricData)."""
+def statistics(fd, bsdfs, defects=()) -> tuple[np.ndarray, int, int, bool]:
+    """(texture (H, W, 7) float32: albedo rgb, coverage, mean normal xyz (fabric-local); scale =
+    crossings per texel; tiled?) for fabric ``fd`` (a scene_data.FabricData). ``defects``: the
+    planted defect ``normal_hood_ignored`` classes crossings by their own top yarn alone."""
     desc = fd.inst.desc
     pat = desc.pattern
     n_e, n_p = desc.warp.count, desc.weft.count
@@ -88,7 +102,8 @@ def statistics(fd, bsdfs) -> tuple[np.ndarray, int, int, bool]:
             a = t.cover_bandwidth * _albedo0(bsdfs[fd.cover_bsdf[t_id]]) + (1 - t.cover_bandwidth) * a
         type_alb.append(a)
     type_alb = np.asarray(type_alb, np.float32)
-    out = np.zeros((H, W, 4), np.float32)
+    out = np.zeros((H, W, 7), np.float32)
+    classes = np.zeros((H, W), np.int64)
     hw_w = max(t.half_width for t in desc.layer_types(desc.warp))
     hw_f = max(t.half_width for t in desc.layer_types(desc.weft))
     cover = 1.0 - max(0.0, 1.0 - 2 * hw_w / desc.warp.spacing) * max(0.0, 1.0 - 2 * hw_f / desc.weft.spacing)
@@ -112,6 +127,7 @@ def statistics(fd, bsdfs) -> tuple[np.ndarray, int, int, bool]:
             if pat.back_ties:
                 w &= tie != TIE_BACK
         top = np.where(w, wseq[J % len(wseq)], fseq[I % len(fseq)])
+        along_y = w.copy()                 # the yarn on top runs along y (a warp end)
         if pat is not None and pat.visible:
             lmask = (1 << pat.label_bits) - 1
             ztype = np.array([0] + [z.type_id for z in pat.zones])
@@ -123,15 +139,84 @@ def statistics(fd, bsdfs) -> tuple[np.ndarray, int, int, bool]:
                 # on the face the supplementary weft is on top, except at a face tie, where the
                 # binding end passes over it
                 top = np.where((label > 0) & (state == STATE_FACE), ztype[label], top)
+                along_y = np.where((label > 0) & (state == STATE_FACE), False, along_y)
                 top = np.where((label > 0) & (state == STATE_TIE_FACE), wseq[J % len(wseq)], top)
+                along_y = np.where((label > 0) & (state == STATE_TIE_FACE), True, along_y)
         out[ii, :, :3] = type_alb[top]
+        classes[ii, :] = top * 2 + along_y
     out[..., 3] = cover
+    # a crossing's normals depend on its neighbours too (the crimp of the yarn on top rises or
+    # falls towards them): the class of a crossing is its own and its four neighbours' top yarn
+    shift = (lambda a, k, ax: np.roll(a, k, ax)) if tiled else _shift_clamped
+    hood = np.stack([classes, shift(classes, 1, 0), shift(classes, -1, 0), shift(classes, 1, 1),
+                     shift(classes, -1, 1)], -1).reshape(-1, 5)
+    if "normal_hood_ignored" in defects:
+        hood = hood[:, :1]
+    base = int(classes.max()) + 1
+    key = np.zeros(hood.shape[0], np.int64)
+    for c in range(hood.shape[1]):
+        key = key * base + hood[:, c]
+    _, inv = np.unique(key, return_inverse=True)
+    hood_class = inv.reshape(classes.shape)
+    means = _class_normals(fd, hood_class, n_p, n_e)
+    table = np.array([means[c] for c in range(len(means))], np.float32)
+    out[..., 4:7] = table[hood_class]
     scale = 1
     while max(out.shape[:2]) > MAX_SIDE:
         h2, w2 = out.shape[0] // 2 * 2, out.shape[1] // 2 * 2
-        out = out[:h2, :w2].reshape(h2 // 2, 2, w2 // 2, 2, 4).mean(axis=(1, 3))
+        out = out[:h2, :w2].reshape(h2 // 2, 2, w2 // 2, 2, out.shape[2]).mean(axis=(1, 3))
         scale *= 2
     return out, scale, tiled
+
+
+def _shift_clamped(a, k, axis):
+    """np.roll without the wrap: the edge row / column repeats."""
+    n = a.shape[axis]
+    idx = np.clip(np.arange(n) - k, 0, n - 1)
+    return np.take(a, idx, axis=axis)
+
+
+def _class_normals(fd, classes, n_p: int, n_e: int) -> dict:
+    """Mean normal (fabric-local) of each crossing class, from downward rays over one crossing of
+    the class inside the fabric: the field's gradient at the hits, averaged (gaps skipped)."""
+    import drjit as dr
+    import mitsuba as mi
+    from ..tracing.scene_tracer import normal_scale
+    from ..tracing.sphere_trace import sphere_trace
+    desc = fd.inst.desc
+    ff = fd.inst.field()
+    inside = classes[:min(n_p, classes.shape[0]), :min(n_e, classes.shape[1])]
+    # the first crossing of each class (row-major) inside the fabric
+    flat = inside.ravel()
+    cls, first = np.unique(flat, return_index=True)
+    reps = {int(c): divmod(int(f), inside.shape[1]) for c, f in zip(cls, first)}
+    out = {int(c): np.array([0.0, 0.0, 1.0]) for c in np.unique(classes)}
+    if not reps:
+        return out
+    g = NORMAL_RAYS
+    u = (np.arange(g) + 0.5) / g - 0.5
+    du, dv = [a.ravel() for a in np.meshgrid(u, u, indexing="ij")]
+    keys = list(reps)
+    I = np.repeat([reps[c][0] for c in keys], g * g)
+    J = np.repeat([reps[c][1] for c in keys], g * g)
+    x = (J - 0.5 * (n_e - 1) + np.tile(du, len(keys))) * desc.warp.spacing
+    y = (I - 0.5 * (n_p - 1) + np.tile(dv, len(keys))) * desc.weft.spacing
+    z0 = float(desc.half_extents()[2]) + 1.0
+    o = mi.Point3f(x, y, np.full(len(x), z0))
+    d = mi.Vector3f(0.0, 0.0, -1.0)
+    hit, t = sphere_trace(ff.distance, o, d, mi.Float(1.0), mi.Float(2.0 * z0), 1e-6, 0.0, 4096, 0.95,
+                          mi.Bool(True))[:2]
+    # a step of a few float32 ulps of the coordinates at least: far from the centre of a large
+    # fabric a finer one rounds to nothing
+    ulp = float(np.spacing(np.float32(max(desc.half_extents()))))
+    step = max(GRADIENT_STEP * normal_scale(desc, ff.feature_size), GRADIENT_MIN_ULPS * ulp)
+    n = dr.normalize(ff.gradient(o + d * t, step))
+    N = np.stack([np.array(n.x), np.array(n.y), np.array(n.z)], -1).reshape(len(keys), g * g, 3)
+    h = np.array(hit).reshape(len(keys), g * g)
+    for k, c in enumerate(keys):
+        if h[k].any():
+            out[c] = N[k][h[k]].mean(axis=0)
+    return out
 
 
 def glsl(k: int, fd, tex_shape, scale: int, tiled: bool) -> str:
@@ -147,10 +232,11 @@ def glsl(k: int, fd, tex_shape, scale: int, tiled: bool) -> str:
     # texture coordinate of crossing (end j, pick i): ((j + 1/2) / scale / W, (i + 1/2) / scale / H)
     return f"""
 uniform sampler2D u_f{k}_lod;
+uniform sampler2D u_f{k}_lodn;
 // the far field of fabric {k}: the plane z = {fl(z_face)} (its face) inside the fabric's extent
-bool f{k}_far(vec3 ow, vec3 dw, float pix, float tmax, out float t_w, out vec3 pw, out vec3 nw, out vec4 stat) {{
+bool f{k}_far(vec3 ow, vec3 dw, float pix, float tmax, out float t_w, out vec3 pw, out vec3 nw, out vec4 stat, out vec3 mn) {{
   vec3 o = (f{k}_TL * vec4(ow, 1.0)).xyz; vec3 dd = mat3(f{k}_TL) * dw;
-  t_w = 0.0; pw = ow; nw = vec3(0.0, 0.0, 1.0); stat = vec4(0.0);
+  t_w = 0.0; pw = ow; nw = vec3(0.0, 0.0, 1.0); stat = vec4(0.0); mn = nw;
   if (abs(dd.z) < 1e-20) return false;
   float t = ({fl(z_face)} - o.z) / dd.z;
   if (t <= 0.0 || t >= tmax) return false;
@@ -165,6 +251,9 @@ bool f{k}_far(vec3 ow, vec3 dw, float pix, float tmax, out float t_w, out vec3 p
   t_w = t;
   pw = (f{k}_TW * vec4(q, 1.0)).xyz;
   nw = normalize(f{k}_TN * vec3(0.0, 0.0, 1.0));
-  if (dot(nw, dw) > 0.0) nw = -nw;
+  // mean yarn normal, length kept (its shortening is the spread of the normals)
+  vec3 ml = textureLod(u_f{k}_lodn, uv, lod).xyz;
+  mn = length(ml) * normalize(f{k}_TN * ml);
+  if (dot(nw, dw) > 0.0) {{ nw = -nw; mn = -mn; }}
   return true;
 }}"""

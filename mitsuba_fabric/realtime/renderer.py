@@ -84,7 +84,8 @@ def _draw(ctx, src, data, frames):
             prog[t.name].value = unit
     for name, img, tiled in getattr(src, "lod_textures", []):
         unit = len(texs)
-        tex = ctx.texture((img.shape[1], img.shape[0]), 4, np.ascontiguousarray(img, np.float32).tobytes(), dtype="f4")
+        tex = ctx.texture((img.shape[1], img.shape[0]), img.shape[2], np.ascontiguousarray(img, np.float32).tobytes(),
+                          dtype="f4")
         tex.build_mipmaps()
         tex.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
         tex.repeat_x = tex.repeat_y = bool(tiled)

@@ -114,7 +114,8 @@ class ShaderSource:
             from . import lod
             for k, fd in enumerate(d.fabrics):
                 tex, scale, tiled = lod.statistics(fd, d.bsdfs)
-                self.lod_textures.append((f"u_f{k}_lod", tex, tiled))
+                self.lod_textures.append((f"u_f{k}_lod", tex[..., :4], tiled))
+                self.lod_textures.append((f"u_f{k}_lodn", tex[..., 4:7], tiled))
                 o(lod.glsl(k, fd, tex.shape[:2], scale, tiled))
         o(self._scene())
         o(shading.glsl_lighting(d, self.ao_rays, self.defects))
@@ -269,11 +270,11 @@ void {p}_interaction(vec3 pl, vec3 dw, out vec3 pw, out vec3 nw, out vec3 sw, ou
         # nearest hit
         o("""
 struct Hit { bool valid; bool yarn; vec3 p; vec3 n; vec3 s; uint comp; float index; int type_id;
-             int fabric; int rect; float dist; float offset; int steps; bool far; vec4 stat; };
+             int fabric; int rect; float dist; float offset; int steps; bool far; vec4 stat; vec3 mn; };
 float g_pix;    // pixel angle of the camera ray (radians), for the far field
 Hit scene_intersect(vec3 ow, vec3 dw, float cone) {
   Hit h; h.valid = false; h.yarn = false; h.p = vec3(0.0); h.n = vec3(0.0); h.s = vec3(1.0, 0.0, 0.0);
-  h.far = false; h.stat = vec4(0.0);
+  h.far = false; h.stat = vec4(0.0); h.mn = vec3(0.0);
   h.comp = 0u; h.index = -1.0; h.type_id = -1; h.fabric = -1; h.rect = -1; h.dist = BIG; h.offset = 0.0; h.steps = 0;
   float tr;""")
         for r in range(len(d.rects)):
@@ -281,9 +282,9 @@ Hit scene_intersect(vec3 ow, vec3 dw, float cone) {
         for k in range(len(d.fabrics)):
             if self.lod:
                 o(f"""  {{
-    float tw; vec3 pw, nw; vec4 stat;
-    if (cone >= 0.0 && f{k}_far(ow, dw, g_pix, h.dist, tw, pw, nw, stat)) {{
-      h.valid = true; h.yarn = true; h.far = true; h.stat = stat; h.p = pw; h.n = nw; h.comp = 1u;
+    float tw; vec3 pw, nw, mn; vec4 stat;
+    if (cone >= 0.0 && f{k}_far(ow, dw, g_pix, h.dist, tw, pw, nw, stat, mn)) {{
+      h.valid = true; h.yarn = true; h.far = true; h.stat = stat; h.mn = mn; h.p = pw; h.n = nw; h.comp = 1u;
       h.index = -1.0; h.fabric = {k}; h.rect = -1; h.dist = tw; h.offset = 0.0;
     }}
   }}""")

@@ -343,8 +343,9 @@ vec3 shade(Hit h, vec3 ow, vec3 dw, vec2 px) {
 
 
 def _far_shading(data) -> str:
-    """A far-field sheet: diffuse with the mean albedo over the covered fraction, lit by the
-    delta lights (shadowed by the boards only: a flat sheet does not shadow itself) and the
+    """A far-field sheet: diffuse with the mean albedo over the covered fraction and the cosine
+    term of the mean yarn normal (h.mn, unnormalised: the mean of n . l over the crossing), lit by
+    the delta lights (shadowed by the boards only: a flat sheet does not shadow itself) and the
     ambient light unoccluded; the boards behind show through the gaps, lit through them."""
     out = []
     o = out.append
@@ -369,7 +370,7 @@ def _far_shading(data) -> str:
         o("    bool lit = c > 0.0;")
         for r in range(len(data.rects)):
             o(f"    lit = lit && !(R{r}_hit(so, dir) < dist);")
-        o("    if (lit) L += rho * (c / PI) * E;")
+        o("    if (lit) L += rho * (max(dot(dir, h.mn), 0.0) / PI) * E;")
         o("  }")
     o("  vec3 behind = vec3(0.0); float tb = BIG; vec3 nb = vec3(0.0); vec3 rb = vec3(0.0);")
     for r in range(len(data.rects)):
