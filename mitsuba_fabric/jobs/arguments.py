@@ -26,15 +26,18 @@ def int_in(lo: int, hi: int | None = None, what: str = "an integer"):
     return parse
 
 
-def float_in(lo: float, hi: float, what: str = "a number"):
-    """argparse type: a float in the open interval (lo, hi) (NaN is outside)."""
+def float_in(lo: float, hi: float, what: str = "a number", closed: bool = False):
+    """argparse type: a float in the open interval (lo, hi), or [lo, hi] when ``closed`` (NaN is
+    outside either)."""
+    rng = f"[{lo:g}, {hi:g}]" if closed else f"({lo:g}, {hi:g})"
+
     def parse(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {what} in ({lo:g}, {hi:g}), got {text!r}") from None
-        if not lo < v < hi:
-            raise argparse.ArgumentTypeError(f"expected {what} in ({lo:g}, {hi:g}), got {text}")
+            raise argparse.ArgumentTypeError(f"expected {what} in {rng}, got {text!r}") from None
+        if not (lo <= v <= hi if closed else lo < v < hi):
+            raise argparse.ArgumentTypeError(f"expected {what} in {rng}, got {text}")
         return v
     parse.__name__ = "number"
     return parse

@@ -2,46 +2,19 @@
 (self-contained WebGL2 page)."""
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
+from ..jobs.arguments import float_in, int_in, resolution
+from ..model.settings import SETTINGS
 from .glsl_field import DEFECTS
 
 
-def _resolution(text):
-    from ..jobs.arguments import resolution
-    return resolution(text)
-
-
-def _frames(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--frames must be an integer in [1, 10000], got {text!r}")
-    if not 1 <= v <= 10000:
-        raise argparse.ArgumentTypeError(f"--frames must be an integer in [1, 10000], got {v}")
-    return v
-
-
-def _footprint(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--footprint must be a number in [0, 16], got {text!r}")
-    if not 0.0 <= v <= 16.0:
-        raise argparse.ArgumentTypeError(f"--footprint must be a number in [0, 16], got {v}")
-    return v
-
-
-def _ao_rays(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--ao-rays must be an integer in [0, 64], got {text!r}")
-    if not 0 <= v <= 64:
-        raise argparse.ArgumentTypeError(f"--ao-rays must be an integer in [0, 64], got {v}")
-    return v
+#: Frames one ``realtime`` call may time (a median of more says nothing new; bounds a typo's run time).
+MAX_FRAMES = 10000
+#: Ambient-occlusion rays per shaded point (beyond 64 the estimate's noise is below 8-bit steps).
+MAX_AO_RAYS = 64
+_FOOTPRINT = SETTINGS["footprint"]      # the same range as the integrator's parameter
 
 
 def add_subparsers(sub):
@@ -51,12 +24,12 @@ def add_subparsers(sub):
                        "normal, yarn_index, component, sdf_steps) and OUT.png; prints ms per frame (median).")
     p.add_argument("scene", help="Mitsuba scene XML")
     p.add_argument("-o", "--output", default="out", help="output path without extension (default: out)")
-    p.add_argument("--resolution", type=_resolution, help="film size WxH (default: the scene's film)")
-    p.add_argument("--frames", type=_frames, default=1, help="frames to draw (timing: median; default 1)")
-    p.add_argument("--footprint", type=_footprint, default=None,
+    p.add_argument("--resolution", type=resolution, help="film size WxH (default: the scene's film)")
+    p.add_argument("--frames", type=int_in(1, MAX_FRAMES, "a frame count"), default=1, help="frames to draw (timing: median; default 1)")
+    p.add_argument("--footprint", type=float_in(_FOOTPRINT.lo, _FOOTPRINT.hi, "a footprint factor", closed=True), default=None,
                    help="pixel-footprint factor of the hit test, divided by the field's Lipschitz factor "
                         "(default: the scene integrator's 'footprint'; 0 = exact geometry)")
-    p.add_argument("--ao-rays", type=_ao_rays, default=None,
+    p.add_argument("--ao-rays", type=int_in(0, MAX_AO_RAYS, "a ray count"), default=None,
                    help="ambient-occlusion rays per shaded point, 0-64 (default 8)")
     p.add_argument("--defect", action="append", default=[], choices=sorted(DEFECTS),
                    help="plant a port defect (for testing the oracle)")

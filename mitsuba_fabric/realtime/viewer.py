@@ -10,7 +10,6 @@ the slider explodes the layers along z; the readout shows the frame time (ms, me
 browser test); ``?size=WxH`` sets the canvas size."""
 from __future__ import annotations
 
-import argparse
 import base64
 import json
 import os
@@ -18,6 +17,7 @@ import sys
 
 import numpy as np
 
+from ..jobs.arguments import resolution
 from .shader import ShaderSource
 
 PAGE = r"""<!DOCTYPE html>
@@ -181,13 +181,8 @@ def add_subparser(sub):
                        "view and a frame-time readout.")
     p.add_argument("scene", help="Mitsuba scene XML")
     p.add_argument("-o", "--output", required=True, help="output directory (created if absent)")
-    p.add_argument("--resolution", type=_res, help="canvas size for the scene camera (default: the film)")
+    p.add_argument("--resolution", type=resolution, help="canvas size for the scene camera (default: the film)")
     p.set_defaults(func=cmd_viewer)
-
-
-def _res(text):
-    from ..jobs.arguments import resolution
-    return resolution(text)
 
 
 def cmd_viewer(args) -> int:
