@@ -684,7 +684,7 @@ class FieldGenerator:
 
     # ---- zone layers ---------------------------------------------------------------------------
     def zone_layer(self, lname, layer: _ZoneLayer):
-        o, desc, p = self.out, self.desc, self.p
+        o, desc = self.out, self.desc
         for ci, f in enumerate(layer.fields):
             self.yarn_fns(f"{lname}_c{ci}", f, layer)
         pat = desc.pattern

@@ -32,7 +32,6 @@ import math
 
 import numpy as np
 
-from ..field.fabric import _GroundLayer
 from ..model.pattern import STATE_FACE, STATE_TIE_FACE, TIE_BACK, TIE_FACE
 
 #: switch to the far field where a pixel spans at least this many crossings (the yarn-level
@@ -223,7 +222,6 @@ def glsl(k: int, fd, tex_shape, scale: int, tiled: bool) -> str:
     """Far-field query of fabric k: ``bool f{k}_far(ow, dw, pixel_angle, out Hit-like data)``."""
     desc = fd.inst.desc
     H, W = tex_shape
-    n_e, n_p = desc.warp.count, desc.weft.count
     s_w, s_f = desc.warp.spacing, desc.weft.spacing
     X, Y = desc.size
     z_face = desc.levels().top
