@@ -1,7 +1,6 @@
 """Command line: ``mitsuba-fabric render|compare ...`` (see ``mitsuba-fabric -h``)."""
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time

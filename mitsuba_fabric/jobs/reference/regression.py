@@ -26,7 +26,7 @@ from ...model.errors import FabricError
 from . import catalog as C
 from .scene_edit import SceneDoc, image_colour_shift, image_srgb_as_linear
 from ...oracle.multiscale import (DEFAULT_SCALES, VARIANCE_MODES as MODES, binomial_interval,
-                                 model_ztest, summary_line)
+                                 summary_line)
 
 
 # --------------------------------------------------------------------------------------------

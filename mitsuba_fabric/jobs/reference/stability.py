@@ -39,7 +39,6 @@ import drjit as dr
 import numpy as np
 
 from ...model.errors import FabricError
-from ...model.settings import SETTINGS
 
 BIG = (8192, 5346)
 #: The invariance checks compare *geometry*: default steps and budget, but no pixel footprint and a
@@ -331,7 +330,6 @@ def truth_trace(scene, sensor_index=0, step_fraction=TRUTH_STEP_FRACTION):
 
 
 def _sign_march(field, o, d, t0, t1, dt):
-    import drjit as dr
     import mitsuba as mi
 
     def vec(a, T):
