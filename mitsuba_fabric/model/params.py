@@ -13,7 +13,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .clip import parse_clip
+from .clip import CLIP_KEYS, parse_clip  # noqa: F401  (CLIP_KEYS: part of the accepted-key set this module exposes)
 from .description import FabricDescription, Layer
 from .errors import FabricError
 from .pattern import TECHNIQUE_ALIASES, TECHNIQUES, ZONE_OPTIONS, Zone, build_pattern, fit_masks
