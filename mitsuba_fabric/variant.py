@@ -24,8 +24,11 @@ def variant_class(name: str, build: Callable[[], type]) -> type:
 
 def subclass(name: str, impl: type, base: type) -> type:
     """Subclass the variant-specific nanobind class ``base`` with the methods of ``impl``
-    (nanobind allows a single base, so the methods are copied rather than mixed in)."""
-    ns = {k: v for k, v in impl.__dict__.items() if k not in ("__dict__", "__weakref__")}
+    (nanobind allows a single base, so the methods are copied rather than mixed in; those
+    ``impl`` inherits from its own plain bases are copied too, the most derived winning)."""
+    ns = {}
+    for cls in reversed(impl.__mro__[:-1]):  # object excluded
+        ns.update({k: v for k, v in cls.__dict__.items() if k not in ("__dict__", "__weakref__")})
     ns["_base"] = base
     ns["__qualname__"] = name
     return type(name, (base,), ns)

@@ -202,6 +202,36 @@ def sanitize(v):
     return dr.normalize(safe), ok
 
 
+class LocalFrameBSDF:
+    """The ``mi.BSDF`` interface of a BSDF written in its local frame. A subclass provides
+    ``_eval_pdf_local(ctx, si, wi, wo, active) -> (value, pdf)`` and
+    ``_sample_local(ctx, si, wi, s1, s2, active) -> (BSDFSample3f, weight)``; directions and
+    sample numbers are checked here, once: a zero or non-finite direction or sample makes its lane
+    inactive (zero value, pdf and weight), so no NaN reaches the image."""
+
+    def _eval_pdf(self, ctx, si, wo, active):
+        wi, ok_i = sanitize(si.wi)
+        wo, ok_o = sanitize(wo)
+        return self._eval_pdf_local(ctx, si, wi, wo, mi.Bool(active) & ok_i & ok_o)
+
+    def eval(self, ctx, si, wo, active=True):
+        return self._eval_pdf(ctx, si, wo, active)[0]
+
+    def pdf(self, ctx, si, wo, active=True):
+        return self._eval_pdf(ctx, si, wo, active)[1]
+
+    def eval_pdf(self, ctx, si, wo, active=True):
+        return self._eval_pdf(ctx, si, wo, active)
+
+    def sample(self, ctx, si, sample1, sample2, active=True):
+        wi, ok_i = sanitize(si.wi)
+        active = mi.Bool(active) & ok_i & dr.isfinite(sample1) & dr.all(dr.isfinite(sample2))
+        # the samplers map [0, 1) only: clamp below 1 so that a sample of exactly 1 stays inside
+        s1 = dr.clip(dr.select(dr.isfinite(sample1), sample1, 0.0), 0.0, 1.0 - 1e-7)
+        s2 = dr.clip(dr.select(dr.isfinite(sample2), sample2, 0.0), 0.0, 1.0 - 1e-7)
+        return self._sample_local(ctx, si, wi, s1, s2, active)
+
+
 def channel_mean(spec):
     """Mean over the colour channels / wavelength samples of a spectrum (a robust 'luminance')."""
     n = len(spec)

@@ -42,7 +42,7 @@ DEFAULT_DIELECTRIC_REFLECTANCE = 0.5
 DEFAULT_DIELECTRIC_ETA = 1.5
 
 
-class _MetalCoverImpl:
+class _MetalCoverImpl(L.LocalFrameBSDF):
     """``<bsdf type="metal_cover">``: the flat gilt / silver / copper strip wound around a core
     yarn, f = m f_conductor + (1 - m) f_dielectric (see the module docstring). BSDF-local x is the
     strip direction (``sh_frame.s``).
@@ -196,25 +196,8 @@ class _MetalCoverImpl:
         pdf = dr.select(active, L.finite_or_zero(pdf), 0.0)
         return value, pdf
 
-    def _eval_pdf(self, ctx, si, wo, active):
-        wi, ok_i = L.sanitize(si.wi)
-        wo, ok_o = L.sanitize(wo)
-        return self._eval_pdf_local(ctx, si, wi, wo, mi.Bool(active) & ok_i & ok_o)
-
-    def eval(self, ctx, si, wo, active=True):
-        return self._eval_pdf(ctx, si, wo, active)[0]
-
-    def pdf(self, ctx, si, wo, active=True):
-        return self._eval_pdf(ctx, si, wo, active)[1]
-
-    def eval_pdf(self, ctx, si, wo, active=True):
-        return self._eval_pdf(ctx, si, wo, active)
-
-    def sample(self, ctx, si, sample1, sample2, active=True):
-        wi, ok_i = L.sanitize(si.wi)
-        active = mi.Bool(active) & ok_i & (wi.z > 0) & dr.isfinite(sample1) & dr.all(dr.isfinite(sample2))
-        s1 = dr.clip(dr.select(dr.isfinite(sample1), sample1, 0.0), 0.0, 1.0 - 1e-7)
-        s2 = dr.clip(dr.select(dr.isfinite(sample2), sample2, 0.0), 0.0, 1.0 - 1e-7)
+    def _sample_local(self, ctx, si, wi, s1, s2, active):
+        active = active & (wi.z > 0)
         en_g, en_d = self._flags(ctx)
         rho_d = mi.Spectrum(self.dielectric_reflectance.eval(si, active)) if self.m < 1.0 else None
         e_wi = self.albedo.eval(wi) if self.albedo is not None else mi.Float(0.0)

@@ -108,7 +108,7 @@ def from_hair(v):
     return mi.Vector3f(v.y, -v.x, v.z)
 
 
-class _YarnImpl:
+class _YarnImpl(L.LocalFrameBSDF):
     """``<bsdf type="yarn">``: silk, cotton, wool and linen fibres; one parameter set for two models,
     ``mode="surface"`` (an energy-conserving anisotropic microfacet model of the real-time yarn
     shader) and ``mode="fibre"`` (Mitsuba's ``hair`` blended with a metallic GGX lobe); see the
@@ -436,28 +436,12 @@ class _YarnImpl:
                                mi.BSDFFlags.Glossy, mi.BSDFFlags.GlossyReflection)
 
     # ------------------------------------------------------------------ BSDF interface
-    def _eval_pdf(self, ctx, si, wo, active):
-        wi, ok_i = L.sanitize(si.wi)
-        wo, ok_o = L.sanitize(wo)
-        active = mi.Bool(active) & ok_i & ok_o
+    def _eval_pdf_local(self, ctx, si, wi, wo, active):
         if self.mode == "surface":
             return self._surface_eval_pdf(ctx, si, wi, wo, active)
         return self._fibre_eval_pdf(ctx, si, wi, wo, active)
 
-    def eval(self, ctx, si, wo, active=True):
-        return self._eval_pdf(ctx, si, wo, active)[0]
-
-    def pdf(self, ctx, si, wo, active=True):
-        return self._eval_pdf(ctx, si, wo, active)[1]
-
-    def eval_pdf(self, ctx, si, wo, active=True):
-        return self._eval_pdf(ctx, si, wo, active)
-
-    def sample(self, ctx, si, sample1, sample2, active=True):
-        wi, ok_i = L.sanitize(si.wi)
-        active = mi.Bool(active) & ok_i & dr.isfinite(sample1) & dr.all(dr.isfinite(sample2))
-        s1 = dr.clip(dr.select(dr.isfinite(sample1), sample1, 0.0), 0.0, 1.0 - 1e-7)
-        s2 = dr.clip(dr.select(dr.isfinite(sample2), sample2, 0.0), 0.0, 1.0 - 1e-7)
+    def _sample_local(self, ctx, si, wi, s1, s2, active):
         if self.mode == "surface":
             return self._surface_sample(ctx, si, wi, s1, s2, active)
         return self._fibre_sample(ctx, si, wi, s1, s2, active)
