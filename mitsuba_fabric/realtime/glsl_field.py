@@ -254,14 +254,27 @@ class FieldGenerator:
                 out.append(f"  float ph_{key} = float(ref * {A}u - {B}u) * {K};")
             return out
 
+        def twist_lines(rate, phase):
+            """(ux, uy): the section point untwisted by the level's rotation rate * z + phase."""
+            out = ["  float ux = x, uy = y;"]
+            if rate != 0.0:
+                out.append(f"  {{ float a = {fl(rate)} * z + {phase}; float c = cos(a), s = sin(a);"
+                           " ux = c * x + s * y; uy = -s * x + c * y; }")
+            return out
+
+        def ring_bound_lines(lv, rate, out, dd):
+            """``out``: the level's distance from ``dd``, its children's union; a twisted level is
+            bounded by its ring far from it and divided by the local twist Lipschitz factor near it."""
+            if rate == 0.0:
+                return [f"  float {out} = {dd};"]
+            return [f"  float ring = sqrt(x * x + y * y) - {fl(lv.radius)};",
+                    f"  float {out} = ring > {fl(BOUND_MARGIN * lv.radius)} ? ring :"
+                    f" {dd} / {self.p}_twl({fl(lv.rate)}, sqrt(x * x + y * y), {dd}, {fl(lv.radius)});"]
+
         def ply_body(want_t):
             lv = f.fibres
             rate = self.rate(lv.rate)
-            L = []
-            L.append("  float ux = x, uy = y;")
-            if rate != 0.0:
-                L.append(f"  {{ float a = {fl(rate)} * z + ph_fib; float c = cos(a), s = sin(a);"
-                         " ux = c * x + s * y; uy = -s * x + c * y; }")
+            L = twist_lines(rate, "ph_fib")
             if lv.count > 1:
                 sector = 2.0 * math.pi / lv.count
                 L.append(f"  float i = roundEven(atan(uy, ux) * {fl(lv.count / (2.0 * math.pi))});")
@@ -270,12 +283,7 @@ class FieldGenerator:
             else:
                 L.append("  float i = 0.0; float cx = ux, cy = uy;")
             L.append(f"  float dd = sqrt(cx * cx + cy * cy) - {fl(lv.child_radius)};")
-            if rate != 0.0:
-                L.append(f"  float ring = sqrt(x * x + y * y) - {fl(lv.radius)};")
-                L.append(f"  float d = ring > {fl(BOUND_MARGIN * lv.radius)} ? ring :"
-                         f" dd / {self.p}_twl({fl(lv.rate)}, sqrt(x * x + y * y), dd, {fl(lv.radius)});")
-            else:
-                L.append("  float d = dd;")
+            L += ring_bound_lines(lv, rate, "d", "dd")
             if want_t:
                 sector = 2.0 * math.pi / lv.count
                 L.append(push_tangent(rate, f"i * {fl(sector)}", "vec3(0.0, 0.0, 1.0)", "ph_fib" if rate != 0.0 else None))
@@ -315,10 +323,7 @@ class FieldGenerator:
             lv = f.plies
             rate = self.rate(lv.rate)
             sector = 2.0 * math.pi / lv.count
-            L.append("  float ux = x, uy = y;")
-            if rate != 0.0:
-                L.append(f"  {{ float a = {fl(rate)} * z + ph_ply; float c = cos(a), s = sin(a);"
-                         " ux = c * x + s * y; uy = -s * x + c * y; }")
+            L += twist_lines(rate, "ph_ply")
             L.append("  float th = atan(uy, ux);")
             L.append(f"  float i0 = roundEven(th * {fl(lv.count / (2.0 * math.pi))});")
             L.append(f"  float i1 = i0 + (th >= i0 * {fl(sector)} ? 1.0 : -1.0);")
@@ -336,12 +341,7 @@ class FieldGenerator:
             L.append(f"  float rest = sqrt(max(r * r + {fl(lv.orbit ** 2)} - {fl(2.0 * lv.orbit * math.cos(dtheta))} * r, 0.0))"
                      f" - {fl(lv.child_radius)};")
             L.append("  float dd = min(min(da, db), rest);")
-            if rate != 0.0:
-                L.append(f"  float ring = sqrt(x * x + y * y) - {fl(lv.radius)};")
-                L.append(f"  float dcore = ring > {fl(BOUND_MARGIN * lv.radius)} ? ring :"
-                         f" dd / {self.p}_twl({fl(lv.rate)}, sqrt(x * x + y * y), dd, {fl(lv.radius)});")
-            else:
-                L.append("  float dcore = dd;")
+            L += ring_bound_lines(lv, rate, "dcore", "dd")
             if want_t:
                 L.append("  bool tb_ = db < da; float idx = tb_ ? i1 : i0; vec3 tsel = tb_ ? tb : ta; vec3 tc;")
                 L.append(push_tangent(rate, f"idx * {fl(sector)}", "tsel", "ph_ply" if rate != 0.0 else None)
