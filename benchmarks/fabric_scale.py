@@ -34,6 +34,8 @@ import tempfile
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+import espolin_scene as S  # noqa: E402  (the shared fabric and scene text)
 
 
 def rss_mb() -> float:
@@ -44,70 +46,15 @@ def rss_mb() -> float:
     return float("nan")
 
 
-def draw_masks(folder, n_ends, n_picks):
-    """Background (a lattice of lozenges = figure) and two zones (rings and dots), numpy + PIL."""
-    import numpy as np
-    from PIL import Image
-    rows = []
-    i = np.arange(n_picks, dtype=np.float32)[:, None]
-    j = np.arange(n_ends, dtype=np.float32)[None, :]
-    period = max(16.0, min(n_ends, n_picks) / 4.0)
-    u = (j % period) / period - 0.5
-    v = (i % period) / period - 0.5
-    figure = np.abs(u) + np.abs(v) <= 0.35
-    r = np.hypot(((j + period / 2) % period) / period - 0.5, ((i + period / 2) % period) / period - 0.5)
-    ring = (r <= 0.3) & (r >= 0.18)
-    dot = r <= 0.1
-    for name, m in (("bg", ~figure), ("ring", ring & ~figure), ("dot", dot & ~figure)):
-        Image.fromarray((m[::-1] * np.uint8(255)).astype(np.uint8), mode="L").save(os.path.join(folder, name + ".png"))
-        rows.append(name)
-    return rows
-
-
 def scene_xml(n_ends, n_picks, config, view, res, spp):
-    s_w, s_f = 0.1, 0.15
-    X, Y = n_ends * s_w, n_picks * s_f
+    X, Y = S.extent(n_ends, n_picks)
     if view == "close":
         tx, ty = 0.5 * X - 1.5, 0.5 * Y - 1.5                 # 3 mm patch at the far corner
-        sensor = f'''<sensor type="perspective"><float name="fov" value="40"/>
-  <transform name="to_world"><lookat origin="{tx - 2.5}, {ty - 2.5}, 2.5" target="{tx}, {ty}, 0" up="0, 0, 1"/></transform>'''
+        sensor = S.perspective_xml((tx - 2.5, ty - 2.5, 2.5), (tx, ty, 0))
     else:
         dist = 1.25 * max(X, Y) / (2 * 0.36)
-        sensor = f'''<sensor type="perspective"><float name="fov" value="40"/>
-  <transform name="to_world"><lookat origin="0, {-0.5 * dist}, {dist}" target="0, 0, 0" up="0, 0, 1"/></transform>'''
-    tech = ""
-    zone_yarns = ""
-    if config == "espolin":
-        tech = '''<string name="technique" value="espolin"/>
-  <string name="background" value="bg.png"/>
-  <string name="zones" value="ring dot"/>
-  <string name="ring.mask" value="ring.png"/><string name="dot.mask" value="dot.png"/>'''
-        zone_yarns = '''<float name="ring.radius_width" value="0.07"/><float name="ring.radius_height" value="0.025"/>
-  <integer name="ring.fibres" value="7"/><float name="ring.fibre_twist" value="0.5"/>
-  <float name="dot.radius_width" value="0.07"/><float name="dot.radius_height" value="0.025"/>
-  <integer name="dot.fibres" value="5"/><float name="dot.cover_bandwidth" value="0.8"/>
-  <float name="dot.cover_twist" value="4"/>'''
-    return f'''<scene version="3.0.0">
-<integrator type="fabric_path"><integer name="max_depth" value="3"/><boolean name="aovs" value="false"/></integrator>
-{sensor}
-  <sampler type="independent"><integer name="sample_count" value="{spp}"/></sampler>
-  <film type="hdrfilm"><integer name="width" value="{res}"/><integer name="height" value="{res}"/><rfilter type="box"/></film>
-</sensor>
-<emitter type="constant"><rgb name="radiance" value="0.5"/></emitter>
-<emitter type="directional"><vector name="direction" x="0.3" y="0.4" z="-1"/><rgb name="irradiance" value="2"/></emitter>
-<shape type="fabric">
-  <integer name="warp.count" value="{n_ends}"/><float name="warp.spacing" value="{s_w}"/><string name="warp.yarns" value="silk"/>
-  <integer name="weft.count" value="{n_picks}"/><float name="weft.spacing" value="{s_f}"/><string name="weft.yarns" value="silk silk silk gilt"/>
-  <string name="weave" value="satin(n=8, step=3)"/>
-  {tech}
-  <float name="silk.radius_width" value="0.048"/><float name="silk.radius_height" value="0.025"/>
-  <integer name="silk.plies" value="2"/><float name="silk.ply_twist" value="1.5"/>
-  <integer name="silk.fibres" value="7"/><float name="silk.fibre_twist" value="-3"/>
-  <float name="gilt.radius_width" value="0.06"/><float name="gilt.radius_height" value="0.03"/>
-  <integer name="gilt.fibres" value="5"/><float name="gilt.cover_bandwidth" value="0.8"/><float name="gilt.cover_twist" value="6"/>
-  {zone_yarns}
-</shape>
-</scene>'''
+        sensor = S.perspective_xml((0, -0.5 * dist, dist), (0, 0, 0))
+    return S.scene_xml(S.shape_xml(n_ends, n_picks, config), sensor, res, res, spp)
 
 
 def child(args):
@@ -121,7 +68,7 @@ def child(args):
     out = {"ends": n_ends, "picks": n_picks, "config": args.config, "base_mb": base}
     with tempfile.TemporaryDirectory() as tmp:
         if args.config == "espolin":
-            draw_masks(tmp, n_ends, n_picks)
+            S.draw_masks(tmp, n_ends, n_picks)
         for view in ("close", "whole"):
             path = os.path.join(tmp, f"{view}.xml")
             with open(path, "w") as f:
