@@ -166,14 +166,18 @@ def peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def render_images(mi, scene, count: int, spp: int, seed: int, pass_seed):
+def render_images(mi, scene, count: int, spp: int, seed: int, pass_seed, label=""):
     """``count`` independent renders of ``spp`` spp: (images (count, H, W, 3) float32, wall s, CPU s)."""
     imgs, wall, cpu = [], [], []
     for k in range(count):
+        if label:
+            print(f"{label}: render {k + 1}/{count} ({spp} spp)", file=sys.stderr, flush=True)
         w0, c0 = time.perf_counter(), time.process_time()
         img = np.array(mi.render(scene, spp=spp, seed=pass_seed(seed, k)), dtype=np.float32)[..., :3]
         wall.append(time.perf_counter() - w0)
         cpu.append(time.process_time() - c0)
+        if label:
+            print(f"{label}:   {wall[-1]:.1f} s wall, {cpu[-1]:.1f} s CPU", file=sys.stderr, flush=True)
         imgs.append(img)
     return np.stack(imgs), wall, cpu
 
@@ -200,7 +204,8 @@ def child(args):
         out["load_s"] = time.perf_counter() - t0
     integrator = scene.integrator()
     integrator.reset_budget_counts()
-    passes, wall, cpu = render_images(mi, scene, args.passes, args.spp, SEED, pass_seed)
+    label = f"{args.view} {width}x{height}"
+    passes, wall, cpu = render_images(mi, scene, args.passes, args.spp, SEED, pass_seed, label)
     out["peak_rss_mb"] = peak_mb()
     out["budget_exhausted"] = integrator.budget_exhausted
     out["pass_wall_s"], out["pass_cpu_s"] = wall, cpu
@@ -221,17 +226,20 @@ def child(args):
     out["yarn_share"] = float(np.mean((comp == 1) | (comp == 2)))
     out["metal_share"] = float(np.mean(comp == 2))
     out["unresolved_share"] = float(np.mean(aov["exhausted"]))
-    if args.out:
+    stem = os.path.join(args.out, f"flagship_{args.view}_{width}x{height}") if args.out else None
+    if stem:
+        np.save(stem + "_passes.npy", passes)
         from mitsuba_fabric.imageio import write_png_srgb
-        write_png_srgb(os.path.join(args.out, f"flagship_{args.view}_{width}x{height}.png"),
+        write_png_srgb(stem + ".png",
                        passes.astype(np.float64).mean(0).astype(np.float32))
     if args.validate:
         top = max(args.check_spp)
         ref_spp = REFERENCE_FACTOR * top
-        ref, rw, _ = render_images(mi, scene, REFERENCE_PASSES, ref_spp // REFERENCE_PASSES, SEED + 2, pass_seed)
+        ref, rw, _ = render_images(mi, scene, REFERENCE_PASSES, ref_spp // REFERENCE_PASSES, SEED + 2, pass_seed,
+                                  label + " reference")
         ref = ref.astype(np.float64)
         ref_mean, ref_var = ref.mean(0), ref.var(0, ddof=1) / REFERENCE_PASSES
-        fresh, _, _ = render_images(mi, scene, CANDIDATES_AT_TOP * top, 1, SEED + 1, pass_seed)
+        fresh, _, _ = render_images(mi, scene, CANDIDATES_AT_TOP * top, 1, SEED + 1, pass_seed, label + " fresh")
         rows = []
         for n in args.check_spp:
             d, dse, k, raw = direct_relmse(fresh, n, ref_mean, ref_var)
@@ -239,6 +247,9 @@ def child(args):
             z, ok = agreement(d, dse, est, est_se)
             rows.append({"spp": n, "candidates": k, "direct_raw": raw, "direct": d, "direct_se": dse,
                          "estimate": est, "estimate_se": est_se, "z": z, "agrees": ok})
+        if stem:
+            np.save(stem + "_reference_passes.npy", ref.astype(np.float32))
+            np.save(stem + "_fresh.npy", fresh)
         out["check"] = {"reference_spp": ref_spp, "reference_wall_s": float(np.sum(rw)),
                         "fresh_images": int(fresh.shape[0]), "rows": rows}
     out["end_peak_rss_mb"] = peak_mb()
@@ -265,10 +276,10 @@ def run_child(args, view, res, check_spp):
     with tempfile.TemporaryDirectory() as cache:
         if not check_spp:               # the measured views compile from an empty kernel cache
             env["DRJIT_CACHE_DIR"] = cache
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, env=env)     # progress on stderr
     label = f"{view} {res[0]}x{res[1]}"
     if proc.returncode != 0:
-        print(f"{label}: failed\n{proc.stderr[-3000:]}", file=sys.stderr)
+        print(f"{label}: failed (exit status {proc.returncode})", file=sys.stderr)
         return None
     print(f"done {label}", file=sys.stderr)
     out = json.loads(proc.stdout.strip().splitlines()[-1])
