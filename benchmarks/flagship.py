@@ -5,6 +5,7 @@ whole and in close-up: time to reach relMSE 1e-2 against the converged image, an
     python benchmarks/flagship.py [--res 1280x720] [--views whole,close] [--passes 8] [--spp 1]
                                   [--check-res 320x180] [--check-views whole,close]
                                   [--check-spp 1,2,4] [--size 8192x5346] [--out DIR]
+    python benchmarks/flagship.py --analyse DIR      # the tables again from the renders saved in DIR
 
 The fabric is ``espolin_scene``'s espolín (the one of ``fabric_scale.py``: a satin damask ground
 with full-size masks, weft ``silk silk silk gilt`` and a brocaded ``dot`` zone, both with metallic
@@ -26,10 +27,11 @@ sphere-tracing budget counts.
 and channels of (I - R)^2 / (R^2 + eps), eps = 1e-2 (``mitsuba_fabric.oracle.metrics.relmse``).
 The renderer is unbiased against its own converged image at the same settings, so an N-spp
 image has E[relMSE] = mean(sigma1^2 / (R^2 + eps)) / N = C / N (no bias term), sigma1^2 being a
-pixel's variance per sample. C is estimated from the passes (P passes of n spp each, mean mu):
-sigma1^2 = n s^2 with s^2 the unbiased variance of the pass images, and R^2 by mu^2 - s^2 / P
-(unbiased). Its standard error comes from a jackknife over the passes (a firefly in one pass moves
-it). Reported: C, the spp N = C / 1e-2 that reach relMSE 1e-2, and the time N x (time per spp).
+pixel's variance per sample. C is estimated from the passes (P passes of n spp each, mean mu)
+as mean(n s^2 / (mu^2 + eps)), s^2 the unbiased variance of the pass images; that ratio is biased
+at O(1/P) (mu is noisy and, for skewed sample distributions, correlated with s^2), and a jackknife
+over the passes removes that term and gives the standard error. What it cannot see: a pixel whose
+rare, large samples did not occur in any of the P n samples. Reported: C, the spp N = C / 1e-2 that reach relMSE 1e-2, and the time N x (time per spp).
 Second check, on the same passes: the relMSE between the mean of the first and of the second half
 of the passes, expected 2 C / (spp of a half) (both halves are noisy).
 
@@ -78,27 +80,28 @@ WHOLE_MARGIN = 1.25         # the whole view's frame, relative to the fabric's l
 # ------------------------------------------------------------------------------------------------
 # The estimator (numpy only)
 # ------------------------------------------------------------------------------------------------
-def _coefficient(s1, s2, count, spp_per_pass, eps):
-    """C from the sum and sum of squares of ``count`` pass images."""
+def _ratio_estimate(s1, s2, count, spp_per_pass, eps):
+    """mean(n s^2 / (mu^2 + eps)) from the sum and sum of squares of ``count`` pass images."""
     mu = s1 / count
     var_pass = np.maximum(s2 - count * mu * mu, 0.0) / (count - 1)     # unbiased variance of a pass
-    r2 = np.maximum(mu * mu - var_pass / count, 0.0)                   # unbiased estimate of R^2
-    return float(np.mean(var_pass * spp_per_pass / (r2 + eps)))
+    return float(np.mean(var_pass * spp_per_pass / (mu * mu + eps)))
 
 
 def relmse_coefficient(passes, spp_per_pass: int, eps: float = RELMSE_EPS) -> tuple[float, float]:
     """(C, standard error of C) such that an N-spp render's expected relMSE against the converged
     image is C / N, estimated from independent pass images (P, H, W, C) of ``spp_per_pass`` spp
-    each; the standard error is the jackknife over the passes (P >= 3)."""
+    each. The ratio mean(n s^2 / (mu^2 + eps)) is biased at O(1/P) (mu is noisy and correlated with
+    s^2); the jackknife over the passes removes that term (Quenouille: P C - (P - 1) mean of the
+    leave-one-out estimates) and gives the standard error. P >= 3."""
     x = np.asarray(passes, dtype=np.float64)
     p = x.shape[0]
     if p < 3:
-        raise ValueError(f"{p} passes: the estimate needs at least 3 (its error at least 3 as well)")
+        raise ValueError(f"{p} passes: the estimate needs at least 3")
     s1, s2 = x.sum(0), np.square(x).sum(0)
-    c = _coefficient(s1, s2, p, spp_per_pass, eps)
-    loo = np.array([_coefficient(s1 - x[k], s2 - np.square(x[k]), p - 1, spp_per_pass, eps) for k in range(p)])
+    c = _ratio_estimate(s1, s2, p, spp_per_pass, eps)
+    loo = np.array([_ratio_estimate(s1 - x[k], s2 - np.square(x[k]), p - 1, spp_per_pass, eps) for k in range(p)])
     se = float(np.sqrt((p - 1) / p * np.sum(np.square(loo - loo.mean()))))
-    return c, se
+    return float(p * c - (p - 1) * loo.mean()), se
 
 
 def direct_relmse(fresh, spp: int, reference, reference_var, eps: float = RELMSE_EPS) -> tuple[float, float, int, float]:
@@ -213,12 +216,6 @@ def child(args):
     out["cpu_per_spp_s"] = float(np.median(cpu[1:])) / args.spp
     out["compile_wall_s"] = max(wall[0] - float(np.median(wall[1:])), 0.0)
     out["compile_cpu_s"] = max(cpu[0] - float(np.median(cpu[1:])), 0.0)
-    out["mean_rgb"] = [float(v) for v in passes.astype(np.float64).mean((0, 1, 2))]
-    out["finite"] = bool(np.all(np.isfinite(passes)))
-    c, se = relmse_coefficient(passes, args.spp)
-    out["C"], out["C_se"] = c, se
-    out["half_split_relmse"] = half_split(passes)
-    out["half_split_expected"] = 2.0 * c / (args.spp * (args.passes // 2))
     t0 = time.perf_counter()
     aov = pixel_centre_aovs(scene)
     out["aov_s"] = time.perf_counter() - t0
@@ -240,20 +237,57 @@ def child(args):
         ref = ref.astype(np.float64)
         ref_mean, ref_var = ref.mean(0), ref.var(0, ddof=1) / REFERENCE_PASSES
         fresh, _, _ = render_images(mi, scene, CANDIDATES_AT_TOP * top, 1, SEED + 1, pass_seed, label + " fresh")
-        rows = []
-        for n in args.check_spp:
-            d, dse, k, raw = direct_relmse(fresh, n, ref_mean, ref_var)
-            est, est_se = c / n, se / n
-            z, ok = agreement(d, dse, est, est_se)
-            rows.append({"spp": n, "candidates": k, "direct_raw": raw, "direct": d, "direct_se": dse,
-                         "estimate": est, "estimate_se": est_se, "z": z, "agrees": ok})
         if stem:
             np.save(stem + "_reference_passes.npy", ref.astype(np.float32))
             np.save(stem + "_fresh.npy", fresh)
         out["check"] = {"reference_spp": ref_spp, "reference_wall_s": float(np.sum(rw)),
-                        "fresh_images": int(fresh.shape[0]), "rows": rows}
+                        "fresh_images": int(fresh.shape[0]), "check_spp": args.check_spp}
     out["end_peak_rss_mb"] = peak_mb()
+    analyse(out, passes, (ref_mean, ref_var, fresh) if args.validate else None)
     print(json.dumps(out))
+
+
+def analyse(out: dict, passes, check=None) -> dict:
+    """The statistics of one view from its renders, into ``out``: image mean, C and its error, the
+    half-split check and (``check`` = (reference mean, reference variance, fresh 1-spp images))
+    the validation rows."""
+    spp = out["spp"]
+    out["mean_rgb"] = [float(v) for v in np.asarray(passes, np.float64).mean((0, 1, 2))]
+    out["finite"] = bool(np.all(np.isfinite(passes)))
+    c, se = relmse_coefficient(passes, spp)
+    out["C"], out["C_se"] = c, se
+    out["half_split_relmse"] = half_split(passes)
+    out["half_split_expected"] = 2.0 * c / (spp * (len(passes) // 2))
+    if check is not None:
+        ref_mean, ref_var, fresh = check
+        rows = []
+        for n in out["check"]["check_spp"]:
+            d, dse, k, raw = direct_relmse(fresh, n, ref_mean, ref_var)
+            z, ok = agreement(d, dse, c / n, se / n)
+            rows.append({"spp": n, "candidates": k, "direct_raw": raw, "direct": d, "direct_se": dse,
+                         "estimate": c / n, "estimate_se": se / n, "z": z, "agrees": ok})
+        out["check"]["rows"] = rows
+    return out
+
+
+def reanalyse(folder: str) -> tuple[list, list]:
+    """(views, checks) recomputed from the renders and timings a run saved with ``--out``."""
+    rows, checks = [], []
+    for name in sorted(os.listdir(folder)):
+        if not (name.startswith("flagship_") and name.endswith(".json")):
+            continue
+        with open(os.path.join(folder, name)) as f:
+            out = json.load(f)
+        stem = os.path.join(folder, name[:-len(".json")])
+        passes = np.load(stem + "_passes.npy")
+        check = None
+        if "check" in out:
+            out["check"].setdefault("check_spp", [r["spp"] for r in out["check"].get("rows", [])])
+            ref = np.load(stem + "_reference_passes.npy").astype(np.float64)
+            check = (ref.mean(0), ref.var(0, ddof=1) / ref.shape[0], np.load(stem + "_fresh.npy"))
+        (checks if check is not None else rows).append(analyse(out, passes, check))
+    order = {"whole": 0, "close": 1}
+    return sorted(rows, key=lambda r: order[r["view"]]), sorted(checks, key=lambda r: order[r["view"]])
 
 
 # ------------------------------------------------------------------------------------------------
@@ -376,7 +410,9 @@ def main():
     ap.add_argument("--check-views", type=views, default=["whole", "close"],
                     help="views validated against a rendered reference ('' for none)")
     ap.add_argument("--check-spp", type=spp_list, default=[1, 2, 4], help="candidate spp of the validation")
-    ap.add_argument("--out", default=None, help="folder for the mean images (PNG) and flagship.json")
+    ap.add_argument("--out", default=None, help="folder for the renders (.npy), mean images (.png) and figures (.json) of every view")
+    ap.add_argument("--analyse", metavar="DIR", default=None,
+                    help="print the tables again from the renders a run saved with --out DIR (current estimator)")
     ap.add_argument("--variant", default=None)
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--view", help=argparse.SUPPRESS)
@@ -384,6 +420,15 @@ def main():
     args = ap.parse_args()
     if args.out and not os.path.isdir(args.out):
         ap.error(f"--out {args.out}: not a folder")
+    if args.analyse:
+        if not os.path.isdir(args.analyse):
+            ap.error(f"--analyse {args.analyse}: not a folder")
+        rows, checks = reanalyse(args.analyse)
+        if not rows and not checks:
+            ap.error(f"--analyse {args.analyse}: no flagship_*.json there")
+        args.passes, args.spp = (rows or checks)[0]["passes"], (rows or checks)[0]["spp"]
+        print_tables(args, rows, checks)
+        return
     if args.child:
         child(args)
         return
