@@ -411,7 +411,10 @@ def test_far_field_mean_normals_match_the_field():
     """The LOD texture's mean normal at a crossing is the mean of the normals that downward rays
     of the reference tracer meet over that crossing (espolin: zones, ties): off by less than
     half of what the flat sheet's normal (+z) is off. Planted defect: crossings classed by their
-    own top yarn alone (not their neighbours, which set the crimp's slope) are not."""
+    own top yarn alone (not their neighbours, which set the crimp's slope) are not.
+    Registration: the texture is closer to the measured normals at its own crossings than at any
+    of the eight one-crossing shifts (no threshold: the right alignment must be the best one).
+    Planted defect: the texture shifted by one end is not."""
     import mitsuba_fabric as mf
     mf.set_variant("llvm_ad_rgb")
     from mitsuba_fabric.realtime import lod
@@ -435,3 +438,15 @@ def test_far_field_mean_normals_match_the_field():
           f"flat sheet {flat:.4f}")
     assert err(got) < 0.5 * flat
     assert not err(bad) < 0.5 * flat
+
+    def registered(t):
+        """Own alignment's error, and the best of the eight one-crossing shifts."""
+        shifted = [err(t[(i + di) % t.shape[0], (j + dj) % t.shape[1], 4:7])
+                   for di in (-1, 0, 1) for dj in (-1, 0, 1) if (di, dj) != (0, 0)]
+        return err(t[i % t.shape[0], j % t.shape[1], 4:7]), min(shifted)
+    own, best_shift = registered(tex)
+    own_rolled, best_shift_rolled = registered(np.roll(tex, 1, axis=1))
+    print(f"registration: own {own:.4f} vs best shift {best_shift:.4f}; "
+          f"texture shifted by one end: own {own_rolled:.4f} vs best shift {best_shift_rolled:.4f}")
+    assert own < best_shift
+    assert not own_rolled < best_shift_rolled
