@@ -18,8 +18,8 @@ several pixels wide at 1280 px).
 Each view runs in a fresh process (peak RSS is per process) with an empty Dr.Jit kernel cache (so
 it compiles) and renders ``--passes`` independent whole images of ``--spp``
 samples per pixel (seeds ``pass_seed(SEED, k)``). Reported per view: the wall and process CPU
-time (all threads) per spp of a whole render, the median over passes 2..P (the first pass
-compiles the kernel: its excess over that median is the compile time), the peak RSS, the image
+time (all threads) per spp of a whole render, the median over passes 3..P (the first two renders
+of a scene compile a kernel each: their excess over that median is the compile time), the peak RSS, the image
 mean, the share of pixel centres whose camera ray hits a yarn (and a metallic cover) and the
 sphere-tracing budget counts.
 
@@ -72,6 +72,9 @@ REFERENCE_PASSES = 16
 #: candidates of the largest validation spp (more at the smaller ones, from the same fresh images)
 CANDIDATES_AT_TOP = 6
 SEED = 20260
+#: the first two renders of a scene compile (the second one a second kernel; from the third on
+#: both come from the kernel cache)
+COMPILING_RENDERS = 2
 MAX_DEPTH = 3
 CLOSE_DISTANCE = 2.5        # mm: camera offset along x, y and z from the target (4.3 mm away)
 WHOLE_MARGIN = 1.25         # the whole view's frame, relative to the fabric's larger side
@@ -212,10 +215,6 @@ def child(args):
     out["peak_rss_mb"] = peak_mb()
     out["budget_exhausted"] = integrator.budget_exhausted
     out["pass_wall_s"], out["pass_cpu_s"] = wall, cpu
-    out["wall_per_spp_s"] = float(np.median(wall[1:])) / args.spp
-    out["cpu_per_spp_s"] = float(np.median(cpu[1:])) / args.spp
-    out["compile_wall_s"] = max(wall[0] - float(np.median(wall[1:])), 0.0)
-    out["compile_cpu_s"] = max(cpu[0] - float(np.median(cpu[1:])), 0.0)
     t0 = time.perf_counter()
     aov = pixel_centre_aovs(scene)
     out["aov_s"] = time.perf_counter() - t0
@@ -243,6 +242,9 @@ def child(args):
         out["check"] = {"reference_spp": ref_spp, "reference_wall_s": float(np.sum(rw)),
                         "fresh_images": int(fresh.shape[0]), "check_spp": args.check_spp}
     out["end_peak_rss_mb"] = peak_mb()
+    if stem:                            # the raw figures, for --analyse
+        with open(stem + ".json", "w") as f:
+            json.dump(out, f, indent=1)
     analyse(out, passes, (ref_mean, ref_var, fresh) if args.validate else None)
     print(json.dumps(out))
 
@@ -252,6 +254,11 @@ def analyse(out: dict, passes, check=None) -> dict:
     half-split check and (``check`` = (reference mean, reference variance, fresh 1-spp images))
     the validation rows."""
     spp = out["spp"]
+    for kind in ("wall", "cpu"):
+        t = out[f"pass_{kind}_s"]
+        warm = float(np.median(t[COMPILING_RENDERS:]))
+        out[f"{kind}_per_spp_s"] = warm / spp
+        out[f"compile_{kind}_s"] = max(sum(t[:COMPILING_RENDERS]) - COMPILING_RENDERS * warm, 0.0)
     out["mean_rgb"] = [float(v) for v in np.asarray(passes, np.float64).mean((0, 1, 2))]
     out["finite"] = bool(np.all(np.isfinite(passes)))
     c, se = relmse_coefficient(passes, spp)
