@@ -315,7 +315,7 @@ def run_child(args, view, res, check_spp):
         cmd += ["--variant", args.variant]
     env = dict(os.environ)
     with tempfile.TemporaryDirectory() as cache:
-        if not check_spp:               # the measured views compile from an empty kernel cache
+        if not check_spp and not args.warm_cache:     # the measured views compile from an empty cache
             env["DRJIT_CACHE_DIR"] = cache
         proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, env=env)     # progress on stderr
     label = f"{view} {res[0]}x{res[1]}"
@@ -420,6 +420,8 @@ def main():
     ap.add_argument("--out", default=None, help="folder for the renders (.npy), mean images (.png) and figures (.json) of every view")
     ap.add_argument("--analyse", metavar="DIR", default=None,
                     help="print the tables again from the renders a run saved with --out DIR (current estimator)")
+    ap.add_argument("--warm-cache", action="store_true",
+                    help="the measured views use the user's kernel cache too (the compile time then shows its hits)")
     ap.add_argument("--variant", default=None)
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--view", help=argparse.SUPPRESS)
