@@ -6,6 +6,7 @@ whole and in close-up: time to reach relMSE 1e-2 against the converged image, an
                                   [--check-res 320x180] [--check-views whole,close]
                                   [--check-spp 1,2,4] [--size 8192x5346] [--out DIR]
     python benchmarks/flagship.py --analyse DIR      # the tables again from the renders saved in DIR
+    python benchmarks/flagship.py --estimator-study  # the estimator on synthetic images (numpy only)
 
 The fabric is ``espolin_scene``'s espolín (the one of ``fabric_scale.py``: a satin damask ground
 with full-size masks, weft ``silk silk silk gilt`` and a brocaded ``dot`` zone, both with metallic
@@ -138,6 +139,41 @@ def half_split(passes) -> float:
     x = np.asarray(passes, dtype=np.float64)
     h = x.shape[0] // 2
     return relmse(x[:h].mean(0), x[h:2 * h].mean(0), RELMSE_EPS)
+
+
+def two_valued_samples(rng, r, p: float, high: float, count: int):
+    """``count`` 1-spp images whose sample is ``high`` x R with probability ``p``, else the value that
+    keeps the mean R (a bright rare event: a highlight, a lit metal patch)."""
+    low = r * (1 - p * high) / (1 - p)
+    return np.where(rng.random((count,) + r.shape) < p, r * high, low)
+
+
+def estimator_study(reps: int = 3, seed: int = 5):
+    """Rows (distribution, P, estimated C / true C (mean over ``reps``), relative jackknife error)
+    on synthetic 64 x 96 images with a known per-sample distribution."""
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(0.05, 1.0, (64, 96, 3))
+    r[:8, :8] = 0.01                                    # a dark corner, where eps dominates
+    cases = [("Gaussian, sd 0.1-0.6 x R", None, None)] + [
+        (f"two-valued, {high:g} x R with probability {p:g}", p, high)
+        for p, high in ((0.5, 1.8), (0.3, 3.0), (0.1, 5.0), (0.05, 10.0), (0.02, 20.0))]
+    sd = r * rng.uniform(0.1, 0.6, r.shape)
+    rows = []
+    for name, p, high in cases:
+        if p is None:
+            true = float(np.mean(sd ** 2 / (r * r + RELMSE_EPS)))
+        else:
+            low = r * (1 - p * high) / (1 - p)
+            true = float(np.mean((p * (r * high) ** 2 + (1 - p) * low ** 2 - r * r) / (r * r + RELMSE_EPS)))
+        for count in (8, 16, 32):
+            est = []
+            for _ in range(reps):
+                x = (r + sd * rng.standard_normal((count,) + r.shape)) if p is None else \
+                    two_valued_samples(rng, r, p, high, count)
+                est.append(relmse_coefficient(x, 1))
+            rows.append((name, count, float(np.mean([e[0] for e in est])) / true,
+                         float(np.mean([e[1] / e[0] for e in est]))))
+    return rows
 
 
 # ------------------------------------------------------------------------------------------------
@@ -420,6 +456,8 @@ def main():
     ap.add_argument("--out", default=None, help="folder for the renders (.npy), mean images (.png) and figures (.json) of every view")
     ap.add_argument("--analyse", metavar="DIR", default=None,
                     help="print the tables again from the renders a run saved with --out DIR (current estimator)")
+    ap.add_argument("--estimator-study", action="store_true",
+                    help="print the estimator's bias on synthetic images with known variance (numpy only)")
     ap.add_argument("--warm-cache", action="store_true",
                     help="the measured views use the user's kernel cache too (the compile time then shows its hits)")
     ap.add_argument("--variant", default=None)
@@ -429,6 +467,14 @@ def main():
     args = ap.parse_args()
     if args.out and not os.path.isdir(args.out):
         ap.error(f"--out {args.out}: not a folder")
+    if args.estimator_study:
+        print("\nEstimated C / true C on synthetic 64 x 96 images (1-spp passes, mean of 3 estimates), "
+              "relative jackknife error\n")
+        print("| sample distribution | passes | estimate / truth | jackknife error |")
+        print("|---|---|---|---|")
+        for name, count, ratio, err in estimator_study():
+            print(f"| {name} | {count} | {ratio:.3f} | {100 * err:.1f} % |")
+        return
     if args.analyse:
         if not os.path.isdir(args.analyse):
             ap.error(f"--analyse {args.analyse}: not a folder")
