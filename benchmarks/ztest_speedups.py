@@ -11,6 +11,17 @@ change so that the two estimates are independent); the per-pixel variance of eac
 from the spread of its passes (Student's t with passes - 1 dof, Šidák-corrected over all pixels
 and channels, family-wise alpha 1e-3 per scene). ``--planted-defect`` thickens every fibre by 3 %
 in the candidate renders: a change of that size must be detected.
+
+Power: a per-pixel test only sees a bias of ~5 sigma of one pixel, and a 3 % radius change moves
+the mean of ``plain_3x6`` by ~0.6 % (0.3016 vs 0.3035 at 2 spp x 16 passes, where it went
+undetected). That scene has a box filter (independent pixels), so it is also tested on 8 x 8
+block means and on the whole-image mean (:func:`mitsuba_fabric.oracle.multiscale.multiscale_ztest`,
+alpha split over the three scales) and rendered at PLAIN_SPP_PER_PASS: with a per-sample standard
+deviation of ~0.25 the image-mean difference of two such renders has a standard error of
+~0.25 * sqrt(2 / (40 * 40 * 64 * 16)) = 2.8e-4, so the defect's 1.9e-3 is ~6.8 sigma against a
+critical value of ~3.7 (alpha 3.3e-4 for the image scale). ``default`` and ``espolin`` have a
+Gaussian filter (neighbouring pixels share samples, block variances would be underestimated):
+per-pixel only, at SPP_PER_PASS.
 """
 from __future__ import annotations
 
@@ -27,6 +38,9 @@ sys.path.insert(0, HERE)
 
 PASSES = 16
 SPP_PER_PASS = 2
+#: the box-filtered comparison scene: enough samples for the planted defect (see the docstring)
+PLAIN_SPP_PER_PASS = 64
+PLAIN_SCALES = (1, 8, 0)
 ALPHA = 1e-3
 
 
@@ -38,9 +52,9 @@ def scenes(tmp):
     with open(path, "w") as f:
         f.write(bench.scene_text("fabric", a).replace('<boolean name="aovs" value="false"/>', ""))
     root = os.path.join(HERE, "..", "scenes")
-    return [("plain_3x6", path, (40, 40)),
-            ("default", os.path.join(root, "default.xml"), (48, 36)),
-            ("espolin", os.path.join(root, "espolin.xml"), (48, 36))]
+    return [("plain_3x6", path, (40, 40), PLAIN_SPP_PER_PASS, PLAIN_SCALES),
+            ("default", os.path.join(root, "default.xml"), (48, 36), SPP_PER_PASS, (1,)),
+            ("espolin", os.path.join(root, "espolin.xml"), (48, 36), SPP_PER_PASS, (1,))]
 
 
 def _thicken(xml_path, tmp):
@@ -81,7 +95,7 @@ def _with_footprint(xml_path, tmp, footprint):
     return out
 
 
-def render(path, res, seed):
+def render(path, res, seed, spp):
     import mitsuba as mi
 
     try:
@@ -89,17 +103,24 @@ def render(path, res, seed):
     except ImportError:                      # older layout
         from mitsuba_fabric.render import load_scene
     scene = load_scene(path, res)
-    imgs = [np.array(mi.render(scene, spp=SPP_PER_PASS, seed=seed * 1000 + k), np.float64)[..., :3]
+    imgs = [np.array(mi.render(scene, spp=spp, seed=seed * 1000 + k), np.float64)[..., :3]
             for k in range(PASSES)]
     p = np.stack(imgs)
     return p.mean(0), p.var(0, ddof=1) / PASSES
 
 
+def gate(mean, var, ref_mean, ref_var, scales):
+    """Z-test of a candidate (mean, variance of the mean) against a reference, on ``scales``."""
+    from mitsuba_fabric.oracle.multiscale import multiscale_ztest
+    return multiscale_ztest(mean, ref_mean, ref_var, PASSES - 1, var, PASSES - 1, scales=scales, alpha=ALPHA)
+
+
 def _report(name, r, mean, ref_mean):
-    d = r.details
-    print(f"{name}: {'pass' if r.passed else 'FAIL'}  failed {d['n_failed']}/{d['n_tests']}  "
-          f"max |z| {d['max_abs_z']:.2f}  mean {mean.mean():.4f} vs {ref_mean.mean():.4f}", flush=True)
-    return bool(r.passed)
+    parts = "  ".join(f"{s['label']}: failed {s['n_failed']}/{s['n_tests']} max |z| {s['max_abs_z']:.2f}"
+                      for s in r["scales"])
+    print(f"{name}: {'pass' if r['passed'] else 'FAIL'}  {parts}  "
+          f"mean {mean.mean():.4f} vs {ref_mean.mean():.4f}", flush=True)
+    return bool(r["passed"])
 
 
 def main():
@@ -115,38 +136,34 @@ def main():
     ap.add_argument("--footprint", type=float, help="set the integrator's footprint in every scene")
     args = ap.parse_args()
     if args.compare:
-        from mitsuba_fabric.oracle.ztest import ztest
         ok = True
+        scales = {name: sc for name, _, _, _, sc in scenes(tempfile.mkdtemp())}
         for name in sorted(f[:-4] for f in os.listdir(args.compare[0]) if f.endswith(".npz")):
             ref = np.load(os.path.join(args.compare[0], name + ".npz"))
             cand = np.load(os.path.join(args.compare[1], name + ".npz"))
-            ok &= _report(name, ztest(cand["mean"], ref["mean"], ref["var"], cand["var"], alpha=ALPHA,
-                                      reference_dof=PASSES - 1, candidate_dof=PASSES - 1),
+            ok &= _report(name, gate(cand["mean"], cand["var"], ref["mean"], ref["var"], scales.get(name, (1,))),
                           cand["mean"], ref["mean"])
         return 0 if ok else 1
     import mitsuba_fabric as mf
     mf.set_variant("llvm_ad_rgb")
-    from mitsuba_fabric.oracle.ztest import ztest
     seed = args.seed if args.seed is not None else (0 if args.save else 1)
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
-        for name, path, res in scenes(tmp):
+        for name, path, res, spp, scales in scenes(tmp):
             if args.only and name not in args.only.split(","):
                 continue
             if args.planted_defect:
                 path = _thicken(path, tmp)
             if args.footprint is not None:
                 path = _with_footprint(path, tmp, args.footprint)
-            mean, var = render(path, res, seed)
+            mean, var = render(path, res, seed, spp)
             if args.save:
                 os.makedirs(args.save, exist_ok=True)
                 np.savez(os.path.join(args.save, name + ".npz"), mean=mean, var=var)
                 print(f"{name}: saved (mean {mean.mean():.4f})")
                 continue
             ref = np.load(os.path.join(args.against, name + ".npz"))
-            r = ztest(mean, ref["mean"], ref["var"], var, alpha=ALPHA,
-                      reference_dof=PASSES - 1, candidate_dof=PASSES - 1)
-            ok &= _report(name, r, mean, ref["mean"])
+            ok &= _report(name, gate(mean, var, ref["mean"], ref["var"], scales), mean, ref["mean"])
     return 0 if ok else 1
 
 
