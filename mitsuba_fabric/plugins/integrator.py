@@ -167,18 +167,22 @@ class _FabricPath:
         self.max_depth = self.max_depth if self.max_depth > 0 else 0xFFFFFFFF
         self.hide_emitters = props.get("hide_emitters", False)
         self._tracer = None
-        self._exhausted = None
+        # one count array per render call, summed only when read: adding a render's counts to
+        # the previous ones in sample() would read the counters while their scatters are pending,
+        # which makes Dr.Jit launch the whole render as a separate kernel just for them
+        self._exhausted = []
 
     @property
     def budget_exhausted(self) -> dict:
         """Rays of the last render that met an unresolved fabric segment, by kind."""
-        if self._exhausted is None:
-            return {"camera": 0, "bounce": 0, "shadow": 0}
-        c = [int(x) for x in self._exhausted]
+        c = [0, 0, 0]
+        for counts in self._exhausted:
+            c = [a + int(x) for a, x in zip(c, counts)]
+        self._exhausted = [mi.UInt32(c)]
         return {"camera": c[0], "bounce": c[1], "shadow": c[2]}
 
     def reset_budget_counts(self):
-        self._exhausted = None
+        self._exhausted = []
 
     def aov_names(self):
         return list(AOV_NAMES) if self.aovs else []
@@ -285,7 +289,7 @@ class _FabricPath:
             si, hit = tracer.intersect(scene, ray, active)
             dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(1), active & hit.exhausted)
 
-        self._exhausted = exhausted if self._exhausted is None else self._exhausted + exhausted
+        self._exhausted.append(exhausted)
         aovs = [aov_depth, aov_normal.x, aov_normal.y, aov_normal.z, aov_yarn, aov_comp, aov_steps] \
             if self.aovs else []
         return L, valid_ray, aovs
