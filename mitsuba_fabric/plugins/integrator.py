@@ -257,12 +257,15 @@ class _FabricPath:
             active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
             ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), False, active_em)
             active_em &= ds.pdf != 0.0
+            wo = si.to_local(ds.d)
+            bsdf_val, bsdf_pdf = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
+            # a direction the BSDF does not scatter into (below an opaque surface) adds nothing
+            # whatever the visibility: no shadow ray for it
+            active_em &= dr.any(mi.unpolarized_spectrum(bsdf_val) != 0.0)
             shadow = hit.spawn_ray_to(si, ds.p)
             blocked, lost = tracer.occluded(scene, shadow, active_em, with_exhausted=True)
             dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(2), active_em & lost)
             active_em &= ~blocked
-            wo = si.to_local(ds.d)
-            bsdf_val, bsdf_pdf = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
             mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf))
             L += dr.select(active_em, beta * mis_em * bsdf_val * em_weight, 0.0)
 
