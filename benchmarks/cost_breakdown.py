@@ -1,7 +1,7 @@
 """Benchmark: where a sample's time goes on the scene of ``vs_native_curves.py`` (prints figures).
 
     python benchmarks/cost_breakdown.py [COMMIT[=LABEL] ...] [--resolution 64] [--spp 4]
-        [--max-depth 4] [--threads N] [--no-nee] [--packet 16]
+        [--max-depth 4] [--threads N] [--no-nee] [--packet 16] [--set NAME=VALUE ...]
 
 For this checkout (no COMMIT given) or for each commit (checked out into a temporary worktree and
 imported from there, as ``speedup_history.py`` does), in a fresh process:
@@ -23,7 +23,8 @@ imported from there, as ``speedup_history.py`` does), in a fresh process:
   Charged per (kind, phase, path depth); the crossings of one ray query are summed first, so the
   packet figure is a lower bound.
 
-``--no-nee`` replaces the shadow-ray query by "unoccluded" (the image changes; it shows what the
+``--set NAME=VALUE`` overrides a constant of ``mitsuba_fabric.tracing.sphere_trace`` (e.g.
+``OVER_RELAXATION_BACKOFF=0.9``) in the measured process. ``--no-nee`` replaces the shadow-ray query by "unoccluded" (the image changes; it shows what the
 shadow rays cost). The evaluations are machine-independent; the CPU times are not (say how busy
 the machine was).
 """
@@ -157,6 +158,12 @@ def measure(a):
         dr.set_thread_count(a.threads)
     if a.no_nee:
         no_nee(mi)
+    from mitsuba_fabric.tracing import sphere_trace as st
+    for item in a.set:
+        name, _, value = item.partition("=")
+        if not hasattr(st, name):
+            sys.exit(f"cost_breakdown: --set {item}: sphere_trace has no constant {name!r}")
+        setattr(st, name, type(getattr(st, name))(value))
     n = a.resolution * a.resolution * a.spp
     scene = mi.load_string(a.text)
     mi.render(scene, spp=a.spp, seed=0)                     # kernel compilation
@@ -221,6 +228,8 @@ def main():
     ap.add_argument("--threads", type=int, default=0, help="Dr.Jit worker threads (0: its default)")
     ap.add_argument("--no-nee", action="store_true", help="shadow rays not traced (the image changes)")
     ap.add_argument("--packet", type=int, default=16, help="SIMD lanes per packet (16 with AVX-512)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="override a constant of mitsuba_fabric.tracing.sphere_trace")
     ap.add_argument("--worker", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.worker:
@@ -234,9 +243,11 @@ def main():
     text = bench.scene_text("fabric", argparse.Namespace(spp=a.spp, resolution=a.resolution, yarns=128))
     text = text.replace('<integer name="max_depth" value="4"/>', f'<integer name="max_depth" value="{a.max_depth}"/>')
     flags = ["--resolution", str(a.resolution), "--spp", str(a.spp), "--threads", str(a.threads),
-             "--packet", str(a.packet)] + (["--no-nee"] if a.no_nee else [])
+             "--packet", str(a.packet)] + (["--no-nee"] if a.no_nee else []) + \
+        [x for item in a.set for x in ("--set", item)]
     print(f"cost breakdown: 128x128 plain weave, {a.resolution}x{a.resolution} px, {a.spp} spp, "
-          f"max_depth {a.max_depth}, NEE {'off' if a.no_nee else 'on'}, packet {a.packet} lanes")
+          f"max_depth {a.max_depth}, NEE {'off' if a.no_nee else 'on'}, packet {a.packet} lanes"
+          + (f", {' '.join(a.set)}" if a.set else ""))
     with tempfile.TemporaryDirectory() as tmp:
         scene = os.path.join(tmp, "scene.xml")
         with open(scene, "w") as f:
