@@ -37,11 +37,12 @@ def main():
     t = time.perf_counter()
     np.array(mi.render(scene, spp=spp, seed=0))          # warm-up: compiles the kernel
     compile_and_first = time.perf_counter() - t
-    times, steps = [], []
+    times, cpu, steps = [], [], []
     for k in range(args.repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         img = np.array(mi.render(scene, spp=spp, seed=k + 1))
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
         channels = film_channels(scene)
         steps.append(float(img[..., channels.index("sdf_steps.Y")].mean()))
     w, h = scene.sensors()[0].film().crop_size()
@@ -50,6 +51,7 @@ def main():
     print(f"first render incl. compilation: {compile_and_first:.2f} s")
     print(f"render time (median of {args.repeats}): {med:.2f} s   [{', '.join(f'{x:.2f}' for x in times)}]")
     print(f"samples per second: {w * h * spp / med / 1e6:.3f} M")
+    print(f"process CPU time per sample (median, all threads): {statistics.median(cpu) / (w * h * spp) * 1e6:.2f} us")
     print(f"mean SDF steps per camera ray: {statistics.mean(steps):.2f}")
 
 
