@@ -13,9 +13,10 @@ bound of the true distance (its Lipschitz factor L divided out), so a step never
   ``s * f`` with ``s`` the sign at the origin, so they find the surface that bounds their side; hits
   only count once the ray has *escaped* the origin's threshold band (no self-intersection); rays
   entering the box from outside start escaped.
-* Exact hits (no footprint band): a ray that comes within the hit floor switches to the sign march
-  described next, so a hit is a sign change of the field, bisected, and a ray that only grazes a
-  yarn within the floor goes on.
+* Exact hits (no footprint band): a ray that comes within the hit floor, or whose sphere step falls
+  below ``SIGN_MARCH_FROM`` march steps, switches to the sign march described next, so a hit is a
+  sign change of the field, located in its bracket; a ray that only grazes a yarn goes on, and
+  sphere-traces again once its bound exceeds ``SIGN_MARCH_UNTIL`` march steps.
 * Over-relaxation: steps of ``OVER_RELAXATION * f`` as long as the free spheres of consecutive
   points overlap (so the segment between them is free); when they do not, the ray goes back to the
   plain step from the previous point, and over-relaxes again from there. The sign march is never
@@ -61,6 +62,17 @@ OVER_RELAXATION = 1.6
 #: After a failed over-relaxed step the ray's excess omega - 1 shrinks by this factor: rays in a
 #: stiff field (where omega = 1.6 keeps failing) settle near plain steps, the others keep 1.6.
 OVER_RELAXATION_BACKOFF = 0.8
+#: Without a footprint band, a ray whose plain sphere step falls below this fraction of the march
+#: step starts the sign march there instead of creeping on: near a surface of a stiff field (twist
+#: factors in the hundreds) the bound shrinks slowly, while the march crosses in a few fixed steps.
+#: These are the steps that confirm every hit anyway (crossings are found to the march step), so
+#: hits stay sign changes. Measured: camera-ray steps on ``twist_radius_10`` 69.3 at 0 (march only
+#: from the hit floor), 53.6 at 0.1, 48.3 at 0.25, 46.0 at 1; evaluations per sample on the
+#: comparison scene 495.8, 493.7, 492.4, 524.4 (grazing secondary rays march too long at 1).
+SIGN_MARCH_FROM = 0.25
+#: ... and such a ray (not one out of budget) goes back to sphere tracing once its bound exceeds
+#: this many march steps: it grazed the surface. (Twice the entry level and more: no flipping.)
+SIGN_MARCH_UNTIL = 2.0
 
 
 def slab_interval(o, d, half_extents):
@@ -97,6 +109,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
     escaped = (t_start > 0.0) | (dr.abs(f0) > 2.0 * (eps_abs + cone_l * t))
     active = Bool(active) & (t_start <= t_end)
     marching = dr.zeros(Bool, dr.width(t))
+    out_of_budget = dr.zeros(Bool, dr.width(t))     # spent max_steps: sign march to the end
     t_out = Float(t)                              # last point on the origin's side
     t_in = Float(t_end)                           # first point past a crossing (sign march)
     bracketed = dr.zeros(Bool, dr.width(t))
@@ -122,7 +135,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
             # without a footprint band, a ray within the hit floor confirms the surface by the
             # sign march (a graze that does not enter the yarn goes on): hits are sign changes
             hit |= close & band
-            marching |= close & ~band
+            marching |= (close | (~failed & escaped & (relaxation * f < SIGN_MARCH_FROM * march_step))) & ~band
             close &= band
         else:
             hit |= close
@@ -131,6 +144,9 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         t_in = dr.select(crossed, t, t_in)
         f_in = dr.select(crossed, f, f_in)
         t_out = dr.select(crossed, t_out, t)
+        # a ray that started the sign march near a surface and came clear of it (a graze) goes
+        # back to sphere tracing; one out of its sphere-tracing budget marches to the end
+        marching &= ~(~failed & ~crossed & ~out_of_budget & (f > SIGN_MARCH_UNTIL * march_step))
         # before escaping, creep out at least eps per step (the band is 2 eps thick)
         step = dr.select(escaped, relaxation * f, dr.maximum(f, eps))
         step = dr.select(marching, dr.maximum(step, dr.maximum(march_step, MARCH_MIN_ULPS * ULP * dr.abs(t))), step)
@@ -145,6 +161,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         spent = active & ~marching & (steps >= max_steps)
         if march_step > 0.0:
             marching |= spent
+            out_of_budget |= spent
         else:
             exhausted |= spent
             active &= ~spent
