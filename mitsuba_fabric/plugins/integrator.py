@@ -289,7 +289,9 @@ class _FabricPath:
 
             depth[si.is_valid()] += 1
             active = active_next
-            si, hit = tracer.intersect(scene, ray, active)
+            # the vertex this ray finds scatters no further when depth + 1 reaches max_depth: there
+            # only an emitter counts, and a yarn (which emits nothing) need not be described
+            si, hit = tracer.intersect(scene, ray, active, yarn_surface=depth + 1 < self.max_depth)
             dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(1), active & hit.exhausted)
 
         self._exhausted.append(exhausted)

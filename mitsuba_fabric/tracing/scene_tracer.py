@@ -253,17 +253,20 @@ class SceneTracer:
         return si, bsdf, comp, yarn_index, f.spawn_offset * world_per_local
 
     # ---- public queries --------------------------------------------------------------------
-    def intersect(self, scene, ray, active, cone=0.0, coherent=False):
-        """First surface along ``ray`` (native shape or yarn). Returns (si, FabricHitInfo)."""
+    def intersect(self, scene, ray, active, cone=0.0, coherent=False, yarn_surface=True):
+        """First surface along ``ray`` (native shape or yarn). Returns (si, FabricHitInfo).
+        ``yarn_surface`` False (on a lane): a yarn hit there only needs to be known, not
+        described: ``is_yarn`` is set, and ``si`` stays the fabric proxy's (valid, no emitter),
+        without locating the crossing or computing the point, normal and BSDF."""
         ray = mi.Ray3f(ray)
         active = mi.Bool(active)
         si = scene.ray_intersect(ray, mi.RayFlags.All, coherent, active)
         if len(self.targets) == 0:
             return si, FabricHitInfo(distance=si.t)
-        return self._through_proxies(scene, ray, si, active, cone)
+        return self._through_proxies(scene, ray, si, active, cone, mi.Bool(yarn_surface))
 
     @dr.syntax
-    def _through_proxies(self, scene, ray, si, active, cone):
+    def _through_proxies(self, scene, ray, si, active, cone, yarn_surface):
         n = dr.width(active)
         travelled = mi.Float(0.0)
         crossing = mi.UInt32(0)
@@ -286,16 +289,17 @@ class SceneTracer:
             hit_any = mi.Bool(False)
             for f in self.targets:
                 mine = in_proxy & (shape_key == f.key)
-                hit, t_hit, n_steps, p_local, lost = self._trace_segment(f, ray, inner.t, cone, mine)
+                hit, t_hit, n_steps, p_local, lost = self._trace_segment(f, ray, inner.t, cone, mine,
+                                                                         locate=yarn_surface)
                 steps += dr.select(mine, n_steps, 0)
                 exhausted |= lost & mine
                 hit &= mine
-                si_y, bsdf_y, comp_y, idx_y, off_y = self._yarn_interaction(f, ray, t_hit, p_local, hit)
-                si = dr.select(hit, si_y, si)
-                offset = dr.select(hit, off_y, offset)
-                bsdf = dr.select(hit, bsdf_y, bsdf)
-                component = dr.select(hit, comp_y, component)
-                yarn_index = dr.select(hit, idx_y, yarn_index)
+                described = hit & yarn_surface
+                # a real branch: packets of rays that need no surface (the last ray of a path,
+                # which only looks for emitters) skip the projection, attributes and normal
+                if described:
+                    si, bsdf, component, yarn_index, offset = self._yarn_interaction(
+                        f, ray, t_hit, p_local, described)
                 hit_any |= hit
             is_yarn |= hit_any
             miss = in_proxy & ~hit_any

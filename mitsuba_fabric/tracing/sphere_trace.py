@@ -94,6 +94,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
 
     ``distance`` is a callable ``Point -> Float``: a lower bound of the distance, divided by
     ``lipschitz``. ``march_step`` > 0 enables the sign-march fallback after ``max_steps``.
+    ``locate`` (a bool or a mask) asks for the crossing itself, not only the bracket.
     Returns ``(hit, t, steps, exhausted)``: ``steps`` counts sphere and sign-march steps;
     ``exhausted`` marks rays that spent every budget without a resolved answer (never hits)."""
     Float = type(t_start)
@@ -179,8 +180,10 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
     kept_in = dr.zeros(Bool, dr.width(t))         # the last probe replaced t_out (t_in was kept)
     kept_out = dr.zeros(Bool, dr.width(t))
     located = dr.zeros(Bool, dr.width(t))
-    # (``locate=False``: a yes/no query such as a shadow ray needs the bracket, not the root)
-    while bracketed & ~located & (it < (BISECTION_STEPS if locate else 0)) & (t_in - t_out > tol):
+    # (``locate`` False, for every lane or per lane: a yes/no query such as a shadow ray needs the
+    # bracket, not the root)
+    to_locate = bracketed & locate
+    while to_locate & ~located & (it < BISECTION_STEPS) & (t_in - t_out > tol):
         w = t_in - t_out
         frac = f_out / dr.maximum(f_out - f_in, 1e-30)
         # a probe at an end gains nothing: fall back to the midpoint there
