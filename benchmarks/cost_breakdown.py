@@ -115,19 +115,19 @@ def instrument(dr, mi, counter):
             f = f.f_back
         return out
 
-    def counted_distance(self, p, direction=None):
+    def counted_distance(self, p, *args, **kwargs):
         kind, phase, depth, marching = _where(frames())
         if marching is not None:
             counter.add(kind, "march", depth, marching)
             counter.add(kind, "sphere", depth, ~marching)
         else:
             counter.add(kind, phase, depth)
-        return distance(self, p, direction)
+        return distance(self, p, *args, **kwargs)
 
-    def counted_surface(self, p):
+    def counted_surface(self, p, *args, **kwargs):
         kind, _, depth, _ = _where(frames())
         counter.add(kind, "surface", depth)
-        return surface(self, p)
+        return surface(self, p, *args, **kwargs)
 
     F.FabricField.distance = counted_distance
     F.FabricField.surface = counted_surface

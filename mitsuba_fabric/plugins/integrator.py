@@ -10,7 +10,10 @@ with power-heuristic MIS weights w_bsdf = p_bsdf^2 / (p_bsdf^2 + p_em^2) (and sy
 roulette after ``rr_depth`` bounces with survival probability min(max(beta) eta^2, 0.95), and at
 most ``max_depth`` vertices. The only differences from ``path`` are in the ray queries: yarns inside
 fabric proxies are found by sphere tracing (``SceneTracer.intersect``) and shadow rays are tested
-against yarns and native shapes but not against the proxies (``SceneTracer.occluded``).
+against yarns and native shapes but not against the proxies (``SceneTracer.occluded``). Two
+queries are skipped where their answer cannot matter: no shadow ray where the BSDF value is zero,
+and the ray that ends a path at ``max_depth`` only learns whether a yarn (which emits nothing)
+comes first, not where or with which normal.
 
 AOVs (first camera-ray hit): ``depth`` (world distance, 0 on a miss), ``normal`` (world shading
 normal), ``yarn_index`` (-1 off yarns; warp j -> j, weft i -> n_ends + i), ``component``
