@@ -191,6 +191,54 @@ def test_far_corner_matches_the_centre(mi):
     assert np.all(ib[warp] - ia[warp] == 4088) and np.all(ib[~warp] - ia[~warp] == 2664)
 
 
+def _far_cell_disagreement(mi, F, q, cells, evaluate):
+    """Largest |f(q at cell a) - f(q at cell b)| over points ``q`` (cell-local, float32-exact) and
+    the bound it must stay within: a few float32 ulps of the local coordinate. ``evaluate(P, cell)``
+    evaluates the field (the planted defect swaps in another)."""
+    n = len(q)
+    res = []
+    for j, i in cells:
+        cell = mi.Point2i(mi.Int32(np.full(n, j, np.int32)), mi.Int32(np.full(n, i, np.int32)))
+        res.append(np.array(evaluate(pts(mi, q), cell), np.float64))
+    tol = 4.0 * float(np.spacing(np.float32(np.abs(q).max())))
+    return float(np.abs(res[0] - res[1]).max()), tol, res[0]
+
+
+def test_far_cell_equals_the_centre_cell_in_cell_local_coordinates(mi):
+    """The stiffest stability yarn (3 plies at 40 turns/mm, fibres at -60: creases 2.8 um apart) in
+    an 8192 x 5346 plain weave at 0.6 mm: the same cell-local points anchored at the centre crossing
+    and at the crossing 4086 x 2664 yarns away (x = 2452 mm; a whole number of weave repeats and
+    twist periods) give the same distances to float32 round-off of the local coordinate, and yarn
+    indices offset by the shift. The planted defect -- the same points evaluated in absolute
+    fabric-frame coordinates, as before cell-local coordinates -- fails the same bound (there the
+    points round to 2.4e-4 mm, and the sign of the field flips near surfaces)."""
+    stiff = YarnType("stiff", 0.25, 0.25, plies=3, ply_twist=40.0, fibres=6, fibre_twist=-60.0)
+    desc = FabricDescription((stiff,), Layer(8192, 0.6, (0,)), Layer(5346, 0.6, (0,)), weave=weave_unit("plain"))
+    F = FabricField(desc)
+    rng = np.random.default_rng(3)
+    q = rng.uniform([-0.6, -0.6, -0.3], [0.6, 0.6, 0.3], (100000, 3)).astype(np.float32).astype(np.float64)
+    cells = [(4096, 2673), (4096 + 4086, 2673 + 2664)]
+    cell_local = lambda P, cell: F.distance(P, cell=cell)              # noqa: E731
+    err, tol, f = _far_cell_disagreement(mi, F, q, cells, cell_local)
+    assert (np.abs(f) < 0.2 * stiff.fibre_r).sum() > 5000          # many points near a surface
+    assert err <= tol, (err, tol)
+    n = len(q)
+    idx = []
+    for j, i in cells:
+        cell = mi.Point2i(mi.Int32(np.full(n, j, np.int32)), mi.Int32(np.full(n, i, np.int32)))
+        idx.append(np.array(F.surface(pts(mi, q), cell)[2]).astype(np.int64))
+    warp = idx[0] < 8192
+    assert warp.any() and (~warp).any()
+    assert np.all(idx[1][warp] - idx[0][warp] == 4086) and np.all(idx[1][~warp] - idx[0][~warp] == 2664)
+    # at the centre the cell-local field is the fabric-frame field (to float32 there)
+    p0 = np.array(F.distance(F.from_cell(pts(mi, q), mi.Point2i(4096, 2673))), np.float64)
+    assert np.abs(p0 - f).max() <= 64.0 * tol, np.abs(p0 - f).max()
+    # planted defect: absolute coordinates restored
+    absolute = lambda P, cell: F.distance(F.from_cell(P, cell))     # noqa: E731
+    err_abs, _, _ = _far_cell_disagreement(mi, F, q, cells, absolute)
+    assert err_abs > 100.0 * tol, (err_abs, tol)
+
+
 # ------------------------------------------------------------------------------------------------
 # Pattern textures
 

@@ -179,7 +179,7 @@ def test_normal_gate_catches_a_rotated_truth(stiff):
 def test_nonfinite_gate_catches_a_degenerate_gradient(stiff, monkeypatch):
     from mitsuba_fabric.field.fabric import FabricField
     scene, _, truth = stiff
-    monkeypatch.setattr(FabricField, "gradient", lambda self, p, h: self.mi.Vector3f(0.0))
+    monkeypatch.setattr(FabricField, "gradient", lambda self, p, h, cell=None: self.mi.Vector3f(0.0))
     bad = S.trace_aovs(scene)
     r = S.compare_to_truth(bad, truth, int(bad["exhausted"].sum()), _nonfinite(bad))
     assert "nonfinite" in r["failed_gates"], r
@@ -230,28 +230,47 @@ def _precision_warnings(case, counts):
     return [str(w.message) for w in caught if issubclass(w.category, FabricPrecisionWarning)]
 
 
-@pytest.mark.parametrize("name, big_warns", [("far_corner", True), ("twist_radius_10", True),
-                                             ("fibre_twist_radius_10", True), ("fibres_1", False),
-                                             ("cover_bandwidth_0", False)])
-def test_precision_limit_is_warned_only_where_normals_lose_detail(mi, name, big_warns):
-    """The translation / mirror / truth normal gates are waived only where the tracer warns that
-    float32 positions make normals finite differences over more than a tenth of the finest normal
-    scale (fibre radius, or the axial spacing of stiffly twisted fibres): the 8192 x 5346 fabric of
-    the stiff and fine yarns -- not the same yarns in a 5 x 5 fabric, and not the coarse
-    fibres_1 / cover_bandwidth_0 yarns even in the big fabric, whose normal gates therefore apply."""
+@pytest.mark.parametrize("name", ["far_corner", "twist_radius_10", "fibre_twist_radius_10", "fibres_64"])
+def test_large_fabrics_need_no_precision_warning(mi, name):
+    """Normals are taken in coordinates local to the crossing at the hit, so their step depends on
+    the cell, not on the fabric's extent: the stiff and fine yarns warn neither in the 8192 x 5346
+    fabric nor in a 5 x 5 one (their normal gates apply everywhere)."""
     case = S.CASES_BY_NAME[name]
-    big = _precision_warnings(case, S.BIG)
-    assert bool(big) == big_warns, big
+    assert _precision_warnings(case, S.BIG) == []
     assert _precision_warnings(case, case.counts) == []
-    if big_warns:
-        assert "half-extent" in big[0] and "unreliable" in big[0] and "normal scale" in big[0], big[0]
 
 
-def test_translation_normal_gate_applies_without_the_warning(mi, monkeypatch):
-    """The waiver follows the warning, not the case: with the warning suppressed the stiff yarn's
-    far-corner normals fail the translation check."""
-    from mitsuba_fabric.tracing import scene_tracer
-    monkeypatch.setattr(scene_tracer, "NORMAL_STEP_LIMIT", float("inf"))
+def test_precision_limit_is_warned_where_cells_are_coarse_for_the_detail(mi):
+    """The warning follows the numerics: the normal step is 1e-3 of the normal scale but at least 16
+    float32 ulps of the crossing cell (0.5 mm here), and it warns beyond a tenth of the normal
+    scale -- 64 fibres at 2000 turns/mm (creases 7.8e-6 mm apart) warn, at 200 turns/mm not."""
+    base = S.CASES_BY_NAME["fibres_64"]
+    fine = dataclasses.replace(base, yarn={**base.yarn, "fibre_twist": 2000.0})
+    coarse = dataclasses.replace(base, yarn={**base.yarn, "fibre_twist": 200.0})
+    w = _precision_warnings(fine, fine.counts)
+    assert len(w) == 1 and "crossing cells" in w[0] and "unreliable" in w[0] and "normal scale" in w[0], w
+    assert _precision_warnings(coarse, coarse.counts) == []
+
+
+def test_translation_check_fails_with_absolute_coordinates(mi, monkeypatch):
+    """Planted defect: the tracer marches in fabric-frame coordinates again (anchored at the centre
+    crossing, no re-anchoring at the hit). At x ~ 2000 mm its points round to 1.2e-4 mm, coarser
+    than the 2.2 um creases of the stiff yarn and than its normal step: the translation check fails."""
+    from mitsuba_fabric.field.fabric import FabricField
+
+    def centre_cell(self, p):
+        zero = 0 * self.mi.Int32(p.x)
+        return self.mi.Point2i(zero + self.desc.warp.count // 2, zero + self.desc.weft.count // 2)
+    monkeypatch.setattr(FabricField, "cell_of", centre_cell)
+    monkeypatch.setattr(FabricField, "cell_step", lambda self, p, cell: (cell, p))
     r = S.check_translation(small("fibre_twist_radius_10", res=(12, 9)))
-    assert "precision_limit" not in r
-    assert r["normal_deg_p95"] > S.TOL["translation_normal_p95_deg_max"] and not r["passed"], r
+    assert not r["passed"], r
+    assert r["normal_deg_p95"] > S.TOL["translation_normal_p95_deg_max"] or \
+        r["depth_rel_p99"] > S.TOL["translation_depth_rel_p99_max"], r
+
+
+def test_translation_check_passes_on_the_stiff_yarn(mi):
+    """The same check without the defect (cell-local coordinates): the far patch is the centre
+    patch, up to float32 round-off of the local coordinates."""
+    r = S.check_translation(small("fibre_twist_radius_10", res=(12, 9)))
+    assert r["passed"] and "precision_limit" not in r, r

@@ -289,10 +289,10 @@ def test_normals_at_footprint_hits_are_those_of_the_true_surface(mi):
     assert n_px > 200
     assert off < 1e-4 and ang < 0.2, (off, ang)
 
-    def old_projection(self, f, p, active):
-        g = f.field.gradient(p, f.grad_h)
+    def old_projection(self, f, p, active, cell):
+        g = f.field.gradient(p, f.grad_h, cell)
         for _ in range(2):
-            p = p - dr.normalize(g) * f.field.distance(p)
+            p = p - dr.normalize(g) * f.field.distance(p, cell=cell)
         return p
     import drjit as dr
     orig = SceneTracer._project

@@ -169,15 +169,41 @@ class _LayerBase:
     def _coords(self, p):
         return (p.x, p.y) if self.warp_like else (p.y, p.x)
 
-    def _bracket(self, x, n, s, c):
-        """The two yarns / crossings around coordinate x (centred positions) and their positions."""
-        f = dr.floor(x / s + c)
+    def _bracket(self, x, n, s, c, k=None):
+        """The two yarns / crossings around coordinate x and their positions, in x's frame: x is
+        measured from the fabric centre (``k`` None; yarn m then lies at ``(m - c) s``) or from the
+        centre of yarn ``k`` (an integer-valued Float: cell-local coordinates, so that every offset
+        formed here is small and the yarn's integer index carries the position)."""
+        if k is None:
+            f, ref = dr.floor(x / s + c), c
+        else:
+            f, ref = k + dr.floor(x / s), k
         i0 = dr.clip(f, 0.0, n - 1)
         i1 = dr.clip(f + 1.0, 0.0, n - 1)
-        return i0, i1, (i0 - c) * s, (i1 - c) * s
+        return i0, i1, (i0 - ref) * s, (i1 - ref) * s
 
-    def _across(self, a):
-        j0, j1, x0, x1 = self._bracket(a, self.n_a, self.s_a, self.c_a)
+    def _end_cut(self, l, k):
+        """``|l| - half_len`` for l along this layer's yarns (in l's frame, see :meth:`_bracket`),
+        taken from the nearer end of the yarns in cell-local coordinates, so that it keeps the
+        resolution of l there."""
+        if k is None:
+            return dr.abs(l) - self.half_len
+        extra = self.half_len - 0.5 * self.n_c * self.s_c
+        # l + (k - c) s is the centred coordinate; c + n/2 = n - 1/2 and c - n/2 = -1/2
+        towards_last = l + (k - (self.n_c - 0.5)) * self.s_c
+        towards_first = -l - (k + 0.5) * self.s_c
+        return dr.maximum(towards_last, towards_first) - extra
+
+    def _cell_coords(self, cell):
+        """(across, along) integer indices of the cell anchor as Floats (None: absolute coordinates)."""
+        if cell is None:
+            return None, None
+        mi = self.mi
+        end, pick = mi.Float(cell.x), mi.Float(cell.y)
+        return (end, pick) if self.warp_like else (pick, end)
+
+    def _across(self, a, k=None):
+        j0, j1, x0, x1 = self._bracket(a, self.n_a, self.s_a, self.c_a, k)
         left = dr.select(j0 > 0, a - (x0 - self.s_a), BIG)
         right = dr.select(j1 < self.n_a - 1, (x1 + self.s_a) - a, BIG)
         return j0, j1, x0, x1, dr.minimum(left, right) - self.max_half_width
@@ -386,18 +412,21 @@ class _GroundLayer(_LayerBase):
         return h, dh, sfac, ds, sigma, g, dg
 
     # ---- field ----------------------------------------------------------------------------
-    def evaluate(self, p, want_surface=False, direction=None):
+    def evaluate(self, p, want_surface=False, direction=None, cell=None):
+        """The layer's field at ``p``: fabric-frame coordinates, or with ``cell`` (see
+        :meth:`FabricField.distance`) coordinates relative to that crossing."""
         mi = self.mi
         a, l = self._coords(p)
+        ka, kc = self._cell_coords(cell)
         self._direction = None if direction is None else self._coords(direction) + (direction.z,)
         z = p.z - self.z_offset if self.z_offset != 0.0 else p.z
-        j0, j1, x0, x1, best = self._across(a)
+        j0, j1, x0, x1, best = self._across(a, ka)
         best = self._along_ray(best, 0)
-        i0, i1, y0, _ = self._bracket(l, self.n_c, self.s_c, self.c_c)
+        i0, i1, y0, _ = self._bracket(l, self.n_c, self.s_c, self.c_c, kc)
         t = dr.clip((l - y0) / self.s_c, 0.0, 1.0)
         zloc = self.z_sign * (l - y0)
         ref = _PhaseRef(mi, i0, self.s_c, self.c_c, self.z_sign)
-        cut = dr.abs(l) - self.half_len
+        cut = self._end_cut(l, kc)
         blend, dblend = _blend(t)
         c = self.compression
         g0 = dg0 = near0 = None
@@ -561,16 +590,18 @@ class _ZoneLayer(_LayerBase):
         dg = dr.select(pressed, -math.pi * dr.sin(2.0 * math.pi * t) / self.s_c, 0.0)
         return g, dg, sigma
 
-    def evaluate(self, p, want_surface=False, direction=None):
+    def evaluate(self, p, want_surface=False, direction=None, cell=None):
+        """The slot's field at ``p`` (fabric frame, or relative to crossing ``cell``)."""
         mi = self.mi
         a, l = self._coords(p)                              # a = y (picks), l = x (ends)
+        ka, kc = self._cell_coords(cell)
         self._direction = None if direction is None else self._coords(direction) + (direction.z,)
         if self.own_pick:
             a = a - self.pick_shift
         z = p.z - self.z_offset if self.z_offset != 0.0 else p.z
-        i0, i1, y0, y1, best = self._across(a)
+        i0, i1, y0, y1, best = self._across(a, ka)
         best = self._along_ray(best, 0)
-        j0, j1, x0, x1 = self._bracket(l, self.n_c, self.s_c, self.c_c)
+        j0, j1, x0, x1 = self._bracket(l, self.n_c, self.s_c, self.c_c, kc)
         half = 0.5 * self.s_c
         # runs not covering j0 or j1 end at least half a spacing away (flat cut planes)
         left = dr.select(j0 > 0, l - (x0 - half), BIG)
@@ -585,7 +616,7 @@ class _ZoneLayer(_LayerBase):
             blend, dblend = _blend(t)
         zloc = l - x0
         ref = _PhaseRef(mi, j0, self.s_c, self.c_c, 1.0)
-        end_cut = dr.abs(l) - self.half_len
+        end_cut = self._end_cut(l, kc)
         lmask = (1 << self.label_bits) - 1
         cand = mi.Float(BIG)
         comp = mi.UInt32(COMPONENT_NONE)
@@ -685,49 +716,109 @@ class FabricField:
         n += sum(len(k) * 4 for k in self._seq_cache)
         return n
 
-    def distance(self, p, direction=None):
+    # ---- cell-local coordinates ------------------------------------------------------------
+    # Far from the centre of a large fabric a float32 fabric-frame point is coarse (2.4e-4 mm at
+    # 2048 mm), and every evaluation of a ray's point rounds anew. With a ``cell`` (an
+    # mi.Point2i: warp end, weft pick) the field takes p relative to the centre of that crossing
+    # instead: the layers find their yarns and crossings from the cell's integer indices, so all
+    # offsets they form are small, and a point near the cell resolves fibre detail anywhere.
+
+    def cell_of(self, p):
+        """The crossing (warp end, weft pick) nearest to fabric-frame point ``p``, clamped to the
+        fabric: an anchor for cell-local coordinates (mi.Point2i)."""
+        mi = self.mi
+        w, f = self.desc.warp, self.desc.weft
+        j = dr.clip(dr.round(p.x / w.spacing + 0.5 * (w.count - 1)), 0.0, w.count - 1)
+        i = dr.clip(dr.round(p.y / f.spacing + 0.5 * (f.count - 1)), 0.0, f.count - 1)
+        return mi.Point2i(mi.Int32(j), mi.Int32(i))
+
+    def _cell_centre(self, cell):
+        """Fabric-frame centre of crossing ``cell``, ``(m - c) * spacing``, as a float32 value hi and
+        the rest lo (hi + lo to about twice float32 precision): the index offset m - c is a
+        half-integer (exact), the spacing is split into its float32 value and the rest, and the
+        product's rounding error is recovered exactly by a fused multiply-add."""
+        mi = self.mi
+
+        def centre(index, layer):
+            u = mi.Float(index) - 0.5 * (layer.count - 1)
+            s_hi = float(np.float32(layer.spacing))
+            hi = u * s_hi
+            return hi, dr.fma(u, s_hi, -hi) + u * (layer.spacing - s_hi)
+        (hx, lx), (hy, ly) = centre(cell.x, self.desc.warp), centre(cell.y, self.desc.weft)
+        return (hx, hy), (lx, ly)
+
+    def to_cell(self, p, cell):
+        """Fabric-frame point ``p`` relative to the centre of crossing ``cell``. The difference of
+        two nearby floats is exact, so the result carries only the rounding of ``p`` itself."""
+        (hx, hy), (lx, ly) = self._cell_centre(cell)
+        return self.mi.Point3f((p.x - hx) - lx, (p.y - hy) - ly, p.z)
+
+    def from_cell(self, p, cell):
+        """Fabric-frame point (float32) of ``p`` given relative to crossing ``cell``."""
+        (hx, hy), (lx, ly) = self._cell_centre(cell)
+        return self.mi.Point3f(hx + (p.x + lx), hy + (p.y + ly), p.z)
+
+    def cell_step(self, p, cell):
+        """Re-anchor ``p`` (relative to ``cell``) at the crossing nearest to it: (new cell, p
+        relative to it). The shift is a small whole number of spacings, so the result keeps the
+        resolution of p."""
+        mi = self.mi
+        w, f = self.desc.warp, self.desc.weft
+        j = dr.clip(mi.Float(cell.x) + dr.round(p.x / w.spacing), 0.0, w.count - 1)
+        i = dr.clip(mi.Float(cell.y) + dr.round(p.y / f.spacing), 0.0, f.count - 1)
+        dj, di = j - mi.Float(cell.x), i - mi.Float(cell.y)
+        q = mi.Point3f(p.x - dj * w.spacing, p.y - di * f.spacing, p.z)
+        return mi.Point2i(mi.Int32(j), mi.Int32(i)), q
+
+    def distance(self, p, direction=None, cell=None):
         """Distance bound at ``p``; with a unit ``direction``, a bound on the free length along
-        the line ``p + t direction`` (both ways; larger, for tracing) instead of the free radius."""
+        the line ``p + t direction`` (both ways; larger, for tracing) instead of the free radius.
+        ``p`` is in the fabric frame, or with ``cell`` (mi.Point2i, see :meth:`cell_of`) relative
+        to the centre of that crossing: the same field, resolved to the float32 precision of the
+        local offset instead of the fabric-frame position."""
         d = None
         for layer in self.layers:
-            dl = layer.evaluate(p, direction=direction)
+            dl = layer.evaluate(p, direction=direction, cell=cell)
             d = dl if d is None else dr.minimum(d, dl)
         if d is None:
             d = self.mi.Float(BIG)
-        return self._clipped(p, d)
+        return self._clipped(p, d, cell)
 
-    def _clipped(self, p, d):
+    def _clipped(self, p, d, cell=None):
         """Intersection with the kept half-space of the clip plane: max(d, plane) is a lower bound of
         the distance to the intersection (exact off the cut edges), Lipschitz 1; on the cut face the
         yarn whose interior is cut is the one with the lowest d, so surface() names it."""
         if self.desc.clip is None:
             return d
-        return dr.maximum(d, self.desc.clip.signed(p.x, p.y, p.z))
+        q = p if cell is None else self.from_cell(p, cell)
+        return dr.maximum(d, self.desc.clip.signed(q.x, q.y, q.z))
 
-    def surface(self, p):
+    def surface(self, p, cell=None):
         """At a hit point: (distance to the nearest evaluated yarn -- an estimate, not a bound, far
         from it --, its component, yarn index, yarn-type index, tangent Vector3f). At a coarse hit
         (big footprint, far above the cloth) the yarn is the nearest of the candidates evaluated
-        around p by their undivided box distance, i.e. the yarn on top below p."""
+        around p by their undivided box distance, i.e. the yarn on top below p. ``cell``: as for
+        :meth:`distance`."""
         mi = self.mi
         best = mi.Float(BIG)
         comp, index, type_id = mi.UInt32(COMPONENT_NONE), mi.UInt32(0), mi.Int32(-1)
         tangent = mi.Vector3f(0.0)
         for layer in self.layers:
-            d, c, i, t, tan = layer.evaluate(p, want_surface=True)
+            d, c, i, t, tan = layer.evaluate(p, want_surface=True, cell=cell)
             closer = d < best
             best = dr.select(closer, d, best)
             comp = dr.select(closer, c, comp)
             index = dr.select(closer, i, index)
             type_id = dr.select(closer, t, type_id)
             tangent = dr.select(closer, mi.Vector3f(*tan), tangent)
-        return self._clipped(p, best), comp, index, type_id, tangent
+        return self._clipped(p, best, cell), comp, index, type_id, tangent
 
-    def gradient(self, p, h):
-        """Central-difference gradient by the tetrahedron technique (4 evaluations)."""
+    def gradient(self, p, h, cell=None):
+        """Central-difference gradient by the tetrahedron technique (4 evaluations); ``cell``: as
+        for :meth:`distance`."""
         mi = self.mi
         k = [mi.Vector3f(1, -1, -1), mi.Vector3f(-1, -1, 1), mi.Vector3f(-1, 1, -1), mi.Vector3f(1, 1, 1)]
         g = mi.Vector3f(0.0)
         for e in k:
-            g += e * self.distance(p + e * h)
+            g += e * self.distance(p + e * h, cell=cell)
         return g

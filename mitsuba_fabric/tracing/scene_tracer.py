@@ -25,10 +25,15 @@ from ..variant import variant_class
 from .registry import fabrics_in, shape_key
 
 #: Normals are central differences with a step of 1e-3 of the finest normal scale (see
-#: :func:`normal_scale`), but never below 16 float32 ulps of the fabric's extent; beyond a tenth of
-#: that scale they average over the fibres' curvature and creases, and the tracer warns (a
-#: precision limit of large fabrics).
+#: :func:`normal_scale`), taken in coordinates local to the crossing at the hit, so never below 16
+#: float32 ulps of a crossing cell (not of the fabric's extent); beyond a tenth of the normal scale
+#: they average over the fibres' curvature and creases, and the tracer warns (a precision limit of
+#: coarse cells with very fine detail).
 NORMAL_STEP_LIMIT = 0.1
+ULP = 2.0 ** -23
+#: Hit floor and normal step in float32 ulps of the coordinates they are evaluated at.
+EPS_ULPS = 8.0
+GRAD_ULPS = 16.0
 
 
 def normal_scale(desc, feature_size):
@@ -48,7 +53,7 @@ def normal_scale(desc, feature_size):
 
 
 class FabricPrecisionWarning(UserWarning):
-    """A fabric too large for float32 detail at its edges (see NORMAL_STEP_LIMIT)."""
+    """Crossing cells too coarse for float32 normals of the finest detail (see NORMAL_STEP_LIMIT)."""
 
 
 #: ``component`` AOV code of a camera ray that met an unresolved fabric segment (see the tracer).
@@ -76,28 +81,34 @@ class FabricTarget:
         self.half = inst.box_half_extents
         # geometric hit floor: a fraction of the finest feature, divided by the field's Lipschitz
         # factor (so the true stopping distance stays ~ hit_threshold * feature), and never below a
-        # few float ulps of the extent
+        # few float ulps of the coordinates the field is evaluated at. Rays march in coordinates
+        # local to a crossing near their entry (see _trace_segment), so the ulps are those of the
+        # ray's reach from there (per ray), at most those of the fabric's extent.
         extent = max(self.half)
-        self.eps_abs = max(hit_threshold * self.field.feature_size / self.field.lipschitz,
-                           8.0 * 2.0 ** -23 * extent)
+        self.extent = extent
+        self.eps_hit = hit_threshold * self.field.feature_size / self.field.lipschitz
+        # a hit is re-anchored at its own crossing: coordinates there reach at most about a cell
+        desc = inst.desc
+        cell = max(desc.warp.spacing, desc.weft.spacing, self.half[2])
+        self.eps_cell = max(self.eps_hit, EPS_ULPS * ULP * cell)
         # normal by central differences: small against the finest normal scale, large against
-        # float ulps
-        ulp_floor = 16.0 * 2.0 ** -23 * extent
-        self.normal_scale = normal_scale(inst.desc, self.field.feature_size)
-        self.grad_h = max(1e-3 * self.normal_scale, ulp_floor)
+        # float ulps of the cell-local coordinates
+        self.normal_scale = normal_scale(desc, self.field.feature_size)
+        self.grad_h = max(1e-3 * self.normal_scale, GRAD_ULPS * ULP * cell)
         if self.grad_h > NORMAL_STEP_LIMIT * self.normal_scale:
             warnings.warn(FabricPrecisionWarning(
-                f"fabric: half-extent {extent:.0f} mm: float32 positions there are "
-                f"{float(np.spacing(np.float32(extent))):.1e} mm apart, so normals are finite "
+                f"fabric: crossing cells of {cell:.3g} mm: float32 positions within a cell are "
+                f"{float(np.spacing(np.float32(cell))):.1e} mm apart, so normals are finite "
                 f"differences over {self.grad_h / self.normal_scale:.0%} of the finest normal scale "
                 f"({self.normal_scale:.3g} mm: fibre radius, or the axial spacing of twisted fibres) "
-                f"and are unreliable far from the fabric's centre; use fewer yarns, less twist or "
-                f"a coarser finest feature"), stacklevel=2)
+                f"and are unreliable; use a finer yarn spacing, less twist or a coarser finest "
+                f"feature"), stacklevel=2)
         # secondary rays leave a yarn hit from this far off the surface (local mm), not from
         # Mitsuba's |p|-relative ray epsilon, which in a metre-scale scene exceeds a fibre; tied to
         # the finest feature, not to the (possibly much finer) normal scale, so that it stays
-        # well above the hit floor
-        self.spawn_offset = 2.0 * max(1e-3 * self.field.feature_size, ulp_floor)
+        # well above the hit floor; and above the ulps of the extent, since the secondary ray
+        # starts from the (float32, fabric-frame) world position of the hit
+        self.spawn_offset = 2.0 * max(1e-3 * self.field.feature_size, GRAD_ULPS * ULP * extent)
         # sign-march step once the sphere-tracing budget is spent: a fraction of the finest feature
         self.march_step = MARCH_STEP_FRACTION * self.field.feature_size
         self.fibre_bsdfs = mi.BSDFPtr(inst.fibre_bsdfs)
@@ -188,13 +199,21 @@ class SceneTracer:
         t0, t1 = slab_interval(o, d, f.half)
         t0 = dr.maximum(t0, 0.0)
         t1 = dr.minimum(t1, t_limit * scale)
+        # march in coordinates relative to the crossing nearest to the box entry (once per ray):
+        # the ray's points then round at the ulps of its reach from there, not of the fabric's
+        # extent (2.4e-4 mm at 2048 mm), and the field finds its cells from the integer anchor
+        cell = f.field.cell_of(o + d * t0)
+        o = f.field.to_cell(o, cell)
+        reach = dr.minimum(dr.max(dr.abs(o)) + t1, f.extent)
+        eps = dr.maximum(f.eps_hit, EPS_ULPS * ULP * reach)
         hit, t, steps, exhausted = sphere_trace(
-            lambda p: f.field.distance(p, d), o, d, t0, t1, f.eps_abs, cone, self.max_steps, self.relaxation,
-            active & (t0 <= t1), lipschitz=f.field.lipschitz, march_step=f.march_step, locate=locate)
-        return hit, t / scale, steps, o + d * t, exhausted
+            lambda p: f.field.distance(p, d, cell), o, d, t0, t1, eps, cone, self.max_steps,
+            self.relaxation, active & (t0 <= t1), lipschitz=f.field.lipschitz, march_step=f.march_step,
+            locate=locate)
+        return hit, t / scale, steps, (cell, o, o + d * t), exhausted
 
     @dr.syntax
-    def _project(self, f, p, active):
+    def _project(self, f, p, active, cell):
         """Move a stop point onto the surface by Newton steps ``p -= f grad / |grad|^2`` on the
         field, with the gradient's magnitude: on a field divided by its Lipschitz factor L a unit
         step along the normalised gradient under-shoots by up to L. Iterates until ``|f|`` is below
@@ -202,40 +221,46 @@ class SceneTracer:
         distance, so that a flat gradient cannot throw the point onto another yarn."""
         field = f.field
         l2 = field.lipschitz * field.lipschitz
-        tol = 0.1 * f.eps_abs
+        tol = 0.1 * f.eps_cell
         it = mi.UInt32(0)
-        d = field.distance(p)
+        d = field.distance(p, cell=cell)
         todo = mi.Bool(active) & (dr.abs(d) > tol)
         while todo:
-            g = field.gradient(p, f.grad_h) / (4.0 * f.grad_h)
+            g = field.gradient(p, f.grad_h, cell) / (4.0 * f.grad_h)
             g2 = dr.maximum(dr.squared_norm(g), 1e-30)
             step = g * (d / g2)
             limit = l2 * dr.abs(d)
             n = dr.norm(step)
             step = dr.select(n > limit, step * (limit / dr.maximum(n, 1e-30)), step)
             p = dr.select(todo, p - step, p)
-            d = dr.select(todo, field.distance(p), d)
+            d = dr.select(todo, field.distance(p, cell=cell), d)
             it += 1
             todo &= (dr.abs(d) > tol) & (it < PROJECTION_STEPS)
         return p
 
-    def _yarn_interaction(self, f, ray, t_world, p_local, active):
+    def _yarn_interaction(self, f, ray, t_world, stop, active):
         """Build the surface interaction at a yarn hit (world frame): the stop point (up to the hit
         floor, or the optional footprint band, off the surface) is projected onto the surface first,
         so that position and normal are those of the geometry and transmitted rays do not meet the
-        same surface twice."""
+        same surface twice. ``stop``: (cell, ray origin, stop point), both points relative to the
+        cell (see :meth:`_trace_segment`); the hit is re-anchored at its own crossing, so the
+        normal's step is small against the fibres anywhere on the fabric."""
         field = f.field
-        p_local = self._project(f, p_local, active)
-        _, comp, yarn_index, type_id, tangent = field.surface(p_local)
-        g = field.gradient(p_local, f.grad_h)
+        cell, o_cell, p_stop = stop
+        cell, p_hit = field.cell_step(p_stop, cell)
+        p_local = self._project(f, p_hit, active, cell)
+        # distance from the ray origin without forming world positions (they are coarse far out)
+        travel = mi.Vector3f(p_stop - o_cell) + (p_local - p_hit)
+        _, comp, yarn_index, type_id, tangent = field.surface(p_local, cell)
+        g = field.gradient(p_local, f.grad_h, cell)
         n = dr.normalize(f.to_world @ mi.Normal3f(g))
         s = f.to_world @ tangent
         s = s - n * dr.dot(s, n)
         degenerate = dr.squared_norm(s) < 1e-12
         s = dr.select(degenerate, mi.coordinate_system(n)[0], dr.normalize(s))
         si = dr.zeros(mi.SurfaceInteraction3f)
-        si.p = f.to_world @ mi.Point3f(p_local)
-        si.t = dr.norm(si.p - ray.o)
+        si.p = f.to_world @ field.from_cell(p_local, cell)
+        si.t = dr.norm(f.to_world @ travel)
         si.n = n
         si.sh_frame = mi.Frame3f(s, dr.cross(n, s), n)
         si.dp_du = s

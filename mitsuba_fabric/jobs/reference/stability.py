@@ -179,13 +179,18 @@ def _fmt(v):
     return ", ".join(repr(float(x)) for x in v)
 
 
-def scene_xml(case: Case, fabric: str, cameras: list[tuple], max_depth=3, tracer=None, spp=4) -> str:
+#: Near clip of the cameras (fabric mm): the renderer starts camera rays on the near plane.
+NEAR_CLIP = 1e-4
+
+
+def scene_xml(case: Case, fabric: str, cameras: list[tuple], max_depth=3, tracer=None, spp=4,
+              near_clip=NEAR_CLIP) -> str:
     s = case.scale
     sensors = []
     for origin, target, up, fov in cameras:
         sensors.append(f'''<sensor type="perspective">
   <float name="fov" value="{fov!r}"/>
-  <float name="near_clip" value="{1e-4 * s!r}"/>
+  <float name="near_clip" value="{near_clip * s!r}"/>
   <float name="far_clip" value="{1e5 * s!r}"/>
   <transform name="to_world"><lookat origin="{_fmt(np.multiply(origin, s))}" target="{_fmt(np.multiply(target, s))}" up="{_fmt(up)}"/></transform>
   <sampler type="independent"><integer name="sample_count" value="{spp}"/></sampler>
@@ -290,7 +295,9 @@ def truth_trace(scene, sensor_index=0, step_fraction=TRUTH_STEP_FRACTION):
     predicate ``f < 0`` only -- exact even where ``|f|`` is only a bound, so independent of Lipschitz
     factors, relaxation and step budgets -- and bisect the first sign change. The normal is the
     direction of the field's gradient there (central differences; the zero set's normal for any
-    field scale). Returns ``{"hit", "depth" (world), "normal" (world), "feature_world"}``."""
+    field scale). Positions are float64 relative to a crossing (its own: see :func:`_crossing`),
+    rounded to float32 only as the field's input, which is then a small cell-local offset.
+    Returns ``{"hit", "depth" (world), "normal" (world), "feature_world"}``."""
     import drjit as dr
     import mitsuba as mi
 
@@ -318,9 +325,16 @@ def truth_trace(scene, sensor_index=0, step_fraction=TRUTH_STEP_FRACTION):
     t1 = np.nan_to_num(np.min(np.maximum(ta, tb), 1), nan=-np.inf)
     t0 = np.maximum(t0, 0.0)
     dt = step_fraction * float(field.feature_size)
-    hit, t = _sign_march(field, o, d, t0, t1, dt)
+    # the ray relative to the crossing nearest to its entry point
+    entry = o + np.where(np.isfinite(t0), t0, 0.0)[:, None] * d
+    cell, centre = _crossing(inst.desc, entry)
+    hit, t = _sign_march(field, o - centre, d, t0, t1, dt, cell)
+    # the hit relative to its own crossing, for the normal
     p = o + t[:, None] * d
-    n_local = _gradient_direction(field, p, _crease_scale(inst.desc, float(field.feature_size)), max(np.abs(half)))
+    cell, centre = _crossing(inst.desc, p)
+    q = p - centre
+    reach = float(np.max(np.abs(q[hit]))) if hit.any() else 1.0
+    n_local = _gradient_direction(field, q, cell, _crease_scale(inst.desc, float(field.feature_size)), reach)
     # normals transform by the inverse transpose
     n = n_local @ Minv[:3, :3]
     n /= np.maximum(np.linalg.norm(n, axis=1), 1e-30)[:, None]
@@ -329,44 +343,70 @@ def truth_trace(scene, sensor_index=0, step_fraction=TRUTH_STEP_FRACTION):
             "normal": np.where(hit[:, None], n, 0.0).reshape(h, w, 3), "feature_world": feature_world}
 
 
-def _sign_march(field, o, d, t0, t1, dt):
+def _crossing(desc, p):
+    """Nearest crossing (warp end j, weft pick i) to fabric-frame points ``p`` (N, 3), clamped to
+    the fabric, and its centre ``((j + 1/2) s_warp - X/2, (i + 1/2) s_weft - Y/2, 0)`` in float64,
+    straight from the fabric's layout (the truth does not use the field's own anchor code)."""
+    idx, centre = [], np.zeros_like(p)
+    for axis, layer in enumerate((desc.warp, desc.weft)):
+        n, s = layer.count, layer.spacing
+        k = np.clip(np.round(np.nan_to_num(p[:, axis]) / s + 0.5 * (n - 1)), 0, n - 1)
+        idx.append(k.astype(np.int32))
+        centre[:, axis] = (k + 0.5) * s - 0.5 * n * s
+    return tuple(idx), centre
+
+
+def _cell_arg(cell):
+    import mitsuba as mi
+    return mi.Point2i(mi.Int32(cell[0]), mi.Int32(cell[1]))
+
+
+def _sign_march(field, o, d, t0, t1, dt, cell):
+    """March rays ``o + t d`` (float64 (N, 3), relative to crossings ``cell``) on the sign of the
+    field; returns (hit, t at the bracketed crossing, outside end)."""
     import mitsuba as mi
 
-    def vec(a, T):
-        return T(*[mi.Float(np.ascontiguousarray(a[:, i], dtype=np.float32)) for i in range(3)])
-    O, Dv = vec(o, mi.Point3f), vec(d, mi.Vector3f)
-    T0 = mi.Float(np.where(np.isfinite(t0), t0, 0.0).astype(np.float32))
-    T1 = mi.Float(np.where(np.isfinite(t1), t1, -1.0).astype(np.float32))
-    hit, t_out, t_in = _sign_march_kernel(field, O, Dv, T0, T1, mi.Float(dt))
+    def vec(a):
+        return tuple(mi.Float64(np.ascontiguousarray(a[:, i], dtype=np.float64)) for i in range(3))
+    T0 = mi.Float64(np.where(np.isfinite(t0), t0, 0.0))
+    T1 = mi.Float64(np.where(np.isfinite(t1), t1, -1.0))
+    hit, t_out, t_in = _sign_march_kernel(field, vec(o), vec(d), T0, T1, mi.Float64(dt), _cell_arg(cell))
     hit = np.array(hit, dtype=bool)
     t = np.array(t_out, dtype=np.float64)
     return hit, np.where(hit, t, 0.0)
 
 
+def _inside(field, o, d, t, cell):
+    """Sign of the field at o + t d: the point formed in float64, rounded once for the field."""
+    import mitsuba as mi
+    p = mi.Point3f(*(mi.Float(oc + dc * t) for oc, dc in zip(o, d)))
+    return field.distance(p, cell=cell) < 0.0
+
+
 @dr.syntax
-def _sign_march_kernel(field, o, d, t0, t1, dt):
+def _sign_march_kernel(field, o, d, t0, t1, dt, cell):
     import drjit as dr
     import mitsuba as mi
     k = mi.UInt32(0)
-    t = mi.Float(t0)
-    t_prev = mi.Float(t0)
+    t = mi.Float64(t0)
+    t_prev = mi.Float64(t0)
     hit = mi.Bool(False)
     active = t0 <= t1
     while active:
-        inside = field.distance(o + d * t) < 0.0
+        inside = _inside(field, o, d, t, cell)
         hit |= inside
         active &= ~inside
         t_prev = dr.select(active, t, t_prev)
         k += 1
-        t = dr.select(active, t0 + mi.Float(k) * dt, t)   # t0 + k dt: no accumulated rounding
+        t = dr.select(active, t0 + mi.Float64(k) * dt, t)   # t0 + k dt: no accumulated rounding
         active &= t <= t1
     # t_prev outside (or the entry point), t inside: bisect
-    lo = mi.Float(t_prev)
-    hi = mi.Float(t)
+    lo = mi.Float64(t_prev)
+    hi = mi.Float64(t)
     i = mi.UInt32(0)
     while hit & (i < TRUTH_BISECTIONS):
         mid = 0.5 * (lo + hi)
-        inside = field.distance(o + d * mid) < 0.0
+        inside = _inside(field, o, d, mid, cell)
         hi = dr.select(inside, mid, hi)
         lo = dr.select(inside, lo, mid)
         i += 1
@@ -384,17 +424,19 @@ def _crease_scale(desc, feature):
     return feature
 
 
-def _gradient_direction(field, p, feature, extent):
-    """Unit gradient of the field at points ``p`` (N, 3) by six-point central differences, with a step
-    small against the finest feature and large against float32 ulps of the fabric's extent."""
+def _gradient_direction(field, p, cell, feature, reach):
+    """Unit gradient of the field at points ``p`` (N, 3, float64, relative to crossings ``cell``) by
+    six-point central differences, with a step small against the finest feature and large
+    against float32 ulps of the cell-local coordinates (up to ``reach`` mm)."""
     import mitsuba as mi
-    hstep = max(2e-3 * feature, 32.0 * float(np.spacing(np.float32(extent))))
+    hstep = max(2e-3 * feature, 32.0 * float(np.spacing(np.float32(reach))))
+    c = _cell_arg(cell)
     g = np.zeros_like(p)
     for axis in range(3):
         e = np.zeros(3)
         e[axis] = hstep
-        fp = np.array(field.distance(mi.Point3f(*[mi.Float((p + e)[:, i].astype(np.float32)) for i in range(3)])))
-        fm = np.array(field.distance(mi.Point3f(*[mi.Float((p - e)[:, i].astype(np.float32)) for i in range(3)])))
+        fp = np.array(field.distance(mi.Point3f(*[mi.Float((p + e)[:, i].astype(np.float32)) for i in range(3)]), cell=c))
+        fm = np.array(field.distance(mi.Point3f(*[mi.Float((p - e)[:, i].astype(np.float32)) for i in range(3)]), cell=c))
         g[:, axis] = fp - fm
     return g / np.maximum(np.linalg.norm(g, axis=1), 1e-30)[:, None]
 
@@ -457,12 +499,29 @@ def compare_to_truth(tracer: dict, truth: dict, exhausted: int = 0, nonfinite: i
 # --------------------------------------------------------------------------------------------
 # The checks of one case
 # --------------------------------------------------------------------------------------------
+def _twist_period(desc, layer, crossing_spacing):
+    """Crossings after which every twist of ``layer``'s yarn types is back in phase: a helix of T
+    turns/mm turns T x spacing per crossing, so the period is the denominator of that fraction
+    (the XML values are decimals, read exactly)."""
+    from fractions import Fraction
+    period = 1
+    for t in [desc.yarn_types[k] for k in sorted(set(layer.yarns))]:
+        twists = [t.fibre_twist] + ([t.ply_twist] if t.has_plies else []) + \
+            ([t.cover_twist] if t.has_cover else [])
+        for turns in twists:
+            q = Fraction(repr(float(turns))) * Fraction(repr(float(crossing_spacing)))
+            period = math.lcm(period, q.denominator)
+    return period
+
+
 def _period(inst):
+    """Repeat of the fabric in warp ends and weft picks: weave, yarn sequences and twist phases
+    (a shift by a whole repeat maps the field onto itself away from the edges)."""
     desc = inst.desc
     W = np.asarray(desc.weave)
     p, e = W.shape
-    lx = math.lcm(e, len(desc.warp.yarns))
-    ly = math.lcm(p, len(desc.weft.yarns))
+    lx = math.lcm(e, len(desc.warp.yarns), _twist_period(desc, desc.weft, desc.warp.spacing))
+    ly = math.lcm(p, len(desc.weft.yarns), _twist_period(desc, desc.warp, desc.weft.spacing))
     return lx, ly
 
 
@@ -540,9 +599,13 @@ def check_translation(case: Case) -> dict:
     m = case.view.margin
     jb = ja + ((BIG[0] - 1 - m - ja) // lx) * lx
     ib = ia + ((BIG[1] - 1 - m - ia) // ly) * ly
+    if jb == ja or ib == ia:
+        raise FabricError(f"translation: no whole repeat of {lx} x {ly} yarns fits between the centre and "
+                          f"the corner of a {BIG[0]} x {BIG[1]} fabric")
     pa = (*_crossing_xy(ja, ia, BIG, s), 0.0)
     pb = (*_crossing_xy(jb, ib, BIG, s), 0.0)
-    scene = load(scene_xml(case, fabric_xml(case, BIG), [_cam(case.view, pa), _cam(case.view, pb)]))
+    scene = load(scene_xml(case, fabric_xml(case, BIG), list(translated_cameras(case.view, pa, pb)),
+                           near_clip=TRANSLATED_NEAR_CLIP))
     a, la = trace_aovs_warned(scene, 0, **TIGHT_TRACER)
     b, lb = trace_aovs_warned(scene, 1, **TIGHT_TRACER)
     r = compare_aovs(a, b, index_offsets=(jb - ja, ib - ia))
@@ -560,6 +623,25 @@ def check_translation(case: Case) -> dict:
     if limits:
         out["precision_limit"] = limits[0]
     return out
+
+
+#: Near clip of the translated cameras (fabric mm): so small that starting a ray on the near plane
+#: moves its origin by less than a float32 ulp of the camera position, which then stays exact.
+TRANSLATED_NEAR_CLIP = 1e-9
+
+
+def translated_cameras(view: View, pa, pb):
+    """The view of patch ``pa`` and the same view of ``pb``, casting the same rays: the camera at
+    ``pb`` has its origin and target on the float32 grid (the values the renderer's float32
+    camera holds exactly), the one at ``pa`` is that camera moved back by the exact patch offset
+    (with :data:`TRANSLATED_NEAR_CLIP`, ray origins are the camera positions to 1e-9 mm).
+    Placed independently, the two float32 cameras would differ by the rounding of positions near
+    ``pb``, ~1e-4 mm: different rays, not a translation."""
+    ob, tb, up, fov = _cam(view, pb)
+    ob, tb = (tuple(float(np.float32(x)) for x in v) for v in (ob, tb))
+    shift = np.subtract(pb, pa)
+    oa, ta = (tuple(float(x) for x in np.subtract(v, shift)) for v in (ob, tb))
+    return (oa, ta, up, fov), (ob, tb, up, fov)
 
 
 def _negate_twists(yarn: dict) -> dict:
