@@ -154,9 +154,10 @@ def main():
         print("|---|---|---|---|")
         for name in names:
             tt, vs = truth_row(S, name, res)
-            c = [f"{v['missed']} / {v['phantom']}, {v['depth_p99_features']:.2g}, {v['normal_p95_deg']:.2f}" for v in vs]
-            print(f"| {name} | {tt['iou']:.4f}, {tt['depth_rel_p99']:.1e}, {tt['normal_deg_p95']:.2f} | {c[0]} | {c[1]} |",
-                  flush=True)
+            c = [f"{v['missed']} / {v['phantom']}, {v['depth_p99_features']:.2g}, {v['normal_p95_deg']:.2f}"
+                 for v in vs]
+            print(f"| {name} | {tt['iou']:.4f}, {tt['depth_rel_p99']:.1e}, {tt['normal_deg_p95']:.2f} | "
+                  f"{c[0]} | {c[1]} |", flush=True)
     print(f"\n({time.perf_counter() - t0:.0f} s on a shared 2-core machine)")
 
 

@@ -41,8 +41,13 @@ supplementary weft of zone k (0-based) in pick row i -> n_ends + n_picks * (1 + 
 Precision: positions are centred (yarn ``j`` at ``(j - (n - 1)/2) * spacing``), every offset is
 taken from the nearest yarn / crossing (so no large intermediate sum is formed), and the twist
 phase of the yarn at its reference crossing is computed exactly in 32-bit fixed point
-(``(i * A - B) mod 2^32``), so that fibre detail at the far corner of an 8192 x 5346 fabric is as
-sharp as at its centre (up to the float32 resolution of the point itself).
+(``(i * A - B) mod 2^32``). A fabric-frame float32 point still rounds to its ulp (2.4e-4 mm at
+2048 mm, against creases 2 um apart on stiffly twisted yarns), so the field also takes *cell-local
+coordinates*: a point relative to the centre of a crossing given by its integer indices
+(:meth:`FabricField.distance` with ``cell``). The layers then find their yarns and crossings from
+those indices, every offset they form is small, and the same local point gives the same value at
+any crossing of the same structure (bit-identical where the twists advance by whole turns per
+crossing), however far from the centre.
 """
 from __future__ import annotations
 

@@ -15,10 +15,11 @@ rays, and checked four ways:
    hit threshold of a silhouette: cone tracing, not an error) and those that spent the whole step
    budget as ``budget_spent``.
 3. **translation invariance** -- the case's yarns in an 8192 x 5346-yarn fabric; the same view of
-   a patch at the fabric centre and of the patch at the far corner that is a whole number of weave
-   and yarn-sequence repeats away must give the same AOVs (coverage, component, depth, normal; the
-   yarn index offset by the shift). Float32 coordinates near the corner are ~2000 mm, so positions
-   carry an error of about one ulp (2.4e-4 mm); the tolerances say how much of that is allowed.
+   a patch at the fabric centre and of the patch near the far corner that is a whole number of
+   weave, yarn-sequence and twist repeats away must give the same AOVs (coverage, component,
+   depth, normal; the yarn index offset by the shift). Both cameras cast the same rays (see
+   :func:`translated_cameras`); float32 fabric-frame positions near the corner (~2000 mm) are
+   2.4e-4 mm apart, which the tracer's cell-local coordinates must not inherit.
 4. **S/Z mirror** -- the case's yarn alone (one warp end, no crimp): the image of the yarn with every
    twist negated, seen by the camera mirrored through the cloth plane (z -> -z, a symmetry of the
    ply/fibre rings for any count), must be the horizontally flipped image of the original
@@ -435,9 +436,9 @@ def _gradient_direction(field, p, cell, feature, reach):
     for axis in range(3):
         e = np.zeros(3)
         e[axis] = hstep
-        fp = np.array(field.distance(mi.Point3f(*[mi.Float((p + e)[:, i].astype(np.float32)) for i in range(3)]), cell=c))
-        fm = np.array(field.distance(mi.Point3f(*[mi.Float((p - e)[:, i].astype(np.float32)) for i in range(3)]), cell=c))
-        g[:, axis] = fp - fm
+        f = [np.array(field.distance(mi.Point3f(*[mi.Float(q[:, i].astype(np.float32)) for i in range(3)]), cell=c))
+             for q in (p + e, p - e)]
+        g[:, axis] = f[0] - f[1]
     return g / np.maximum(np.linalg.norm(g, axis=1), 1e-30)[:, None]
 
 
