@@ -81,12 +81,13 @@ class FabricTarget:
         self.half = inst.box_half_extents
         # geometric hit floor: a fraction of the finest feature, divided by the field's Lipschitz
         # factor (so the true stopping distance stays ~ hit_threshold * feature), and never below a
-        # few float ulps of the coordinates the field is evaluated at. Rays march in coordinates
-        # local to a crossing near their entry (see _trace_segment), so the ulps are those of the
-        # ray's reach from there (per ray), at most those of the fabric's extent.
+        # few float ulps of the extent. (Rays march in coordinates local to a crossing, which round
+        # far finer on a large fabric; the floor only decides where a ray starts confirming a hit
+        # by the sign march -- hits are sign changes -- and a floor tied to the ray's own reach
+        # took 9 % more steps on a 128-yarn fabric seen close up.)
         extent = max(self.half)
-        self.extent = extent
         self.eps_hit = hit_threshold * self.field.feature_size / self.field.lipschitz
+        self.eps_abs = max(self.eps_hit, EPS_ULPS * ULP * extent)
         # a hit is re-anchored at its own crossing: coordinates there reach at most about a cell
         desc = inst.desc
         cell = max(desc.warp.spacing, desc.weft.spacing, self.half[2])
@@ -204,10 +205,8 @@ class SceneTracer:
         # extent (2.4e-4 mm at 2048 mm), and the field finds its cells from the integer anchor
         cell = f.field.cell_of(o + d * t0)
         o = f.field.to_cell(o, cell)
-        reach = dr.minimum(dr.max(dr.abs(o)) + t1, f.extent)
-        eps = dr.maximum(f.eps_hit, EPS_ULPS * ULP * reach)
         hit, t, steps, exhausted = sphere_trace(
-            lambda p: f.field.distance(p, d, cell), o, d, t0, t1, eps, cone, self.max_steps,
+            lambda p: f.field.distance(p, d, cell), o, d, t0, t1, f.eps_abs, cone, self.max_steps,
             self.relaxation, active & (t0 <= t1), lipschitz=f.field.lipschitz, march_step=f.march_step,
             locate=locate)
         return hit, t / scale, steps, (cell, o, o + d * t), exhausted

@@ -5,9 +5,9 @@ span inside the fabric's bounding box, from a slab test). Every field in this pa
 bound of the true distance (its Lipschitz factor L divided out), so a step never crosses a surface.
 
 * Hit test: ``|f| < eps(t) = eps_abs + cone * t / L``. ``eps_abs`` is a geometric floor (a fraction
-  of the finest feature over L, never below a few float ulps of the traced coordinates; may be per
-  ray). ``cone * t`` is an optional pixel-footprint band (cone tracing, for matching a real-time
-  port; 0 by default): it is divided by the same L as ``f`` so that the *true* stopping distance, not the bound, stays
+  of the finest feature over L, never below a few float ulps of the fabric's extent). ``cone * t``
+  is an optional pixel-footprint band (cone tracing, for matching a real-time port; 0 by default):
+  it is divided by the same L as ``f`` so that the *true* stopping distance, not the bound, stays
   within ``cone * t``.
 * Rays that start on or inside a surface (secondary rays, transmission through a fibre) trace
   ``s * f`` with ``s`` the sign at the origin, so they find the surface that bounds their side; hits
