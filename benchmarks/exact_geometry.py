@@ -15,8 +15,8 @@ images, and what the step-budget fallback resolves.
   where they stopped), how many of those the brute-force truth says miss every yarn (the former
   phantom hits), and how many remain unresolved after the sign march (now: never hits).
 * ``--stability-json FILE [FILE ...]``: formats the reports of ``mitsuba-fabric stability --json
-  FILE`` as the stability table (markdown); a case in a later file replaces the same case of an
-  earlier one (a rerun).
+  FILE`` as the stability table (markdown, in the suite's case order); a case in a later file
+  replaces the same case of an earlier one (a rerun, or a run split over several processes).
 """
 from __future__ import annotations
 
@@ -122,7 +122,9 @@ def stability_table(paths):
     for p in paths:
         for c in json.load(open(p))["cases"]:
             cases[c["case"]] = c
-    rep = {"cases": list(cases.values())}
+    from mitsuba_fabric.jobs.reference.stability import CASES
+    order = {c.name: k for k, c in enumerate(CASES)}
+    rep = {"cases": sorted(cases.values(), key=lambda c: order.get(c["case"], len(order)))}
     print("| case | truth px | missed | phantom | depth p99 (features) | normal p95 (°) | exhausted | "
           "NaN/Inf | past sphere budget | steps mean | truth | other checks |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
