@@ -1,10 +1,9 @@
 <?xml version="1.0" encoding="utf-8"?>
-<!-- lampas_section.xml: the lampas of lampas.xml (same masks, satin ground, binding ends in tabby)
-     built for section views: each pictorial weft lies on its own pick between two ground picks
-     (zones.pick_position = "between": gold at 1/3, cream at 2/3 of the 0.5 mm pick spacing) and
-     the wefts are fine enough to lie side by side (ground weft 0.08 mm, gold 0.075 mm + 0.007 mm
-     cover, cream 0.083 mm half-width), so no yarn passes through another (benchmarks/overlap.py).
-     technique = lampas. Units: mm. -->
+<!-- lampas_section.xml: the lampas of lampas.xml (same fabric: satin ground of main warp and
+     ground weft, binding warp of one end per 4 main ends in tabby, two pattern wefts on their own
+     picks between the ground picks), for section views (scripts/section_views.py). The yarns are
+     fine enough to lie side by side and the binding ends fit between the main ends, so no yarn
+     passes through another (benchmarks/overlap.py). technique = lampas. Units: mm. -->
 <scene version="3.0.0">
     <default name="spp" value="16"/>
     <default name="resx" value="320"/>
@@ -30,7 +29,7 @@
     <shape type="fabric" id="lampas">
         <integer name="warp.count" value="48"/>
         <float name="warp.spacing" value="0.4"/>
-        <string name="warp.yarns" value="main main main binding"/>
+        <string name="warp.yarns" value="main"/>
         <integer name="weft.count" value="32"/>
         <float name="weft.spacing" value="0.5"/>
         <string name="weft.yarns" value="ground"/>
@@ -40,12 +39,13 @@
         <string name="zones" value="gold cream"/>
         <string name="gold.mask" value="masks/lampas_rose.png"/>
         <string name="cream.mask" value="masks/lampas_vine.png"/>
-        <integer name="zones.binding_every" value="4"/>
         <string name="zones.pick_position" value="between"/>
-        <integer name="zones.binding_offset" value="3"/>
-        <string name="zones.binding_weave" value="tabby"/>
+        <integer name="binding.ratio" value="4"/>
+        <integer name="binding.offset" value="1"/>
+        <string name="binding.weave" value="tabby"/>
+        <string name="binding.yarns" value="binder"/>
 
-        <float name="main.radius_width" value="0.17"/>
+        <float name="main.radius_width" value="0.13"/>
         <float name="main.radius_height" value="0.09"/>
         <integer name="main.fibres" value="7"/>
         <float name="main.fibre_twist" value="0.5"/>
@@ -53,9 +53,9 @@
             <string name="preset" value="silk"/>
             <rgb name="reflectance" value="0.05, 0.08, 0.3"/>
         </bsdf>
-        <float name="binding.radius_width" value="0.12"/>
-        <float name="binding.radius_height" value="0.08"/>
-        <bsdf type="yarn" name="binding.bsdf">
+        <float name="binder.radius_width" value="0.065"/>
+        <float name="binder.radius_height" value="0.05"/>
+        <bsdf type="yarn" name="binder.bsdf">
             <string name="preset" value="silk"/>
             <rgb name="reflectance" value="0.55, 0.45, 0.25"/>
         </bsdf>

@@ -247,16 +247,19 @@ def test_overlapping_runs_get_their_own_slots():
 
 
 def test_lampas_pattern_matches_the_technique_data():
+    """With a binding warp no main end ties the pattern wefts: the slots hold face / back only, as
+    the technique data's ``face``, and the ground has no tie bits."""
     shape = (12, 16)
     z = disk(shape, 5.5, 7.5, 4.0)
-    pat = build_pattern(shape, technique="lampas", zones=[(Zone("p", 1), z)],
-                        options={"binding_every": 4, "binding_offset": 1, "binding_weave": parse_weave_spec("tabby")})
-    ref = lampas([z], binding_every=4, binding_offset=1)[0]
+    pat = build_pattern(shape, technique="lampas", zones=[(Zone("p", 1), z)])
+    ref = lampas([z], ratio=4, offset=1)[0]
     c = pat.slots[0].unpack()
     st = c >> pat.label_bits
     assert np.all((c & 1) == 1)                              # continuous: present everywhere
     assert np.array_equal(st == STATE_FACE, ref.face)
-    assert np.array_equal((st == STATE_TIE_FACE) | (st == 3), ref.tie)
+    assert set(np.unique(st).tolist()) == {0, 1}             # no tie states
+    assert not pat.face_ties and not pat.back_ties and pat.ground is None
+    assert pat.options["pick_position"] == "between"
 
 
 # ------------------------------------------------------------------------------------------------

@@ -7,7 +7,7 @@ import pytest
 
 from mitsuba_fabric.field.fabric import FabricField
 from mitsuba_fabric.field.overlap import gate, measure
-from mitsuba_fabric.model.description import FabricDescription, Layer
+from mitsuba_fabric.model.description import BindingWarp, FabricDescription, Layer
 from mitsuba_fabric.model.yarn_type import YarnType
 from mitsuba_fabric.model.pattern import (STATE_BACK, STATE_FACE, STATE_TIE_BACK, STATE_TIE_FACE, Zone,
                                           build_pattern)
@@ -21,19 +21,21 @@ def disk(ci, cj, r):
     return (i - ci) ** 2 + (j - cj) ** 2 <= r * r
 
 
-def brocade(pick_position="between", technique="espolin", z_offset=0.0, zone_width=0.075, compression=0.0):
+def brocade(pick_position="between", technique="espolin", z_offset=0.0, zone_width=0.075, compression=0.0, zones=2):
     """A tabby ground with two overlapping brocaded zones (two slots on some picks), fine enough
-    that every weft fits on its own pick."""
-    types = (YarnType("end", 0.17, 0.09), YarnType("pick", 0.08, 0.07),
-             YarnType("a", zone_width, 0.06), YarnType("b", zone_width, 0.06))
-    zones = [(Zone("a", 2), disk(5, 5, 4)), (Zone("b", 3), disk(6, 8, 3.5))]
+    that every weft fits on its own pick; the lampas (continuous pattern wefts) with a binding warp
+    (one end per 3 main ends, fine enough to lie between them) in a binding weave with two rows
+    per shed (so that it ties wefts on both sides of some ground picks)."""
+    lampas = technique == "lampas"
+    types = (YarnType("end", 0.13 if lampas else 0.17, 0.09), YarnType("pick", 0.08, 0.07),
+             YarnType("a", zone_width, 0.06), YarnType("b", zone_width, 0.06), YarnType("binder", 0.065, 0.05))
+    zones = [(Zone("a", 2), disk(5, 5, 4)), (Zone("b", 3), disk(6, 8, 3.5))][:zones]
     options = {"pick_position": pick_position}
-    if technique == "lampas":
-        options |= {"binding_every": 3, "binding_offset": 1}
     pat = build_pattern((N_PICKS, N_ENDS), technique=technique, zones=zones, options=options, z_offset=z_offset)
+    binding = BindingWarp(3, 1, (4,), np.array([[1, 0], [1, 0], [0, 1], [0, 1]], np.uint8)) if lampas else None
     return FabricDescription(types, Layer(N_ENDS, WARP_S, (0,), compression=compression),
                              Layer(N_PICKS, WEFT_S, (1,), compression=compression),
-                             np.array([[1, 0], [0, 1]], np.uint8), crimp=0.08, pattern=pat)
+                             np.array([[1, 0], [0, 1]], np.uint8), crimp=0.08, pattern=pat, binding=binding)
 
 
 @pytest.mark.parametrize("technique,compression", [("espolin", 0.0), ("lampas", 0.0), ("lampas", 0.3)])
@@ -42,7 +44,7 @@ def test_own_pick_wefts_pass_the_overlap_gate(mi, technique, compression):
     assert len(desc.pattern.slots) == 2
     r = measure(desc, window_cells=None)
     assert gate(r) == [], gate(r)
-    assert r.yarn_volume > 0 and len(r.layers) == 4
+    assert r.yarn_volume > 0 and len(r.layers) == (5 if technique == "lampas" else 4)
 
 
 @pytest.mark.parametrize("defect", ["weft_in_ground", "shared_pick_line", "too_wide"])
@@ -112,9 +114,10 @@ def order_problems(mi, desc, field=None):
 def test_section_order_matches_the_rules(mi, technique, compression):
     desc = brocade(technique=technique, compression=compression)
     states = set().union(*desc.pattern.slot_states)
-    assert {STATE_FACE, STATE_BACK, STATE_TIE_FACE} <= states
     if technique == "lampas":
-        assert STATE_TIE_BACK in states
+        assert states == {STATE_FACE, STATE_BACK}          # tied by the binding warp, not by main ends
+    else:
+        assert {STATE_FACE, STATE_BACK, STATE_TIE_FACE} <= states
     assert order_problems(mi, desc) == []
 
 
@@ -123,7 +126,7 @@ def test_section_order_check_trips_on_swapped_sides(mi):
     mirrored through the end's height), the order check must fail."""
     desc = brocade()
     field = FabricField(desc)
-    for layer in field.layers[2:]:
+    for layer in field.layers[2:4]:
         layer.clearance = -layer.clearance
     assert order_problems(mi, desc, field) != []
 
@@ -150,7 +153,7 @@ def test_compressed_own_pick_wefts_are_flattened_and_bounded(mi):
     side of the ends (less volume than uncompressed), and the field stays a valid bound there: no
     point within |f(p)| of p lies on the other side of the surface."""
     from test_fabric_field import pts
-    plain, pressed = brocade(technique="lampas"), brocade(technique="lampas", compression=0.3)
+    plain, pressed = brocade(technique="espolin"), brocade(technique="espolin", compression=0.3)
     F0, F1 = FabricField(plain), FabricField(pressed)
     hx, hy, hz = pressed.half_extents()
     rng = np.random.default_rng(7)

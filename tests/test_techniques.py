@@ -1,5 +1,5 @@
 """Weaving techniques in the renderer: rendered top views against the pure-data techniques of
-mitsuba_fabric.model.weave (damask, espolín, lampas), mask fitting, the pictorial-zone rules (later zone on
+mitsuba_fabric.model.weave (damask, espolín; the lampas in test_lampas.py), mask fitting, the pictorial-zone rules (later zone on
 top, back passes, ties), and the XML errors of the technique parameters."""
 import os
 
@@ -9,7 +9,7 @@ from PIL import Image
 
 from mitsuba_fabric import FabricError
 from mitsuba_fabric.jobs.render import load_scene
-from mitsuba_fabric.model.weave import damask, espolin, lampas, load_mask, parse_weave_spec, tile
+from mitsuba_fabric.model.weave import damask, espolin, load_mask, parse_weave_spec, tile
 from conftest import VIRTUAL_LOOM_ESPOLIN
 from scene_helpers import fabric_xml, scene_xml
 from technique_helpers import ground_top, top_indices, top_view_xml
@@ -153,33 +153,6 @@ def test_damasse_metallic_figure_weft(mi, tmp_path):
     # back tie (tie_faces = both): the end passes under the gilt weft on the back, so under the ground weft
     expect = np.where(~fig & tie_pos, n_ends + i, expect)
     assert np.array_equal(got, expect)
-
-
-def test_lampas_bound_on_both_faces(mi, tmp_path):
-    n_ends, n_picks = 24, 16
-    a = disk((n_picks, n_ends), 7.5, 7.0, 5.0)
-    b = disk((n_picks, n_ends), 7.5, 17.0, 4.0)
-    save_mask(tmp_path / "a.png", a)
-    save_mask(tmp_path / "b.png", b)
-    params = {"weave": "satin(n=5)", "technique": "lampas", "zones": "rose vine", "rose.mask": "a.png",
-              "vine.mask": "b.png", "warp.yarns": "main main main bind", "weft.yarns": "main",
-              "zones.binding_offset": 3}
-    yarns = {"main": GROUND, "bind": {"radius_width": 0.15, "radius_height": 0.1}, "rose": ZONE, "vine": ZONE}
-    got = top_indices(mi, top_view_xml(n_ends, n_picks, params, yarns), tmp_path)
-    wefts = lampas([a, b], binding_weave="tabby", binding_every=4, binding_offset=3)
-    W = tile(parse_weave_spec("satin(n=5)"), (n_picks, n_ends))
-    # back ties force the ground weft over the binding end (it passes under every back weft)
-    back_tie = np.zeros_like(a)
-    for w in wefts:
-        back_tie |= w.tie & ~w.zone
-    face_any = np.zeros_like(a)
-    for w in wefts:
-        face_any |= w.tie & w.zone
-    W = np.where(back_tie & ~face_any, 0, W)
-    expect = expected_with_zones(W, wefts, n_ends)
-    assert np.array_equal(got, expect)
-    i, j = np.mgrid[0:n_picks, 0:n_ends]
-    assert ((got == j) & a & (j % 4 == 3)).any()           # binding warp over the rose weft (face tie)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -680,32 +680,33 @@ def test_connected_components_8_connectivity():
 
 
 def test_lampas_synthetic():
-    z = np.zeros((4, 8), dtype=bool)
+    z = np.zeros((4, 9), dtype=bool)
     z[:, 2:6] = True
-    (w,) = lampas(z, binding_weave="tabby", binding_every=4, binding_offset=0)
-    assert w.binding_end.tolist() == [True, False, False, False, True, False, False, False]
-    assert w.present.all()
+    (w,) = lampas(z, binding_weave="tabby", ratio=4, offset=1)
+    # binding ends half way between main ends 1|2 and 5|6 (one per 4 main ends, as many as fit)
+    assert w.binding_left.tolist() == [1, 5]
+    assert w.present.all() and np.array_equal(w.face, z)
     B = weave_unit("tabby")
     for i in range(4):
-        for j in range(8):
-            if w.binding_end[j]:
-                b_over = B[i % 2, (j // 4) % 2] == 1
-                assert w.over[i, j] == (not b_over)
-                assert w.tie[i, j] == (b_over if z[i, j] else not b_over)
-            else:
-                assert w.over[i, j] == z[i, j] and not w.tie[i, j]
-    assert np.array_equal(w.face, z & w.over)
-    # inside the figure: on the face over the main ends, under the binding end 4 where it rises
-    assert w.face[:, [2, 3, 5]].all() and not w.face[:, [0, 1, 6, 7]].any()
-    assert w.face[:, 4].tolist() == [True, False, True, False]  # B[i, b=1] = 0, 1, 0, 1
-    assert w.tie[:, 4].tolist() == [False, True, False, True]
-    assert w.tie[:, 0].tolist() == [False, True, False, True]   # back ties: binding end 0 under the weft
-    (b,) = lampas(z, binding_every=3, binding_offset=2, continuous=False, binding_weave=weave_unit("twill", up=1, down=3))
+        for b, jl in enumerate([1, 5]):
+            over = B[i % 2, b % 2] == 1
+            assert w.binding_over[i, b] == over
+            face = z[i, jl] and z[i, jl + 1]
+            assert w.face_at_binding[i, b] == face
+            assert w.tie_face[i, b] == (face and over) and w.tie_back[i, b] == (not face and not over)
+    # binding end 0 lies between main end 1 (back) and 2 (face): the weft is not on the face there
+    assert not w.face_at_binding[:, 0].any() and w.face_at_binding[:, 1].tolist() == [False] * 4
+    (c,) = lampas(np.ones((4, 9), bool), ratio=3, offset=0)
+    assert c.binding_left.tolist() == [0, 3, 6] and c.face_at_binding.all()
+    assert c.tie_face.tolist() == (c.binding_over).tolist() and not c.tie_back.any()
+    (b,) = lampas(z, ratio=3, offset=2, continuous=False, binding_weave=weave_unit("twill", up=1, down=3))
     assert b.first.tolist() == [2] * 4 and b.last.tolist() == [5] * 4
-    assert not b.present[:, [0, 1, 6, 7]].any()
-    assert np.flatnonzero(b.binding_end).tolist() == [2, 5]
-    with pytest.raises(WeaveError, match="'binding_every' = 1 is invalid"):
-        lampas(z, binding_every=1)
+    assert not b.present[:, [0, 1, 6, 7, 8]].any()
+    assert b.binding_left.tolist() == [2, 5] and not b.at_binding[:, 1].any()     # run ends at main end 5
+    with pytest.raises(WeaveError, match="'ratio' = 1 is invalid"):
+        lampas(z, ratio=1)
+    with pytest.raises(WeaveError, match=r"'offset' = 4 is invalid; allowed: integer in \[0, 3\]"):
+        lampas(z, ratio=4, offset=4)
 
 
 # ------------------------------------------------------------------------------------------------

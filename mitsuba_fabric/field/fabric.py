@@ -386,6 +386,10 @@ class _GroundLayer(_LayerBase):
         return h, dh, sfac, ds, sigma, g, dg
 
     # ---- field ----------------------------------------------------------------------------
+    @staticmethod
+    def _blend_along(t):
+        return _blend(t)
+
     def evaluate(self, p, want_surface=False, direction=None):
         mi = self.mi
         a, l = self._coords(p)
@@ -398,7 +402,7 @@ class _GroundLayer(_LayerBase):
         zloc = self.z_sign * (l - y0)
         ref = _PhaseRef(mi, i0, self.s_c, self.c_c, self.z_sign)
         cut = dr.abs(l) - self.half_len
-        blend, dblend = _blend(t)
+        blend, dblend = self._blend_along(t)
         c = self.compression
         g0 = dg0 = near0 = None
         if c > 0.0:
@@ -443,8 +447,11 @@ class _GroundLayer(_LayerBase):
                 tangent = tuple(dr.select(closer, b, a_) for a_, b in zip(tangent, tan))
         if not want_surface:
             return best
-        offset = 0 if self.is_warp else self.n_ends
-        return cand, comp, mi.UInt32(index) + offset, type_id, tangent
+        return cand, comp, mi.UInt32(index) + self.index_offset, type_id, tangent
+
+    @property
+    def index_offset(self) -> int:
+        return 0 if self.is_warp else self.n_ends
 
 
 class _ZoneLayer(_LayerBase):
@@ -641,6 +648,117 @@ class _ZoneLayer(_LayerBase):
         return cand, comp, mi.UInt32(index) + self.n_ends, type_id, tangent
 
 
+class _BindingLayer(_LayerBase):
+    """The binding warp of a lampas (:class:`~mitsuba_fabric.model.description.BindingWarp`):
+    warp-like yarns half way between two main ends, one per ``ratio`` main ends, that interlace
+    with the supplementary wefts only.
+
+    Along an end the centre line passes a *knot* at every pick: the ground pick of row i and the
+    S supplementary picks after it, evenly spaced (``weft.spacing / (S + 1)``, the supplementary
+    picks' own positions), with a half cosine between knots. At a supplementary pick the binding
+    end lies against that pick's weft as it passes between the two main ends around the binding
+    end (the higher / lower of its heights at those two ends): over it where the binding weave has
+    the binding end over row i, under it elsewhere; where no weft passes there, at the warp's
+    mid-plane. At a ground pick it lies against the ground weft (the higher / lower of its
+    heights at the two main ends), over it where the mean of the neighbouring knots' heights is
+    above the weft's mean height, under it elsewhere: it does not weave the ground, it passes it
+    on the side the pattern wefts put it. Midway between two main ends the ground and the
+    supplementary wefts are never flattened by compression, so only their centre lines enter."""
+
+    kind = "binding warp"
+
+    def __init__(self, ff):
+        desc = ff.desc
+        bw = desc.binding
+        pat = desc.pattern
+        super().__init__(ff, True, list(bw.yarns), bw.z_offset)
+        self.ff = ff
+        self.S = S = len(pat.slots)
+        self.ratio, self.offset = bw.ratio, bw.offset
+        self.n_a = bw.count(desc.warp.count)
+        self.s_a = bw.ratio * desc.warp.spacing
+        self.c_a = (0.5 * (desc.warp.count - 1) - bw.offset - 0.5) / bw.ratio
+        self.n_rows = desc.weft.count
+        self.n_c = desc.weft.count * (S + 1)
+        self.s_c = desc.weft.spacing / (S + 1)
+        self.c_c = (S + 1) * 0.5 * (desc.weft.count - 1)
+        self.half_len = 0.5 * desc.weft.count * desc.weft.spacing + 0.5 * desc.weft.spacing   # as the main ends
+        self.seq = np.asarray(bw.yarns, np.int32)
+        self.weave_shape = bw.weave.shape
+        self.weave_tex = self.mi.UInt32(np.ascontiguousarray(bw.weave, dtype=np.uint32).ravel())
+        lv = desc.levels()
+        self.hb, self.hz, self.hf = lv.binding_half_height, lv.zone_half_height, lv.weft_half_height
+        self.neutral = desc.warp.offset
+        self.weft_paths, self.zone_paths = ff.weft_paths, ff.zone_paths
+        self.compression = 0.0
+        self._min_scale = 1.0
+        lo, hi = desc.binding_heights()
+        self.flat = lv.binding_flat
+        s_eff = self.s_c * (1.0 - 2.0 * self.flat)
+        slope = 0.5 * math.pi * (hi - lo) / s_eff
+        self.curvature = 0.5 * math.pi ** 2 * (hi - lo) / s_eff ** 2
+        self.max_slope = slope
+        self.slope_l = self.box_l = op.shear_lipschitz(slope)
+        self.lipschitz = self._slope_lipschitz(slope, 1.0)
+        self.index_offset = desc.binding_index_offset
+
+    _type_of = _GroundLayer._type_of
+    evaluate = _GroundLayer.evaluate
+
+    def _blend_along(self, t):
+        squeeze = 1.0 / (1.0 - 2.0 * self.flat)
+        blend, dblend = _blend(dr.clip((t - self.flat) * squeeze, 0.0, 1.0))
+        return blend, dblend * squeeze
+
+    def _over_row(self, i, b):
+        """Binding end b over the supplementary wefts of row i (the binding weave)."""
+        mi = self.mi
+        p, e = self.weave_shape
+        if p * e == 1:
+            return mi.Bool(bool(self.ff.desc.binding.weave[0, 0]))
+        return dr.gather(mi.UInt32, self.weave_tex, (mi.UInt32(i) % p) * e + (mi.UInt32(b) % e)) > 0
+
+    def _pattern_knot(self, b, jl, i, s):
+        zl = self.zone_paths[s]
+        lmask = (1 << zl.label_bits) - 1
+        c0, c1 = zl.grid(i, jl), zl.grid(i, jl + 1.0)
+        k0 = c0 & lmask
+        present = (k0 != 0) & (k0 == (c1 & lmask))
+        z0, z1 = zl._placed(i, jl, c0), zl._placed(i, jl + 1.0, c1)
+        reach = self.hz + self.hb
+        h = dr.select(self._over_row(i, b), dr.maximum(z0, z1) + reach, dr.minimum(z0, z1) - reach)
+        return dr.select(present, h, self.neutral)
+
+    def _ground_knot(self, jl, i, before, after):
+        weft = self.weft_paths
+        o0, t0 = weft._over(i, jl)
+        o1, t1 = weft._over(i, jl + 1.0)
+        h0, h1 = weft._height_of(o0, t0), weft._height_of(o1, t1)
+        hi, lo = dr.maximum(h0, h1), dr.minimum(h0, h1)
+        reach = self.hf + self.hb
+        return dr.select(before + after >= hi + lo, hi + reach, lo - reach)
+
+    def _centre_line(self, j, i0, i1, blend, dblend, g0=None, dg0=None, near0=None):
+        """Centre line of binding end ``j`` between knots i0 and i1 = i0 + 1 (clamped at the last)."""
+        S, last = self.S, self.n_rows - 1.0
+        r = dr.floor(i0 / (S + 1))
+        q = i0 - r * (S + 1)
+        jl = j * self.ratio + self.offset
+        P = [self._pattern_knot(j, jl, r, s) for s in range(S)]
+        before = dr.select(r > 0.0, self._pattern_knot(j, jl, dr.maximum(r - 1.0, 0.0), S - 1), P[0])
+        after = self._pattern_knot(j, jl, dr.minimum(r + 1.0, last), 0)
+        g_here = self._ground_knot(jl, r, before, P[0])
+        g_next = self._ground_knot(jl, dr.minimum(r + 1.0, last), P[S - 1], after)
+        h0, h1 = g_here, P[0]
+        for s in range(S):
+            h0 = dr.select(q == s + 1, P[s], h0)
+            h1 = dr.select(q == s + 1, P[s + 1] if s + 1 < S else g_next, h1)
+        h1 = dr.select(i1 == i0, h0, h1)
+        h = h0 + (h1 - h0) * blend
+        dh = (h1 - h0) * dblend / self.s_c
+        return h, dh, None, None, None, None, None
+
+
 class FabricField:
     """The whole fabric's distance field (fabric frame, mm)."""
 
@@ -659,12 +777,21 @@ class FabricField:
         self._seq_cache = {}
         self.layers = [_GroundLayer(self, is_warp) for is_warp, layer in ((True, desc.warp), (False, desc.weft))
                        if layer.visible]
-        if pat is not None and pat.visible:
+        binding = desc.binding is not None and desc.binding.visible
+        if pat is not None and (pat.visible or binding):
             if desc.own_pick_position:
                 # supplementary wefts are placed against the warp ends (visible or not)
                 self.warp_paths = next((x for x in self.layers if isinstance(x, _GroundLayer) and x.is_warp),
                                        None) or _GroundLayer(self, True)
-            self.layers += [_ZoneLayer(self, s) for s in range(len(pat.slots))]
+            zone_layers = [_ZoneLayer(self, s) for s in range(len(pat.slots))]
+            if pat.visible:
+                self.layers += zone_layers
+            if binding:
+                # the binding warp lies against the ground and supplementary wefts (visible or not)
+                self.weft_paths = next((x for x in self.layers if isinstance(x, _GroundLayer) and not x.is_warp),
+                                       None) or _GroundLayer(self, False)
+                self.zone_paths = zone_layers
+                self.layers.append(_BindingLayer(self))
         # geometric hit-threshold floor: a small fraction of the finest feature
         finest = min(min(t.fibre_r, t.cover_t or t.fibre_r, t.radius_height) for t in desc.yarn_types)
         self.feature_size = finest

@@ -58,7 +58,7 @@ def envelope_description(desc: FabricDescription, scale: float = 1.0) -> FabricD
 def layer_names(field: FabricField) -> list[str]:
     names = []
     for layer in field.layers:
-        kind = type(layer).__name__
+        kind = getattr(layer, "kind", None) or type(layer).__name__
         if hasattr(layer, "is_warp"):
             names.append("warp" if layer.is_warp else "weft")
         elif hasattr(layer, "slot"):

@@ -28,6 +28,41 @@ class Layer:
     z_offset: float = 0.0         # rigid z displacement of the whole layer (mm, exploded views)
 
 
+# fraction of a weft's half-width over which a binding end stays level at a pick, and the most of a
+# knot spacing that may take on each side (what is left is where it changes height)
+BINDING_TRANSITION_FLAT = 0.8
+BINDING_MAX_FLAT = 0.4
+
+
+@dataclass(frozen=True, eq=False)
+class BindingWarp:
+    """A lampas's binding warp: a second warp, one end per ``ratio`` main ends, that interlaces
+    with the supplementary (pattern) wefts only. Binding end ``b`` runs along +y half way between
+    main ends ``b * ratio + offset`` and ``+ 1`` (see
+    :func:`mitsuba_fabric.model.weave.binding_ends`); it passes over the pattern wefts of pick row
+    ``i`` where ``weave[i mod p, b mod e] = 1`` and under them elsewhere, and over or under each
+    ground pick on the side its neighbouring pattern picks put it (it does not weave the ground).
+    Needs the pattern wefts on their own picks (``zones.pick_position = "between"``)."""
+
+    ratio: int                    # main ends per binding end (>= 2)
+    offset: int                   # first binding end after main end ``offset`` (0 <= offset < ratio)
+    yarns: tuple[int, ...]        # repeating sequence of yarn-type indices
+    weave: np.ndarray             # binding weave unit (picks x binding ends), 1 = binding end over
+    visible: bool = True
+    z_offset: float = 0.0         # rigid z displacement (mm, exploded views)
+
+    def left_ends(self, n_ends: int) -> np.ndarray:
+        from .weave.techniques import binding_ends
+        return binding_ends(n_ends, self.ratio, self.offset)
+
+    def count(self, n_ends: int) -> int:
+        return len(self.left_ends(n_ends))
+
+    def to_dict(self) -> dict:
+        return {"ratio": self.ratio, "offset": self.offset, "yarns": list(self.yarns), "weave": self.weave.tolist(),
+                "visible": self.visible, "z_offset": self.z_offset}
+
+
 @dataclass(frozen=True)
 class Levels:
     """Centre-line heights (mm, before ``z_offset``) of the technique geometry."""
@@ -46,6 +81,9 @@ class Levels:
     warp_tie_back: float          # the binding end under every back slot
     warp_half_width: float = 0.0  # widest warp yarn (own pick position: where wefts pass the ends)
     zone_clearance: float = 0.0   # own pick position: centre-line distance of a weft from an end
+    weft_half_height: float = 0.0     # binding warp: it passes this far plus its own half-height from
+    binding_half_height: float = 0.0  # a ground weft's centre line (zone_half_height for a pattern weft)
+    binding_flat: float = 0.0         # binding warp: level over this fraction of a knot spacing each side
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,6 +98,7 @@ class FabricDescription:
     crimp: float = 0.0            # crimp amplitude (mm): centre-line offset from the layer plane
     pattern: FabricPattern | None = None
     clip: ClipPlane | None = None  # section view: the part beyond this plane is removed
+    binding: BindingWarp | None = None  # lampas: the separate binding warp
 
     @property
     def size(self) -> tuple[float, float]:
@@ -70,6 +109,26 @@ class FabricDescription:
 
     def layer_crimp(self, layer: Layer) -> float:
         return self.crimp if layer.crimp is None else layer.crimp
+
+    def binding_types(self) -> list[YarnType]:
+        if self.binding is None:
+            return []
+        return [self.yarn_types[t] for t in sorted(set(self.binding.yarns))]
+
+    def binding_heights(self) -> tuple[float, float]:
+        """Lowest and highest centre-line height of the binding warp (before z_offset): over the
+        highest face weft, under the lowest back weft or the ground weft."""
+        lv = self.levels()
+        hb, hf, hz = lv.binding_half_height, lv.weft_half_height, lv.zone_half_height
+        hi = max(lv.zone_face + hz + hb, lv.weft_over + hf + hb)
+        lo = min(lv.zone_back[-1] - hz - hb if lv.zone_back else lv.bottom, lv.weft_under - hf - hb)
+        return lo, hi
+
+    @property
+    def binding_index_offset(self) -> int:
+        """yarn_index of binding end 0: after the ground and every zone's picks."""
+        n_zones = len(self.pattern.zones) if self.pattern is not None else 0
+        return self.warp.count + self.weft.count * (1 + n_zones)
 
     def zone_types(self) -> list[YarnType]:
         if self.pattern is None:
@@ -95,8 +154,15 @@ class FabricDescription:
             stack = 2 * (n_slots - 1) * hz
             back = tuple(wu - hw - (2 * s + 1) * hz for s in range(n_slots))
             half_width = max(t.half_width for t in self.layer_types(self.warp))
+            hb = flat = 0.0
+            if self.binding is not None:
+                hb = max(t.half_height for t in self.binding_types())
+                # the binding end stays level over the middle of each pick's weft (TRANSITION_FLAT of
+                # the widest weft's half-width) and changes height in the gaps between picks
+                widest = max(t.half_width for t in self.layer_types(self.weft) + zt)
+                flat = min(BINDING_MAX_FLAT, BINDING_TRANSITION_FLAT * widest * (n_slots + 1) / self.weft.spacing)
             return Levels(wo, wu, fo, fu, top, bottom, hz, wo + hw + hz + stack, wo - hw - hz, wo, back, wu,
-                          half_width, hw + hz)
+                          half_width, hw + hz, hf, hb, flat)
         zone_tie = fu + hf + hz
         return Levels(wo, wu, fo, fu, top, bottom, hz, top + hz, zone_tie, zone_tie + hz + hw, back,
                       (back[-1] if back else bottom) - hz - hw)
@@ -134,6 +200,10 @@ class FabricDescription:
         if self.pattern is not None and self.pattern.slots:
             zo, hz = self.pattern.z_offset, lv.zone_half_height
             zs += [lv.zone_face + hz + zo, lv.zone_back[-1] - hz + zo]
+        if self.binding is not None:
+            lo, hi = self.binding_heights()
+            zs += [hi + max(t.half_height for t in self.binding_types()) + self.binding.z_offset,
+                   lo - max(t.half_height for t in self.binding_types()) + self.binding.z_offset]
         if self.own_pick_position:
             Y += self.weft.spacing                   # the last supplementary pick lies on the edge
         return 0.5 * X, 0.5 * Y, max(abs(z) for z in zs)
@@ -152,5 +222,7 @@ class FabricDescription:
             "levels": self.levels().__dict__ | {"zone_back": list(self.levels().zone_back)},
             "pattern": None if self.pattern is None else self.pattern.to_dict(),
             "clip": None if self.clip is None else self.clip.to_dict(),
-            "yarn_index": "warp j -> j; weft i -> n_ends + i; zone k pick i -> n_ends + n_picks * (1 + k) + i",
+            "binding": None if self.binding is None else self.binding.to_dict(),
+            "yarn_index": "warp j -> j; weft i -> n_ends + i; zone k pick i -> n_ends + n_picks * (1 + k) + i; "
+                          "binding end b -> n_ends + n_picks * (1 + n_zones) + b",
         }

@@ -14,7 +14,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from .clip import CLIP_KEYS, parse_clip  # noqa: F401  (CLIP_KEYS: part of the accepted-key set this module exposes)
-from .description import FabricDescription, Layer
+from .description import BindingWarp, FabricDescription, Layer
 from .errors import FabricError
 from .pattern import TECHNIQUE_ALIASES, TECHNIQUES, ZONE_OPTIONS, Zone, build_pattern, fit_masks
 from .yarn_type import YarnType
@@ -27,7 +27,8 @@ ZONE_TYPE_KEYS = {"mask"}                          # <zone>.mask, besides the ya
 ZONE_LAYER_KEYS = {"visible", "z_offset"} | set(ZONE_OPTIONS)
 FABRIC_KEYS = {"to_world", "gap", "crimp", "weave", "weave_convention", "weave_threshold", "compression",
                "technique", "background", "figure_weave", "mask_fit", "zones", "section"}
-RESERVED_NAMES = ("warp", "weft", "zones", "clip")
+BINDING_KEYS = {"ratio", "offset", "yarns", "weave", "visible", "z_offset"}
+RESERVED_NAMES = ("warp", "weft", "zones", "clip", "binding")
 MAX_YARNS_PER_LAYER = 1 << 24     # yarn indices stay exact in float32
 MAX_YARN_INDEX = 1 << 24          # n_ends + n_picks * (1 + zones): the yarn_index AOV is float32
 # a 'to_world' whose linear part has a smaller |determinant| is singular for the tracer's
@@ -184,7 +185,8 @@ def parse_fabric(props: Mapping[str, Any], resolve: Callable[[str], str] = _plai
                                   "name=\"silk.bsdf\"/> (yarn type 'silk')")
             raise FabricError(f"fabric: unknown parameter '{k}'; allowed: {', '.join(sorted(FABRIC_KEYS))}, "
                               "warp.*/weft.* (" + ", ".join(sorted(LAYER_KEYS)) + "), zones.* ("
-                              + ", ".join(sorted(ZONE_LAYER_KEYS)) + "), clip.{normal, point} and <yarn>.* ("
+                              + ", ".join(sorted(ZONE_LAYER_KEYS)) + "), binding.* (" + ", ".join(sorted(BINDING_KEYS))
+                              + "), clip.{normal, point} and <yarn>.* ("
                               + ", ".join(sorted(YARN_KEYS)) + "; zones also mask)")
 
     # ---- layers ---------------------------------------------------------------------------
@@ -227,12 +229,26 @@ def parse_fabric(props: Mapping[str, Any], resolve: Callable[[str], str] = _plai
     if zk and not zone_names:
         raise FabricError(f"fabric: 'zones.{next(iter(zk))}' given but no 'zones' (the list of pictorial zones)")
 
+    # ---- binding warp (lampas) ----------------------------------------------------------------
+    bk = by_prefix.get("binding", {})
+    for k in bk:
+        if k not in BINDING_KEYS:
+            raise FabricError(f"fabric: unknown parameter 'binding.{k}'; allowed binding.{{"
+                              + ", ".join(sorted(BINDING_KEYS)) + "}")
+    if bk and "yarns" not in bk:
+        raise FabricError("fabric: 'binding.yarns' is required with a binding warp: the repeating sequence of its "
+                          "yarn types, e.g. \"binder\"")
+    binding_seq = _sequence(props, "binding.yarns") if bk else []
+
     # ---- yarn types -------------------------------------------------------------------------
     used = []
     for lname in ("warp", "weft"):
         for n in layers[lname][2] or []:
             if n not in used:
                 used.append(n)
+    for n in binding_seq:
+        if n not in used:
+            used.append(n)
     for n in zone_names:
         if n not in used:
             used.append(n)
@@ -240,7 +256,7 @@ def parse_fabric(props: Mapping[str, Any], resolve: Callable[[str], str] = _plai
     for p in declared:
         if p not in used:
             raise FabricError(f"fabric: parameters '{p}.*' describe yarn type '{p}', which neither "
-                              f"'warp.yarns', 'weft.yarns' nor 'zones' uses (they use: {', '.join(used) or 'none'})")
+                              f"'warp.yarns', 'weft.yarns', 'binding.yarns' nor 'zones' uses (they use: {', '.join(used) or 'none'})")
     for lname in ("warp", "weft"):
         if layers[lname][2] is None:
             raise FabricError(f"fabric: '{lname}.yarns' is required: the repeating sequence of yarn "
@@ -336,9 +352,14 @@ def parse_fabric(props: Mapping[str, Any], resolve: Callable[[str], str] = _plai
 
     pattern = _parse_technique(props, keys, zone_names, index, (built["weft"][0], built["warp"][0]),
                                weave_args)
+    binding = _parse_binding(props, bk, pattern, [types[index[n]] for n in binding_seq],
+                             tuple(index[n] for n in binding_seq), built["warp"], types, weave_args)
     desc = FabricDescription(
         yarn_types=tuple(types), warp=make_layer("warp", 0.5 * gap), weft=make_layer("weft", -0.5 * gap),
-        weave=weave, crimp=crimp, pattern=pattern, clip=parse_clip(props, keys))
+        weave=weave, crimp=crimp, pattern=pattern, clip=parse_clip(props, keys), binding=binding)
+    if binding is not None and desc.binding_index_offset + binding.count(desc.warp.count) > MAX_YARN_INDEX:
+        raise FabricError(f"fabric: {desc.binding_index_offset + binding.count(desc.warp.count)} yarn indices with the "
+                          f"binding warp; at most {MAX_YARN_INDEX} (float32 yarn_index AOV)")
     to_world = np.eye(4)
     if "to_world" in keys:
         to_world = np.array(props["to_world"], dtype=np.float64)
@@ -346,6 +367,41 @@ def parse_fabric(props: Mapping[str, Any], resolve: Callable[[str], str] = _plai
                 or abs(np.linalg.det(to_world[:3, :3])) < MIN_TRANSFORM_DETERMINANT:
             raise FabricError("fabric: 'to_world' must be an invertible, finite transform")
     return desc, fibre_bsdfs, cover_bsdfs, to_world
+
+
+def _parse_binding(props, bk, pattern, btypes, seq, warp, types, weave_args):
+    """binding.* -> BindingWarp or None; present exactly when the zones are bound by a binding warp
+    (``zones.binding = binding_warp``, the lampas default)."""
+    wants = pattern is not None and pattern.zones and pattern.options.get("binding") == "binding_warp"
+    if not bk:
+        if wants:
+            raise FabricError("fabric: zones.binding = binding_warp (the lampas default) needs a binding warp: "
+                              "'binding.yarns' (its yarn types) [+ binding.ratio, binding.offset, binding.weave]")
+        return None
+    if not wants:
+        raise FabricError("fabric: 'binding.*' (a binding warp) needs 'zones' bound by it: technique = lampas, or "
+                          "zones.binding = binding_warp")
+    if pattern.options.get("pick_position") != "between":
+        raise FabricError("fabric: a binding warp needs the pattern wefts on their own picks: zones.pick_position = "
+                          "\"between\" (the lampas default); got \"shared\"")
+    ratio = _num(props, "binding.ratio", int, 2, 64) if "ratio" in bk else 4
+    offset = _num(props, "binding.offset", int, 0, ratio - 1) if "offset" in bk else 0
+    B = parse_weave(props["binding.weave"], key="binding.weave", **weave_args) if "weave" in bk \
+        else parse_weave("tabby")
+    visible = _bool(props, "binding.visible") if "visible" in bk else True
+    z_offset = _num(props, "binding.z_offset", float) if "z_offset" in bk else 0.0
+    count, spacing, wseq = warp[0], warp[1], warp[2]
+    b = BindingWarp(ratio, offset, seq, B, visible, z_offset)
+    if b.count(count) < 1:
+        raise FabricError(f"fabric: 'binding.offset' = {offset} leaves no binding end between the {count} main ends "
+                          f"(warp.count); allowed [0, {max(count - 2, 0)}]")
+    hw_main = max(types[i].half_width for i in wseq)
+    hw_bind = max(t.half_width for t in btypes)
+    if hw_main + hw_bind > 0.5 * spacing:
+        raise FabricError(f"fabric: binding ends ({2 * hw_bind:.4g} mm wide) do not fit between the main ends: main "
+                          f"half-width + binding half-width = {hw_main + hw_bind:.4g} mm; allowed [0, "
+                          f"{0.5 * spacing:.4g}] (warp.spacing / 2)")
+    return b
 
 
 def _parse_technique(props, keys, zone_names, index, fabric_shape, weave_args):
@@ -396,10 +452,8 @@ def _parse_technique(props, keys, zone_names, index, fabric_shape, weave_args):
             options[name] = _choice(props, key, kind)
         elif kind is int:
             options[name] = _num(props, key, int, lo)
-        elif kind is bool:
-            options[name] = _bool(props, key)
         else:
-            options[name] = parse_weave(props[key], key=key, **weave_args)
+            options[name] = _bool(props, key)
     visible = _bool(props, "zones.visible") if "zones.visible" in keys else True
     z_offset = _num(props, "zones.z_offset", float) if "zones.z_offset" in keys else 0.0
     figure = parse_weave(props["figure_weave"], key="figure_weave", **weave_args) if "figure_weave" in keys else None

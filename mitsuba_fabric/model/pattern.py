@@ -64,7 +64,8 @@ TECHNIQUES: dict[str, tuple[str, str, dict]] = {
     "none": ("forbidden", "forbidden", {}),
     "damask": ("required", "forbidden", {}),
     "espolin": ("optional", "required", {"runs": "brocaded", "binding": "diagonal", "tie_faces": "face"}),
-    "lampas": ("optional", "required", {"runs": "continuous", "binding": "binding_warp", "tie_faces": "both"}),
+    "lampas": ("optional", "required", {"runs": "continuous", "binding": "binding_warp", "tie_faces": "both",
+                                        "pick_position": "between"}),
     "damasse_metallic": ("required", "required", {"runs": "continuous", "binding": "diagonal", "tie_faces": "both"}),
     "freestyle": ("optional", "optional", {"runs": "brocaded", "binding": "none", "tie_faces": "face"}),
 }
@@ -79,8 +80,6 @@ ZONE_OPTIONS: dict[str, tuple[Any, Any, Any]] = {
     "binding_step": (6, int, 2),
     "binding_shift": (2, int, None),
     "binding_offset": (0, int, None),
-    "binding_every": (4, int, 2),
-    "binding_weave": ("tabby", str, None),
     "margin": (0, int, 0),
     "min_length": (1, int, 1),
     "split_components": (False, bool, None),
@@ -267,14 +266,12 @@ def _tile_unit(W: np.ndarray, shape) -> np.ndarray:
 
 
 def _tie_positions(rows: np.ndarray, W: int, opts: dict):
-    """(face tie positions, back tie positions) on pick rows ``rows``, or None (the zone options)."""
-    B = opts["binding_weave"]
-    if opts["binding"] == "binding_warp" and isinstance(B, str):
-        from .weave import resolve_weave
-        B = resolve_weave(B)
+    """(face tie positions, back tie positions) of the main ends on pick rows ``rows``, or None (the
+    zone options; a binding warp's ties are its own, see
+    :class:`~mitsuba_fabric.model.description.BindingWarp`)."""
     return tie_positions(rows, W, opts["binding"], binding_step=opts["binding_step"],
                          binding_shift=opts["binding_shift"], binding_offset=opts["binding_offset"],
-                         binding_every=opts["binding_every"], binding_weave=B, tie_faces=opts["tie_faces"])
+                         tie_faces=opts["tie_faces"])
 
 
 def _pack_rows(words: np.ndarray, codes: np.ndarray, r0: int, bits: int):
@@ -352,7 +349,7 @@ def build_pattern(fabric_shape: tuple[int, int], *, technique: str, fit: str = "
                           f"(use runs = \"brocaded\", fewer zones or split_components)")
     label_bits = max(1, K.bit_length())
     slot_bits = code_bits(((1 << label_bits) - 1) | (3 << label_bits)) if K else 1
-    ties_possible = K > 0 and opts["binding"] != "none"
+    ties_possible = K > 0 and opts["binding"] == "diagonal"
     ground_bits = 4 if ties_possible else 1
 
     def n_words(bits):

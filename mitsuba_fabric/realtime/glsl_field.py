@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..field.fabric import BIG, MIN_DIRECTION, _GroundLayer, _ZoneLayer
+from ..model.errors import FabricError
 from ..model.pattern import TIE_BACK, TIE_FACE
 from ..field.yarn import BOUND_MARGIN, COMPONENT_COVER, COMPONENT_FIBRE
 
@@ -134,6 +135,10 @@ class FieldGenerator:
     # ---- whole fabric --------------------------------------------------------------------
     def generate(self) -> FieldCode:
         ff, desc, o, p = self.ff, self.desc, self.out, self.p
+        if desc.own_pick_position or desc.binding is not None:
+            raise FabricError("realtime: supplementary wefts on their own picks (zones.pick_position = \"between\", "
+                              "the lampas default) and binding warps are not ported; allowed: zones.pick_position = "
+                              "\"shared\" without binding.*")
         o(f"// ---- fabric {p}: {desc.warp.count} ends x {desc.weft.count} picks")
         # local Lipschitz factor of a twist / shear (sdf.twist_lipschitz_local, shear_lipschitz_local)
         o(f"float {p}_twl(float rate, float r, float d, float radius) {{"

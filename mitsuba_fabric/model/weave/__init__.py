@@ -15,8 +15,8 @@ from .library import (SATIN_DEFAULT_STEPS, WEAVES, Param, WeaveError, WeaveSpec,
                       validate_unit, weave_names, weave_unit)
 from .io import (IMAGE_CONVENTIONS, WifDraft, format_matrix_text, format_wif, load_weave, load_weave_image,
                  load_wif, parse_matrix_text, parse_wif, read_wif, resolve_weave, save_weave_image, write_wif)
-from .techniques import (LampasWeft, SupplementaryWeft, connected_components, damask, espolin, lampas,
-                         load_mask)
+from .techniques import (LampasWeft, SupplementaryWeft, binding_ends, connected_components, damask, espolin,
+                         lampas, load_mask)
 
 __all__ = [
     "WeaveError", "Param", "WeaveSpec", "WEAVES", "weave_unit", "weave_names", "get_weave_spec",
@@ -26,5 +26,6 @@ __all__ = [
     "twill", "batavia", "roman_twill", "satin", "queen_satin", "crowfoot_satin", "irregular_satin",
     "parse_matrix_text", "format_matrix_text", "load_weave_image", "save_weave_image", "IMAGE_CONVENTIONS",
     "WifDraft", "parse_wif", "read_wif", "load_wif", "format_wif", "write_wif", "load_weave", "resolve_weave",
-    "load_mask", "damask", "SupplementaryWeft", "espolin", "LampasWeft", "lampas", "connected_components",
+    "load_mask", "damask", "SupplementaryWeft", "espolin", "LampasWeft", "lampas", "binding_ends",
+    "connected_components",
 ]

@@ -15,7 +15,7 @@ import numpy as np
 from .library import WeaveError, parse_weave_spec, tile, validate_unit
 
 __all__ = ["load_mask", "damask", "SupplementaryWeft", "espolin", "LampasWeft", "lampas",
-           "connected_components"]
+           "binding_ends", "connected_components"]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -211,29 +211,19 @@ def run_mask(first: np.ndarray, last: np.ndarray, n_ends: int) -> np.ndarray:
 
 
 def tie_positions(rows: np.ndarray, n_ends: int, binding: str, *, binding_step: int = 6, binding_shift: int = 2,
-                  binding_offset: int = 0, binding_every: int = 4, binding_weave: np.ndarray | None = None,
-                  tie_faces: str = "face") -> tuple[np.ndarray | None, np.ndarray | None]:
-    """Where supplementary wefts of pick rows ``rows`` are tied: (face ties, back ties), bool
-    ``(len(rows), n_ends)`` or None. The one tie rule of every technique.
+                  binding_offset: int = 0, tie_faces: str = "face") -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Where supplementary wefts of pick rows ``rows`` are tied by ends of the main warp: (face
+    ties, back ties), bool ``(len(rows), n_ends)`` or None. The one tie rule of every technique.
 
     ``diagonal``: ``(j - offset - shift i) mod step == 0`` on both faces (back only with
-    ``tie_faces = "both"``). ``binding_warp``: every ``binding_every``-th end (from ``binding_offset``)
-    is a binding end; binding end ``b`` interlaces with pick ``i`` in ``binding_weave``
-    (``B[i mod p, b mod e] = 1``: binding warp over the weft, a face tie; under it, a back tie).
-    ``none``: no ties."""
-    if binding == "none":
+    ``tie_faces = "both"``). ``none`` and ``binding_warp`` (a separate binding warp binds the
+    wefts, :func:`lampas`): no main end ties them."""
+    if binding != "diagonal":
         return None, None
     i = np.asarray(rows)[:, None]
     j = np.arange(n_ends)[None, :]
-    if binding == "diagonal":
-        pos = (j - binding_offset - binding_shift * i) % binding_step == 0
-        return pos, (pos if tie_faces == "both" else None)
-    off = binding_offset % binding_every
-    bend = (j - off) % binding_every == 0
-    b = (j - off) // binding_every
-    B = binding_weave
-    over = B[i % B.shape[0], b % B.shape[1]] == 1               # binding warp over the weft
-    return bend & over, ((bend & ~over) if tie_faces == "both" else None)
+    pos = (j - binding_offset - binding_shift * i) % binding_step == 0
+    return pos, (pos if tie_faces == "both" else None)
 
 
 def espolin(zones: Any, *, binding_step: int = 6, binding_shift: int = 2, binding_offset: int = 0,
@@ -289,61 +279,74 @@ def espolin(zones: Any, *, binding_step: int = 6, binding_shift: int = 2, bindin
 # Lampas
 # ----------------------------------------------------------------------------------------------
 
+def binding_ends(n_ends: int, ratio: int, offset: int) -> np.ndarray:
+    """Main end to the left of each binding end: binding end ``b`` lies half way between main ends
+    ``b * ratio + offset`` and ``b * ratio + offset + 1`` (one binding end per ``ratio`` main ends);
+    as many binding ends as fit inside the main warp."""
+    last = n_ends - 2 - offset
+    n = last // ratio + 1 if last >= 0 else 0
+    return np.arange(n, dtype=np.int64) * ratio + offset
+
+
 @dataclass(frozen=True)
 class LampasWeft:
-    """Per-crossing data of one lampas pictorial weft, arrays ``(n_picks, n_ends)`` unless noted.
+    """Per-crossing data of one lampas pattern weft.
 
-    ``binding_end`` (``(n_ends,)``): which ends belong to the binding warp (the others are the main /
-    ground warp). ``present``: the pictorial weft exists at this crossing. ``over``: it passes *over*
-    (in front of) end ``j`` at this crossing: over the ground ends inside the figure (``zone``), under
-    them outside; over a binding end wherever the binding weave has the binding warp under it.
-    ``face``: visible on the face (inside the figure and not covered by the binding warp).
-    ``tie``: binding point of the binding warp on the side where the pictorial weft lies: inside the
-    figure, binding warp over it (face binding); outside, binding warp under it (back binding).
-    """
+    Arrays ``(n_picks, n_ends)`` at the main ends: ``present`` (the weft exists at this crossing),
+    ``face`` (inside its zone: over the main end, on the face; elsewhere under it, on the back).
+    Arrays ``(n_picks, n_binding)`` at the binding ends (``binding_left[b]``: the main end to the
+    left of binding end ``b``): ``at_binding`` (the weft passes the binding end: present at both
+    main ends around it), ``face_at_binding`` (on the face there: face at both), ``binding_over``
+    (the binding end passes over this weft: the binding weave), ``tie_face`` (binding end over
+    the weft on the face: seen on the face), ``tie_back`` (binding end under it on the back)."""
     name: str
     zone: np.ndarray
-    binding_end: np.ndarray
     present: np.ndarray
-    over: np.ndarray
     face: np.ndarray
-    tie: np.ndarray
     first: np.ndarray
     last: np.ndarray
+    binding_left: np.ndarray
+    at_binding: np.ndarray
+    face_at_binding: np.ndarray
+    binding_over: np.ndarray
+    tie_face: np.ndarray
+    tie_back: np.ndarray
 
 
-def lampas(zones: Any, *, binding_weave: Any = "tabby", binding_every: int = 4, binding_offset: int = 0,
+def lampas(zones: Any, *, binding_weave: Any = "tabby", ratio: int = 4, offset: int = 0,
            continuous: bool = True) -> list[LampasWeft]:
-    """Lampas: pictorial wefts bound on both faces by a binding warp with its own binding weave.
+    """Lampas: pattern wefts on a ground of main warp and main weft, bound by a separate binding warp.
 
-    Warp: every ``binding_every``-th end, starting at ``binding_offset``, is a binding end
-    (``j ≡ binding_offset mod binding_every``); the others are the main warp, which weaves the ground
-    with the ground weft (not described here). Binding end number ``b = (j - binding_offset) //
-    binding_every`` interlaces with the pictorial weft of pick ``i`` in ``binding_weave`` (a weave unit
-    or spec string; default tabby): ``B[i mod p, b mod e] = 1`` means the binding warp is over the
-    pictorial weft. This binding interlacement is the same everywhere; what the figure decides is the
-    side of the ground the pictorial weft lies on: inside the zone it lies on the face (over the main
-    ends), outside on the back (under them). Hence it is bound on both faces by the same binding
-    weave. ``continuous=True`` (default): the pictorial weft runs selvage to selvage on every pick
-    (lancé); ``False``: brocaded, only between the zone's first and last crossing of each row (as
-    :func:`espolin`).
+    The main warp weaves the ground with the main (ground) weft only (not described here). The
+    binding warp has one end per ``ratio`` main ends, binding end ``b`` half way between main
+    ends ``b * ratio + offset`` and ``+ 1``; it interlaces with the pattern wefts only, in
+    ``binding_weave`` (a weave unit or spec string; default tabby): ``B[i mod p, b mod e] = 1``
+    means binding end ``b`` passes over the pattern wefts of pick row ``i``. Inside its zone a
+    pattern weft lies on the face (over the main ends), elsewhere on the back (under them); so the
+    binding warp ties it on the face where it rises over it in the figure (``tie_face``) and on
+    the back where it passes under it outside (``tie_back``); elsewhere the binding end lies
+    between the weft and the ground. ``continuous=True`` (default): the pattern weft runs selvage
+    to selvage on every pick (lancé); ``False``: brocaded, only between the zone's first and last
+    crossing of each row (as :func:`espolin`).
     """
-    every = binding_every
-    if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 2:
-        raise WeaveError(f"lampas: parameter 'binding_every' = {binding_every!r} is invalid; allowed: integer >= 2")
-    if isinstance(binding_offset, bool) or not isinstance(binding_offset, (int, np.integer)):
-        raise WeaveError(f"lampas: parameter 'binding_offset' = {binding_offset!r} is invalid; allowed: integer")
+    for nm, v, lo in (("ratio", ratio, 2), ("offset", offset, 0)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+            raise WeaveError(f"lampas: parameter '{nm}' = {v!r} is invalid; allowed: integer >= {lo}")
+    if offset >= ratio:
+        raise WeaveError(f"lampas: parameter 'offset' = {offset!r} is invalid; allowed: integer in [0, {ratio - 1}]")
     B = _weave(binding_weave, "binding weave")
     out = []
     for name, z in _zones(zones):
         n_picks, n_ends = z.shape
-        face_tie, back_tie = tie_positions(np.arange(n_picks), n_ends, "binding_warp", binding_every=int(every),
-                                           binding_offset=int(binding_offset), binding_weave=B, tie_faces="both")
-        bend = (face_tie | back_tie)[0]                             # binding ends: the same on every row
+        left = binding_ends(n_ends, int(ratio), int(offset))
         first, last = weft_runs(z, "continuous" if continuous else "brocaded")
         present = run_mask(first, last, n_ends)
-        over = np.where(bend[None, :], ~face_tie, z) & present
-        face = z & over & present
-        tie = present & np.where(z, face_tie, back_tie)
-        out.append(LampasWeft(name, z, bend, present, over, face, tie, first, last))
+        face = z & present
+        at_b = present[:, left] & present[:, left + 1]
+        face_b = at_b & face[:, left] & face[:, left + 1]
+        i = np.arange(n_picks)[:, None]
+        b = np.arange(len(left))[None, :]
+        over = B[i % B.shape[0], b % B.shape[1]] == 1
+        out.append(LampasWeft(name, z, present, face, first, last, left, at_b, face_b, over,
+                              face_b & over, at_b & ~face_b & ~over))
     return out
