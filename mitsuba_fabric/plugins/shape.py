@@ -106,7 +106,7 @@ def create_fabric(props):
        - |string|
        - ``point_paper``, ``virtual_loom``
        - ``point_paper``
-       - colour meaning of weave *images* (also ``figure_weave``, ``zones.binding_weave``): point paper = black is warp over; Virtual Loom = white is warp over
+       - colour meaning of weave *images* (also ``figure_weave``, ``binding.weave``): point paper = black is warp over; Virtual Loom = white is warp over
      * - weave_threshold
        - |int|
        - [0, 254]
@@ -251,7 +251,7 @@ def create_fabric(props):
        - |string|
        - ``none``, ``diagonal``, ``binding_warp``
        - by technique
-       - how supplementary wefts are tied
+       - how supplementary wefts are tied: not at all, by main ends on a diagonal, or by a separate binding warp (``binding.*``)
      * - zones.tie_faces
        - |string|
        - ``face``, ``both``
@@ -271,17 +271,7 @@ def create_fabric(props):
        - |int|
        - any
        - 0
-       - diagonal: ties where (j - offset - shift i) mod step = 0; binding_warp: the first binding end
-     * - zones.binding_every
-       - |int|
-       - >= 2
-       - 4
-       - binding_warp: every ``every``-th end is a binding end (j = offset mod every)
-     * - zones.binding_weave
-       - |string|
-       - like ``weave``
-       - ``tabby``
-       - binding_warp: the binding ends interlace with the supplementary wefts in this weave
+       - diagonal: ties where (j - offset - shift i) mod step = 0
      * - zones.margin
        - |int|
        - >= 0
@@ -300,7 +290,7 @@ def create_fabric(props):
      * - zones.pick_position
        - |string|
        - shared, between
-       - shared
+       - by technique (lampas: between, else shared)
        - shared: a supplementary weft lies on its row's ground pick line; between: each slot's weft on its own pick between the row's ground pick and the next, placed against the ends it crosses (docs/weaves_and_techniques.md, Structure and sections)
      * - zones.visible
        - |bool|
@@ -312,9 +302,40 @@ def create_fabric(props):
        - mm, any
        - 0
        - rigid z displacement of the supplementary wefts
+     * - binding.yarns
+       - |string|
+       - yarn-type names
+       - required with ``zones.binding = binding_warp``
+       - the binding warp (lampas): its repeating sequence of yarn types; it interlaces with the supplementary wefts only (docs/weaves_and_techniques.md, Structure and sections); needs ``zones.pick_position = between``
+     * - binding.ratio
+       - |int|
+       - [2, 64]
+       - 4
+       - main ends per binding end; the binding ends are ``ratio`` x ``warp.spacing`` apart
+     * - binding.offset
+       - |int|
+       - [0, ratio - 1]
+       - 0
+       - binding end b lies half way between main ends b ratio + offset and b ratio + offset + 1
+     * - binding.weave
+       - |string|
+       - like ``weave``
+       - ``tabby``
+       - the binding weave (rows = picks, columns = binding ends; 1 = binding end over the supplementary wefts of that row)
+     * - binding.visible
+       - |bool|
+       -
+       - true
+       - hide the binding warp (exploded views); hidden = no code
+     * - binding.z_offset
+       - |float|
+       - mm, any
+       - 0
+       - rigid z displacement of the binding warp
 
     Constraints checked at load time: each layer's widest yarn (R1 + cover) must be narrower than
-    twice its spacing; ``ply_twist`` / ``ply_radius`` need ``plies >= 2``; ``cover_thickness`` /
+    twice its spacing; a binding end and a main end (half-widths) must fit in half a warp spacing
+    (the binding ends lie between the main ends); ``ply_twist`` / ``ply_radius`` need ``plies >= 2``; ``cover_thickness`` /
     ``cover_bsdf`` need a cover. ``mi.load_dict`` forbids '.' in keys, so ``warp__count`` is
     accepted as a spelling of ``warp.count``.
 
@@ -325,13 +346,14 @@ def create_fabric(props):
     | ``none`` | not allowed | not allowed | | | |
     | ``damask`` | required | not allowed | | | |
     | ``espolin`` | optional (espolin on a damask ground) | required | brocaded | diagonal | face |
-    | ``lampas`` | optional | required | continuous | binding_warp | both |
+    | ``lampas`` | optional | required (and ``binding.yarns``) | continuous | binding_warp | both |
     | ``damasse_metallic`` | required | required (mask defaults to the figure) | continuous | diagonal | both |
     | ``freestyle`` | optional | optional | brocaded | none | face |
 
     Yarn indices (AOV ``yarn_index``): warp end j -> j, weft pick i -> n_ends + i, the supplementary
     weft of zone k (0-based, in ``zones`` order; with ``split_components`` per motif) on pick i ->
-    n_ends + n_picks (1 + k) + i. At most 2^24 indices in all (float32 AOV), at most 63 zones.
+    n_ends + n_picks (1 + k) + i, binding end b -> n_ends + n_picks (1 + n_zones) + b. At most 2^24
+    indices in all (float32 AOV), at most 63 zones.
     """
     import mitsuba as mi
 
