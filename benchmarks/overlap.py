@@ -3,7 +3,10 @@ yarn volume) and crossing cells where a yarn passes through another yarn's core,
 of the cloth volume (see mitsuba_fabric.field.overlap). Prints a Markdown table; exit code 1 when
 a scene misses the goal (<= 1 % overlap, 0 core crossings) and --gate is given.
 
-    python benchmarks/overlap.py [--cells 24] [--gate] [scenes/lampas.xml ...]
+    python benchmarks/overlap.py [--cells 24] [--gate] [--crimp-scale F] [scenes/lampas.xml ...]
+
+``--crimp-scale F`` measures an option that is not the scenes' geometry: every layer's crimp
+(``warp.crimp`` / ``weft.crimp`` or the fabric's ``crimp``) multiplied by F.
 """
 from __future__ import annotations
 
@@ -22,7 +25,12 @@ def main(argv=None) -> int:
     ap.add_argument("scenes", nargs="*", help="scene files (default: the technique scenes in scenes/)")
     ap.add_argument("--cells", type=int, default=24, help="window of N x N crossings at the centre (0: all)")
     ap.add_argument("--gate", action="store_true", help="exit 1 when a scene misses the goal")
+    ap.add_argument("--crimp-scale", type=float, default=1.0, help="multiply every layer's crimp (an option, "
+                    "not the scene's geometry); > 0")
     args = ap.parse_args(argv)
+    if not args.crimp_scale > 0.0:
+        ap.error(f"--crimp-scale = {args.crimp_scale}; allowed (0, inf)")
+    import dataclasses
     import mitsuba_fabric
     mitsuba_fabric.set_variant("llvm_ad_rgb")
     from mitsuba_fabric.field.overlap import format_table, gate, measure
@@ -33,6 +41,10 @@ def main(argv=None) -> int:
     for path in paths:
         t0 = time.perf_counter()
         desc = fabrics_in(load_scene(path))[0].desc
+        if args.crimp_scale != 1.0:
+            desc = dataclasses.replace(desc, **{
+                name: dataclasses.replace(lay, crimp=args.crimp_scale * desc.layer_crimp(lay))
+                for name, lay in (("warp", desc.warp), ("weft", desc.weft))})
         r = measure(desc, window_cells=args.cells or None)
         name = os.path.basename(path)
         rows.append((name, r))

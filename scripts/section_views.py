@@ -1,6 +1,7 @@
 """Render the section-view montages of the docs: for each section scene, a top view, a cut along a
 supplementary pick (``section = "y<=c"``, seen from +y) and a cut along an end (``"x<=c"``, seen
-from +x), as small PNG montages in docs/images (``section_<scene>.png``).
+from +x; with a binding warp, along the binding end nearest that end), as small PNG montages in
+docs/images (``section_<scene>.png``).
 
     python scripts/section_views.py [--out docs/images] [--size 160] [--spp 8]
 
@@ -26,14 +27,20 @@ SECTION_SCENES = {"lampas_section.xml": (16, 24), "espolin_section.xml": (18, 24
 VIEW_DISTANCE, VIEW_FOV = 5.0, 32.0
 
 
-def cut_positions(desc, row: int, end: int) -> tuple[float, float]:
-    """(y of slot 0's pick in ``row``, x of ``end``) in the fabric frame."""
+def cut_positions(desc, row: int, end: int) -> tuple[float, float, str]:
+    """(y of slot 0's pick in ``row``, x of ``end`` -- or of the binding end nearest it --, what the
+    end cut shows) in the fabric frame."""
     s_f, s_w = desc.weft.spacing, desc.warp.spacing
     slots = len(desc.pattern.slots) if desc.pattern is not None else 0
     shift = s_f / (slots + 1) if desc.own_pick_position else 0.0
     y = (row - 0.5 * (desc.weft.count - 1)) * s_f + shift
+    what = "end"
+    if desc.binding is not None:
+        left = desc.binding.left_ends(desc.warp.count)
+        b = int(abs(left + 0.5 - end).argmin())
+        end, what = left[b] + 0.5, "binding end"
     x = (end - 0.5 * (desc.warp.count - 1)) * s_w
-    return y, x
+    return y, x, what
 
 
 def _with(text: str, section: str | None, origin: str | None, target: str | None) -> str:
@@ -63,11 +70,11 @@ def main(argv=None) -> int:
     for fname, (row, end) in SECTION_SCENES.items():
         base = (SCENES / fname).read_text()
         desc = fabrics_in(load_scene(str(SCENES / fname)))[0].desc
-        y, x = cut_positions(desc, row, end)
+        y, x, what = cut_positions(desc, row, end)
         d = VIEW_DISTANCE
         views = [("top", None, None, None),
                  (f"pick cut y={y:.3f}", f"y<={y:.4f}", f"{0.4 * d:.3f}, {y + d:.4f}, {0.6 * d:.3f}", f"0, {y:.4f}, 0"),
-                 (f"end cut x={x:.3f}", f"x<={x:.4f}", f"{x + d:.4f}, {0.4 * d:.3f}, {0.6 * d:.3f}", f"{x:.4f}, 0, 0")]
+                 (f"{what} cut x={x:.3f}", f"x<={x:.4f}", f"{x + d:.4f}, {0.4 * d:.3f}, {0.6 * d:.3f}", f"{x:.4f}, 0, 0")]
         tiles = []
         for label, section, origin, target in views:
             t0 = time.perf_counter()

@@ -142,7 +142,7 @@ def judge(cand, ref, metrics=None):
 #: is far below it).
 FIELD_ROUNDING_STEPS = 16
 FIELD_SCENES = ["scenes/reference/yarn_closeup_direct.xml", "scenes/reference/metal_thread_direct.xml",
-                "scenes/espolin.xml"]
+                "scenes/espolin.xml", "scenes/lampas.xml"]
 
 
 def field_disagreements(ff, pts, g, p, py_at):

@@ -24,8 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..field.fabric import BIG, MIN_DIRECTION, _GroundLayer, _ZoneLayer
+from ..field.fabric import BIG, MIN_DIRECTION, _BindingLayer, _GroundLayer, _ZoneLayer
 from ..model.errors import FabricError
+from ..model.pattern import STATE_BACK, STATE_FACE, STATE_TIE_BACK, STATE_TIE_FACE
 from ..model.pattern import TIE_BACK, TIE_FACE
 from ..field.yarn import BOUND_MARGIN, COMPONENT_COVER, COMPONENT_FIBRE
 
@@ -135,10 +136,9 @@ class FieldGenerator:
     # ---- whole fabric --------------------------------------------------------------------
     def generate(self) -> FieldCode:
         ff, desc, o, p = self.ff, self.desc, self.out, self.p
-        if desc.own_pick_position or desc.binding is not None:
-            raise FabricError("realtime: supplementary wefts on their own picks (zones.pick_position = \"between\", "
-                              "the lampas default) and binding warps are not ported; allowed: zones.pick_position = "
-                              "\"shared\" without binding.*")
+        if desc.own_pick_position and desc.weft.compression > 0.0:
+            raise FabricError("realtime: compressed supplementary wefts on their own picks are not ported "
+                              "(zones.pick_position = \"between\" with weft.compression > 0); allowed: compression 0")
         o(f"// ---- fabric {p}: {desc.warp.count} ends x {desc.weft.count} picks")
         # local Lipschitz factor of a twist / shear (sdf.twist_lipschitz_local, shear_lipschitz_local)
         o(f"float {p}_twl(float rate, float r, float d, float radius) {{"
@@ -155,9 +155,18 @@ class FieldGenerator:
             self.tex_fetch_fn(f"u_{p}_figure", np.ascontiguousarray(pat.figure, np.uint32).ravel())
         if ff.ground is not None:
             self.grid_fn(f"{p}_ground", pat.ground, pat.tile)
-        for li, layer in enumerate(ff.layers):
-            if isinstance(layer, _ZoneLayer):
-                self.grid_fn(f"{p}_slot{layer.slot}", pat.slots[layer.slot], pat.tile)
+        own_pick = desc.own_pick_position and hasattr(ff, "warp_paths")
+        for s in range(len(pat.slots) if pat is not None else 0):
+            if own_pick or any(isinstance(x, _ZoneLayer) and x.slot == s for x in ff.layers):
+                self.grid_fn(f"{p}_slot{s}", pat.slots[s], pat.tile)
+        if own_pick:
+            # supplementary wefts on their own picks lie against the warp ends (visible or not)
+            self.over_height_fns(f"{p}_wP", ff.warp_paths)
+            zone_paths = getattr(ff, "zone_paths", None) or [x for x in ff.layers if isinstance(x, _ZoneLayer)]
+            for zl in zone_paths:
+                self.placed_fn(zl)
+        if hasattr(ff, "weft_paths"):
+            self.over_height_fns(f"{p}_fP", ff.weft_paths)
         # layers
         names = []
         for li, layer in enumerate(ff.layers):
@@ -165,12 +174,14 @@ class FieldGenerator:
             names.append(lname)
             if isinstance(layer, _GroundLayer):
                 self.ground_layer(lname, layer)
+            elif isinstance(layer, _BindingLayer):
+                self.binding_layer(lname, layer)
             else:
                 self.zone_layer(lname, layer)
         # viewer controls: u_hide (warp, weft, zones) hides a kind of layer, u_explode moves it
         # along z (mm); both zero = the fabric as described (the uniforms' default values)
-        kinds = [0 if (isinstance(l, _GroundLayer) and l.is_warp) else (1 if isinstance(l, _GroundLayer) else 2)
-                 for l in ff.layers]
+        kinds = [0 if (isinstance(l, _GroundLayer) and l.is_warp) or isinstance(l, _BindingLayer)
+                 else (1 if isinstance(l, _GroundLayer) else 2) for l in ff.layers]
         xyz = "xyz"
         o(f"float {p}_dist(vec3 p) {{")
         o(f"  float d = {fl(BIG)};")
@@ -225,7 +236,7 @@ class FieldGenerator:
     # ---- yarn field (circular frame) -------------------------------------------------------
     def phase_consts(self, layer, turns):
         """A, B of ``_PhaseRef``: angle = float(index * A - B) * (-2 pi / 2^32)."""
-        sign = layer.z_sign if isinstance(layer, _GroundLayer) else 1.0
+        sign = layer.z_sign
         a = (sign * turns * layer.s_c) % 1.0
         b = (sign * turns * layer.s_c * layer.c_c) % 1.0
         A = int(round(a * 2.0 ** 32)) % (1 << 32)
@@ -540,10 +551,10 @@ class FieldGenerator:
         return L
 
     # ---- ground layers -------------------------------------------------------------------------
-    def ground_layer(self, lname, layer: _GroundLayer):
+    def over_height_fns(self, lname, layer: _GroundLayer):
+        """``bool NAME_over(j, i, out tie)`` and ``float NAME_height(over, tie)``: _GroundLayer's
+        _over and _height_of."""
         o, desc, p = self.out, self.desc, self.p
-        for ci, f in enumerate(layer.fields):
-            self.yarn_fns(f"{lname}_c{ci}", f, layer)
         pw, ew = self.weave_shape
         shift = 1 if "weave_shift" in self.defects else 0
         pat = desc.pattern
@@ -581,6 +592,39 @@ class FieldGenerator:
             o(f"  h = tie == {TIE_BACK}u ? {fl(layer.h_tie_back)} : h;")
         o("  return h;")
         o("}")
+
+    def placed_fn(self, zl: _ZoneLayer):
+        """``float P_placed{slot}(i, j, code)``: _ZoneLayer._placed (own pick position)."""
+        o, p = self.out, self.p
+        lb = zl.label_bits
+        lmask = (1 << lb) - 1
+        o(f"float {p}_placed{zl.slot}(float i, float j, uint code) {{")
+        o(f"  uint t0, t1; bool o0 = {p}_wP_over(j, i, t0); bool o1 = {p}_wP_over(j, min(i + 1.0, {fl(zl.n_a - 1.0)}), t1);")
+        o(f"  float h0 = {p}_wP_height(o0, t0);")
+        o(f"  float h_end = h0 + ({p}_wP_height(o1, t1) - h0) * {fl(zl.end_blend)};")
+        o(f"  uint state = code >> {lb}u;")
+        o("  float rank = 0.0;")
+        for s2 in range(len(zl.all_grids)):
+            if s2 == zl.slot:
+                continue
+            o(f"  {{ uint c = {p}_slot{s2}(i, j); uint st = c >> {lb}u; bool there = (c & {lmask}u) != 0u;")
+            o(f"    bool tie_back = there && st == {STATE_TIE_BACK}u, tie_face = there && st == {STATE_TIE_FACE}u,"
+              f" back = there && st == {STATE_BACK}u;")
+            below_me = "true" if s2 < zl.slot else "false"
+            o(f"    bool below_me = {below_me};")
+            o(f"    rank += (state == {STATE_FACE}u && tie_back) ? 1.0 : 0.0;")
+            o(f"    rank += (state == {STATE_TIE_BACK}u && tie_back && below_me) ? 1.0 : 0.0;")
+            o(f"    rank += (state == {STATE_BACK}u && (tie_face || (back && below_me))) ? 1.0 : 0.0; }}")
+        o(f"  bool above = state == {STATE_FACE}u || state == {STATE_TIE_BACK}u;")
+        o(f"  float offset = {fl(zl.clearance)} + rank * {fl(zl.hz2)};")
+        o("  return h_end + (above ? offset : -offset);")
+        o("}")
+
+    def ground_layer(self, lname, layer: _GroundLayer):
+        o, desc, p = self.out, self.desc, self.p
+        for ci, f in enumerate(layer.fields):
+            self.yarn_fns(f"{lname}_c{ci}", f, layer)
+        self.over_height_fns(lname, layer)
         seq = [int(t) for t in layer.seq]
         multi_cls = len(layer.fields) > 1
         if len(seq) > 1:
@@ -624,20 +668,26 @@ class FieldGenerator:
         o(f"  float zloc = {fl(layer.z_sign)} * (l - y0);")
         o("  uint ref = uint(i0);")
         o(f"  float cut = abs(l) - {fl(layer.half_len)};")
-        o(f"  float blend = 0.5 - 0.5 * cos({fl(math.pi)} * t), dblend = {fl(0.5 * math.pi)} * sin({fl(math.pi)} * t);")
+        binding = isinstance(layer, _BindingLayer)
+        self.blend_lines(layer.flat if binding else 0.0)
         c = layer.compression
         if c > 0.0:
             o(f"  float g0 = 0.5 + 0.5 * cos({fl(2 * math.pi)} * t), dg0 = -{fl(math.pi)} * sin({fl(2 * math.pi)} * t) / {fl(sc)};")
             o("  bool near0 = t < 0.5;")
         if want_surface:
-            o(f"  uint offset = {0 if layer.is_warp else self.desc.warp.count}u;")
+            o(f"  uint offset = {layer.index_offset}u;")
         o("  for (int k = 0; k < 2; k++) {")
         o("    float j = k == 0 ? j0 : j1; float xj = k == 0 ? x0 : x1;")
         o("    float v = a - xj;")
-        o("    uint t0, t1; bool o0 = false, o1 = false;")
-        if layer.varies or c > 0.0:
+        if binding:
+            o(f"    float h, dh; {lname}_centre(j, i0, i1, blend, dblend, h, dh);")
+        else:
+            o("    uint t0, t1; bool o0 = false, o1 = false;")
+        if not binding and (layer.varies or c > 0.0):
             o(f"    o0 = {lname}_over(j, i0, t0); o1 = {lname}_over(j, i1, t1);")
-        if layer.varies:
+        if binding:
+            pass
+        elif layer.varies:
             o(f"    float h0 = {lname}_height(o0, t0), h1 = {lname}_height(o1, t1);")
             o(f"    float h = h0 + (h1 - h0) * blend; float dh = (h1 - h0) * dblend / {fl(sc)};")
         else:
@@ -687,6 +737,79 @@ class FieldGenerator:
             o("  return best;")
         o("}")
 
+    def blend_lines(self, flat):
+        """``blend``, ``dblend`` of the half cosine at ``t`` (level over ``flat`` of the cell at each
+        end: _ZoneLayer / _BindingLayer)."""
+        o = self.out
+        if flat > 0.0:
+            squeeze = 1.0 / (1.0 - 2.0 * flat)
+            o(f"  float tb = clamp((t - {fl(flat)}) * {fl(squeeze)}, 0.0, 1.0);")
+            o(f"  float blend = 0.5 - 0.5 * cos({fl(math.pi)} * tb), dblend = {fl(0.5 * math.pi)} * sin({fl(math.pi)} * tb)"
+              f" * {fl(squeeze)};")
+        else:
+            o(f"  float blend = 0.5 - 0.5 * cos({fl(math.pi)} * t), dblend = {fl(0.5 * math.pi)} * sin({fl(math.pi)} * t);")
+
+    # ---- binding warp --------------------------------------------------------------------------
+    def binding_layer(self, lname, layer: _BindingLayer):
+        """_BindingLayer: its knots (_pattern_knot, _ground_knot, _centre_line), then the ground
+        layer's evaluation."""
+        o, p = self.out, self.p
+        for ci, f in enumerate(layer.fields):
+            self.yarn_fns(f"{lname}_c{ci}", f, layer)
+        bw = self.desc.binding
+        pb, eb = bw.weave.shape
+        if pb * eb > 1:
+            self.tex_fetch_fn(f"u_{lname}_bweave", np.ascontiguousarray(bw.weave, np.uint32).ravel())
+            o(f"bool {lname}_bover(float i, float b) {{ return u_{lname}_bweave_word((uint(i) % {pb}u) * {eb}u"
+              f" + (uint(b) % {eb}u)) > 0u; }}")
+        else:
+            o(f"bool {lname}_bover(float i, float b) {{ return {'true' if bool(bw.weave[0, 0]) else 'false'}; }}")
+        S = layer.S
+        for s in range(S):
+            zl = layer.zone_paths[s]
+            lmask = (1 << zl.label_bits) - 1
+            o(f"float {lname}_pk{s}(float b, float jl, float i) {{")
+            o(f"  uint c0 = {p}_slot{s}(i, jl), c1 = {p}_slot{s}(i, jl + 1.0);")
+            o(f"  uint k0 = c0 & {lmask}u; bool present = (k0 != 0u) && (k0 == (c1 & {lmask}u));")
+            o(f"  float z0 = {p}_placed{s}(i, jl, c0), z1 = {p}_placed{s}(i, jl + 1.0, c1);")
+            reach = fl(layer.hz + layer.hb)
+            o(f"  float h = {lname}_bover(i, b) ? max(z0, z1) + {reach} : min(z0, z1) - {reach};")
+            o(f"  return present ? h : {fl(layer.neutral)};")
+            o("}")
+        o(f"float {lname}_gk(float jl, float i, float before, float after) {{")
+        o(f"  uint t0, t1; bool o0 = {p}_fP_over(i, jl, t0); bool o1 = {p}_fP_over(i, jl + 1.0, t1);")
+        o(f"  float h0 = {p}_fP_height(o0, t0), h1 = {p}_fP_height(o1, t1);")
+        o("  float hi = max(h0, h1), lo = min(h0, h1);")
+        reach = fl(layer.hf + layer.hb)
+        o(f"  return before + after >= hi + lo ? hi + {reach} : lo - {reach};")
+        o("}")
+        last = fl(layer.n_rows - 1.0)
+        o(f"void {lname}_centre(float j, float i0, float i1, float blend, float dblend, out float h, out float dh) {{")
+        o(f"  float r = floor(i0 / {fl(S + 1)}); float q = i0 - r * {fl(S + 1)};")
+        o(f"  float jl = j * {fl(layer.ratio)} + {fl(layer.offset)};")
+        for s in range(S):
+            o(f"  float P{s} = {lname}_pk{s}(j, jl, r);")
+        o(f"  float before = r > 0.0 ? {lname}_pk{S - 1}(j, jl, max(r - 1.0, 0.0)) : P0;")
+        o(f"  float after = {lname}_pk0(j, jl, min(r + 1.0, {last}));")
+        o(f"  float g_here = {lname}_gk(jl, r, before, P0);")
+        o(f"  float g_next = {lname}_gk(jl, min(r + 1.0, {last}), P{S - 1}, after);")
+        o("  float h0 = g_here, h1 = P0;")
+        for s in range(S):
+            nxt = f"P{s + 1}" if s + 1 < S else "g_next"
+            o(f"  h0 = q == {fl(s + 1)} ? P{s} : h0; h1 = q == {fl(s + 1)} ? {nxt} : h1;")
+        o("  h1 = i1 == i0 ? h0 : h1;")
+        o(f"  h = h0 + (h1 - h0) * blend; dh = (h1 - h0) * dblend / {fl(layer.s_c)};")
+        o("}")
+        seq = [int(t) for t in layer.seq]
+        multi_cls = len(layer.fields) > 1
+        if len(seq) > 1:
+            o(f"const int {lname}_seq[{len(seq)}] = int[{len(seq)}]({', '.join(str(t) for t in seq)});")
+        if multi_cls:
+            cls = [layer.class_of[t] for t in seq]
+            o(f"const int {lname}_cls[{len(seq)}] = int[{len(seq)}]({', '.join(str(c) for c in cls)});")
+        for want_surface in (False, True, "along"):
+            self._ground_eval(lname, layer, want_surface, seq, multi_cls)
+
     # ---- zone layers ---------------------------------------------------------------------------
     def zone_layer(self, lname, layer: _ZoneLayer):
         o, desc = self.out, self.desc
@@ -720,6 +843,8 @@ class FieldGenerator:
         else:
             o(f"float {lname}_dist(vec3 p) {{")
         o("  float a = p.y, l = p.x;")
+        if layer.own_pick:
+            o(f"  a = a - {fl(layer.pick_shift)};")
         o(f"  float z = p.z - {fl(layer.z_offset)};")
         na, sa, ca = layer.n_a, layer.s_a, layer.c_a
         nc, sc, cc = layer.n_c, layer.s_c, layer.c_c
@@ -741,7 +866,7 @@ class FieldGenerator:
             else:
                 o("  best = min(best, min(lc, rc));")
         o(f"  float t = clamp((l - x0) / {fl(sc)}, 0.0, 1.0);")
-        o(f"  float blend = 0.5 - 0.5 * cos({fl(math.pi)} * t), dblend = {fl(0.5 * math.pi)} * sin({fl(math.pi)} * t);")
+        self.blend_lines(layer.flat)
         o("  float zloc = l - x0;")
         o("  uint ref = uint(j0);")
         o(f"  float end_cut = abs(l) - {fl(layer.half_len)};")
@@ -751,7 +876,10 @@ class FieldGenerator:
         o("    float v = a - yi;")
         o(f"    uint c0 = {grid}(i, j0), c1 = {grid}(i, j1);")
         o(f"    uint k0 = c0 & {lmask}u, k1 = c1 & {lmask}u;")
-        o(f"    float h0 = {lname}_h(c0 >> {layer.label_bits}u), h1 = {lname}_h(c1 >> {layer.label_bits}u);")
+        if layer.own_pick:
+            o(f"    float h0 = {self.p}_placed{layer.slot}(i, j0, c0), h1 = {self.p}_placed{layer.slot}(i, j1, c1);")
+        else:
+            o(f"    float h0 = {lname}_h(c0 >> {layer.label_bits}u), h1 = {lname}_h(c1 >> {layer.label_bits}u);")
         o("    bool same = k1 == k0;")
         o("    float hA1 = same ? h1 : h0;")
         o("    for (int q = 0; q < 2; q++) {")
