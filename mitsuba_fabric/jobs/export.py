@@ -69,6 +69,8 @@ def count_control_points(desc, per_mm=CONTROL_POINTS_PER_MM) -> int:
 def check_exportable(desc, per_mm=CONTROL_POINTS_PER_MM):
     if desc.pattern is not None and desc.pattern.visible and desc.pattern.slots:
         raise ExportError("export: supplementary wefts (zones) cannot be exported; allowed: ground weaves")
+    if desc.binding is not None and desc.binding.visible:
+        raise ExportError("export: a binding warp cannot be exported; allowed: ground weaves")
     n = count_control_points(desc, per_mm)
     if n > MAX_CONTROL_POINTS:
         raise ExportError(f"export: the fabric has {n} fibre control points; allowed at most "
