@@ -60,6 +60,7 @@ def test_fabric_table_lists_exactly_the_accepted_parameters():
     expected |= {f"{layer}.{k}" for layer in ("warp", "weft") for k in P.LAYER_KEYS}
     expected |= {f"<y>.{k}" for k in P.YARN_KEYS} | {f"<zone>.{k}" for k in P.ZONE_TYPE_KEYS}
     expected |= {f"zones.{k}" for k in P.ZONE_LAYER_KEYS} | set(P.CLIP_KEYS)
+    expected |= {f"binding.{k}" for k in P.BINDING_KEYS}
     assert _documented("mitsuba_fabric/plugins/shape.py", "create_fabric") == expected
 
 

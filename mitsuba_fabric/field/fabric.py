@@ -30,13 +30,17 @@ Fabric frame (millimetres), seen from the face (+z):
   the end: a face-tied weft nearest, then back wefts by slot; above: back-tied wefts by slot, then
   the face weft). Between crossings it stays level over ``TRANSITION_FLAT`` of an end's half-width
   and changes height by a half cosine in between, so that it passes the ends in the gap between
-  them. Ties do not move the binding end off its ground heights; the ends run half a pick spacing
-  further to carry the last row's picks. The weft layer's compression flattens the supplementary
+  them. Ties do not move the tying main end off its ground heights; the ends run half a pick
+  spacing further to carry the last row's picks. The weft layer's compression flattens the supplementary
   wefts where they change side of the ends (as for the ground).
+* a :class:`~mitsuba_fabric.model.description.BindingWarp` (lampas) is one more warp-like layer
+  (:class:`_BindingLayer`): ends half way between main ends, placed against the ground and
+  supplementary wefts it passes (needs the supplementary wefts on their own picks).
 * ``clip`` (:class:`~mitsuba_fabric.model.clip.ClipPlane`): the field is ``max(d, plane)``.
 
 Yarn index convention (AOV ``yarn_index``): warp end j -> j, weft pick i -> n_ends + i,
-supplementary weft of zone k (0-based) in pick row i -> n_ends + n_picks * (1 + k) + i.
+supplementary weft of zone k (0-based) in pick row i -> n_ends + n_picks * (1 + k) + i, binding
+end b -> n_ends + n_picks * (1 + n_zones) + b.
 
 Precision: positions are centred (yarn ``j`` at ``(j - (n - 1)/2) * spacing``), every offset is
 taken from the nearest yarn / crossing (so no large intermediate sum is formed), and the twist

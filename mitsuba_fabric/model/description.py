@@ -75,10 +75,10 @@ class Levels:
     bottom: float
     zone_half_height: float
     zone_face: float              # a supplementary weft on the face lies on the ground
-    zone_tie_face: float          # ... at a tie: pressed onto the ground weft, under the binding end
-    warp_tie_face: float          # the binding end over it
+    zone_tie_face: float          # ... at a tie: pressed onto the ground weft, under the tying main end
+    warp_tie_face: float          # the tying main end over it
     zone_back: tuple[float, ...]  # per slot, under the ground
-    warp_tie_back: float          # the binding end under every back slot
+    warp_tie_back: float          # the tying main end under every back slot
     warp_half_width: float = 0.0  # widest warp yarn (own pick position: where wefts pass the ends)
     zone_clearance: float = 0.0   # own pick position: centre-line distance of a weft from an end
     weft_half_height: float = 0.0     # binding warp: it passes this far plus its own half-height from
