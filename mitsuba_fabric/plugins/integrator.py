@@ -167,18 +167,22 @@ class _FabricPath:
         self.max_depth = self.max_depth if self.max_depth > 0 else 0xFFFFFFFF
         self.hide_emitters = props.get("hide_emitters", False)
         self._tracer = None
-        self._exhausted = None
+        # one count array per render call, summed only when read: adding a render's counts to
+        # the previous ones in sample() would read the counters while their scatters are pending,
+        # which makes Dr.Jit launch the whole render as a separate kernel just for them
+        self._exhausted = []
 
     @property
     def budget_exhausted(self) -> dict:
         """Rays of the last render that met an unresolved fabric segment, by kind."""
-        if self._exhausted is None:
-            return {"camera": 0, "bounce": 0, "shadow": 0}
-        c = [int(x) for x in self._exhausted]
+        c = [0, 0, 0]
+        for counts in self._exhausted:
+            c = [a + int(x) for a, x in zip(c, counts)]
+        self._exhausted = [mi.UInt32(c)]
         return {"camera": c[0], "bounce": c[1], "shadow": c[2]}
 
     def reset_budget_counts(self):
-        self._exhausted = None
+        self._exhausted = []
 
     def aov_names(self):
         return list(AOV_NAMES) if self.aovs else []
@@ -253,12 +257,15 @@ class _FabricPath:
             active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
             ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), False, active_em)
             active_em &= ds.pdf != 0.0
+            wo = si.to_local(ds.d)
+            bsdf_val, bsdf_pdf = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
+            # a direction the BSDF does not scatter into (below an opaque surface) adds nothing
+            # whatever the visibility: no shadow ray for it
+            active_em &= dr.any(mi.unpolarized_spectrum(bsdf_val) != 0.0)
             shadow = hit.spawn_ray_to(si, ds.p)
             blocked, lost = tracer.occluded(scene, shadow, active_em, with_exhausted=True)
             dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(2), active_em & lost)
             active_em &= ~blocked
-            wo = si.to_local(ds.d)
-            bsdf_val, bsdf_pdf = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
             mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf))
             L += dr.select(active_em, beta * mis_em * bsdf_val * em_weight, 0.0)
 
@@ -285,7 +292,7 @@ class _FabricPath:
             si, hit = tracer.intersect(scene, ray, active)
             dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(1), active & hit.exhausted)
 
-        self._exhausted = exhausted if self._exhausted is None else self._exhausted + exhausted
+        self._exhausted.append(exhausted)
         aovs = [aov_depth, aov_normal.x, aov_normal.y, aov_normal.z, aov_yarn, aov_comp, aov_steps] \
             if self.aovs else []
         return L, valid_ray, aovs
