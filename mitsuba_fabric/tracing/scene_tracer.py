@@ -31,7 +31,7 @@ from .registry import fabrics_in, shape_key
 #: coarse cells with very fine detail).
 NORMAL_STEP_LIMIT = 0.1
 ULP = 2.0 ** -23
-#: Hit floor and normal step in float32 ulps of the coordinates they are evaluated at.
+#: Floors of the hit threshold and of the normal step, in float32 ulps (of the extent; of a cell).
 EPS_ULPS = 8.0
 GRAD_ULPS = 16.0
 
