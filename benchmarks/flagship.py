@@ -19,8 +19,8 @@ several pixels wide at 1280 px).
 Each view runs in a fresh process (peak RSS is per process) with an empty Dr.Jit kernel cache (so
 it compiles) and renders ``--passes`` independent whole images of ``--spp``
 samples per pixel (seeds ``pass_seed(SEED, k)``). Reported per view: the wall and process CPU
-time (all threads) per spp of a whole render, the median over passes 3..P (the first two renders
-of a scene compile a kernel each: their excess over that median is the compile time), the peak RSS, the image
+time (all threads) per spp of a whole render, the median over passes 2..P (the first render
+compiles the kernel: its excess over that median is the compile time), the peak RSS, the image
 mean, the share of pixel centres whose camera ray hits a yarn (and a metallic cover) and the
 sphere-tracing budget counts.
 
@@ -73,9 +73,8 @@ REFERENCE_PASSES = 16
 #: candidates of the largest validation spp (more at the smaller ones, from the same fresh images)
 CANDIDATES_AT_TOP = 6
 SEED = 20260
-#: the first two renders of a scene compile (the second one a second kernel; from the third on
-#: both come from the kernel cache)
-COMPILING_RENDERS = 2
+#: renders of a scene that compile (the first; the rest come from the kernel cache)
+COMPILING_RENDERS = 1
 MAX_DEPTH = 3
 CLOSE_DISTANCE = 2.5        # mm: camera offset along x, y and z from the target (4.3 mm away)
 WHOLE_MARGIN = 1.25         # the whole view's frame, relative to the fabric's larger side
