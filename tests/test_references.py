@@ -167,13 +167,13 @@ def test_planted_defect_flagged_full_frame(mi, name):
 def test_false_alarm_rate_50_trials_per_scene_and_every_defect(mi):
     """The oracle's own validation (docs/validation.md, "Oracle: false alarms and planted
     defects"): 50 honest re-renders per scene fail at most the binomial 95 % quantile for alpha,
-    and every planted defect is flagged on every scene it changes."""
+    and every planted defect is flagged on every scene it changes, at settings chosen from the
+    power estimate."""
     from mitsuba_fabric.jobs.reference import oracle_validation as OV
-    cands = {}
-    fa = OV.false_alarms(ENTRIES, trials=50, candidates=cands)
-    assert fa["passed"], [(r["scene"], r["failures"], r["allowed"]) for r in fa["scenes"]]
-    df = OV.defects(ENTRIES, candidates=cands)
-    assert df["passed"], [(r["defect"], r["scene"]) for r in df["rows"] if r["applicable"] and not r["flagged"]]
+    results = [OV.study_scene(e, i, trials=50) for i, e in enumerate(ENTRIES)]
+    s = OV.summarise(results, 0.01)
+    assert s["fa_passed"], [(r["scene"], r["false_alarms"]["failures"]) for r in results]
+    assert s["defects_passed"], s["missed"]
 
 
 def test_binomial_allowance():

@@ -1,23 +1,36 @@
 """How often the oracle (``mitsuba-fabric compare``'s decision, :func:`.regression.check_images`)
 fails honest renders, and whether it flags every planted defect on every reference scene.
 
-* **False alarms**: per reference scene, ``trials`` honest re-renders of a small crop at fresh
-  seeds, cycling through low sample counts (default 4, 8, 16 spp, one spp per pass so the compiled
-  kernel is reused); each is compared with the committed reference exactly as ``compare`` compares
-  two files. An honest renderer fails with probability <= alpha per comparison, so the count of
-  failures over n trials is at most Binomial(n, alpha); the study passes when the total count does
-  not exceed that distribution's 95 % quantile (:func:`binomial_upper`).
-* **Planted defects** (:data:`.regression.DEFECTS`): every defect on every scene it can change,
-  at one seed, with the check that flagged it and its value (largest |z| of the Z-test scales,
-  AOV metrics).
+Per reference scene, in this order:
 
-``mitsuba-fabric regression --validation-report docs/validation.md`` runs both and writes the
-section "Oracle: false alarms and planted defects" of that file.
+1. **Settings from a power estimate** (:func:`colour_shift_power`, :func:`detection_settings`),
+   made from the committed reference alone, before anything is rendered. The weakest planted
+   defect is the 5 % red-channel shift; its expected |z| on a block of n pixels is
+   ``0.05 * sum(r) / sqrt(sum(v_r * (1 + k(P) * spp_r / spp)) + floor)`` (the reference's variance
+   of the mean v_r; the candidate's, var_r * spp_r / spp, inflated by the robust mode's
+   max(scaled, own) with P passes, k(P) = E[max(1, chi2_{P-1} / (P-1))]). The crop (32 ... 96 px
+   square, then the full frame) and the detection spp (16, then the reference's) are the cheapest
+   pair whose best block clears the critical value of its scale by :data:`POWER_MARGIN`.
+2. **False alarms**: ``trials`` honest re-renders of that crop at fresh seeds, cycling 4, 8, 16 spp
+   and the reference's spp (the detection spp is one of them), ``min(spp, 8)`` passes as
+   ``mitsuba-fabric render`` does; the scene is loaded and compiled once and re-rendered with new
+   seeds (every trial is an independent render). Each is compared with the committed reference
+   exactly as ``compare`` compares two files. An honest renderer fails with probability <= alpha
+   per comparison, so the count over n trials is at most Binomial(n, alpha); the study passes
+   when the total does not exceed that distribution's 95 % quantile (:func:`binomial_upper`).
+3. **Planted defects** (:data:`.regression.DEFECTS`): every defect on the scene if it can change
+   it, at the detection settings, one seed, with the check that flagged it and its value.
+
+``mitsuba-fabric regression --validation-report docs/validation.md`` runs it and writes the section
+"Oracle: false alarms and planted defects" of that file; ``--json`` keeps a part's results and
+``--merge-json`` writes the section from several parts (e.g. two processes split with ``--only``).
 """
 from __future__ import annotations
 
+import json
 import math
 import platform
+import subprocess
 import time
 from pathlib import Path
 
@@ -25,15 +38,27 @@ import numpy as np
 
 from . import catalog as C
 from . import regression as RG
-from ...oracle.multiscale import binomial_interval
+from ...oracle.multiscale import DEFAULT_SCALES, binomial_interval, pool
+from ...oracle.ztest import DEFAULT_ABS_VAR_FLOOR, DEFAULT_REL_TOL, sidak_alpha, student_t_two_sided_p
 
 SECTION = "Oracle: false alarms and planted defects"
+#: Honest candidates' sample counts (the reference's own spp is added per scene): the issue's
+#: promise is "any spp >= 4", 16 spp and the reference's spp.
 FA_SPPS = (4, 8, 16)
-CROP_SIZE = 32
-DEFECT_SPP = 8
-#: Passes per candidate: 2 is the fewest that give the candidate's own variance (robust mode); each
-#: pass is one kernel launch, whose fixed cost dominates on a small crop.
-PASSES = 2
+#: ``mitsuba-fabric render``'s default pass count, min(spp, 8): the candidates a user compares.
+MAX_PASSES = 8
+#: Crop sides tried for detection, smallest (cheapest) first; 0 = the whole frame.
+CROP_LADDER = (32, 48, 64, 96, 0)
+#: Detection spp tried: 16 (the issue's check spp), then the reference's own spp.
+DETECT_SPP = 16
+#: The weakest image defect, ``colour_shift_5pct`` (red x 1.05): its relative shift.
+COLOUR_SHIFT = 0.05
+#: Required expected |z| above the critical value: Phi(3.09) = 0.999, so a scene's 5 % shift is
+#: missed with probability <= 0.1 % (<= 1.5 % over 15 scenes) if the variance model holds.
+POWER_MARGIN = 3.09
+DEFECT_SEED = 7
+SEED0 = 100
+SEED_STRIDE = 500     # per catalogue index: split runs draw the same seeds as one run
 
 
 def binomial_upper(n: int, p: float, q: float = 0.95) -> int:
@@ -47,14 +72,117 @@ def binomial_upper(n: int, p: float, q: float = 0.95) -> int:
     return n
 
 
-def validation_crop(entry: C.SceneEntry, size: int = CROP_SIZE):
-    """A size x size window centred on the catalogue's CI crop (fabric), inside the frame."""
+def validation_crop(entry: C.SceneEntry, size: int = 32):
+    """A size x size window centred on the catalogue's CI crop (fabric), inside the frame;
+    ``size`` 0 = the whole frame."""
     W, H = entry.resolution
+    if size == 0:
+        return (0, 0, W, H)
     x, y, w, h = entry.check.crop or (0, 0, W, H)
     s = min(size, W, H)
     x0 = min(max(x + w // 2 - s // 2, 0), W - s)
     y0 = min(max(y + h // 2 - s // 2, 0), H - s)
     return (x0, y0, s, s)
+
+
+def passes_for(spp: int) -> int:
+    return min(spp, MAX_PASSES)
+
+
+def _chi2_cdf(x: float, nu: float) -> float:
+    """P[chi2_nu <= x]: the regularised lower incomplete gamma P(nu/2, x/2) by its series."""
+    a, h = nu / 2.0, x / 2.0
+    if h <= 0:
+        return 0.0
+    term = total = 1.0 / a
+    n = 0
+    while term > 1e-17 * total and n < 10000:
+        n += 1
+        term *= h / (a + n)
+        total += term
+    return min(1.0, math.exp(a * math.log(h) - h - math.lgamma(a)) * total)
+
+
+def robust_inflation(passes: int) -> float:
+    """k(P) = E[max(1, X / nu)], X ~ chi2_nu, nu = P - 1: the robust mode's candidate variance,
+    max(scaled reference variance, own pass variance), in units of the true variance when both
+    estimate it (the reference's estimate taken as exact); 1 for one pass (no own variance).
+    E[max(1, X/nu)] = P[X <= nu] + E[X/nu; X > nu] = P[chi2_nu <= nu] + P[chi2_{nu+2} > nu]."""
+    nu = passes - 1
+    if nu < 1:
+        return 1.0
+    return _chi2_cdf(nu, nu) + 1.0 - _chi2_cdf(nu, nu + 2)
+
+
+def t_critical(level: float, dof) -> np.ndarray:
+    """|t| whose two-sided p-value is ``level`` for Student's t with ``dof`` (inf = normal)."""
+    dof = np.asarray(dof, np.float64)
+    lo, hi = np.zeros(dof.shape), np.full(dof.shape, 1e4)
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        big = student_t_two_sided_p(mid, dof) > level
+        lo, hi = np.where(big, mid, lo), np.where(big, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def colour_shift_power(ref_layers, ref_meta, crop, spp: int, passes: int, *, alpha=0.01,
+                       scales=DEFAULT_SCALES, shift=COLOUR_SHIFT, channel=0) -> dict:
+    """Expected |z| of a relative ``shift`` of one channel in an honest ``spp``-sample candidate of
+    the window ``crop`` (x, y, w, h), per Z-test scale, from the reference's mean and variance of
+    the mean (the same variance, dof cap and floors the oracle uses; see the module docstring).
+    Returns per scale the best block's expected |z|, its critical value and their difference, and
+    the best scale's ``margin``."""
+    x, y, w, h = crop
+    r = np.asarray(ref_layers["rgb"], np.float64)[y:y + h, x:x + w, channel:channel + 1]
+    v = np.asarray(ref_layers["variance"], np.float64)[y:y + h, x:x + w, channel:channel + 1]
+    spp_r = float(ref_meta["spp"])
+    dof_r = ref_meta.get("variance_dof")
+    k = robust_inflation(passes)
+    vt = v * (1.0 + k * spp_r / spp)
+    used = [int(s) for s in scales if s == 0 or (s <= h and s <= w)]
+    a_scale = sidak_alpha(alpha, len(used))
+    out = []
+    for b in used:
+        rm, vm, nu = pool(r, vt, dof_r, b)
+        n = w * h if b == 0 else b * b
+        cap = max(n * spp - 1.0, 1.0)
+        nu = np.full(rm.shape, cap) if nu is None else np.maximum(np.minimum(nu, cap), 1.0)
+        var = vm + (DEFAULT_REL_TOL * rm) ** 2 + DEFAULT_ABS_VAR_FLOOR / n
+        z = shift * np.abs(rm) / np.sqrt(var)
+        n_tests = rm.size * 3                          # the oracle tests every channel
+        crit = t_critical(sidak_alpha(a_scale, n_tests), nu)
+        i = int(np.argmax(z - crit))
+        out.append({"label": "image" if b == 0 else f"{b}x{b}", "z": float(z.flat[i]),
+                    "crit": float(crit.flat[i]), "margin": float((z - crit).flat[i])})
+    best = max(out, key=lambda s: s["margin"])
+    return {"spp": spp, "passes": passes, "crop": list(crop), "inflation": k, "scales": out,
+            "best_scale": best["label"], "z": best["z"], "crit": best["crit"], "margin": best["margin"],
+            "image_z": next((s["z"] for s in out if s["label"] == "image"), None)}
+
+
+def detection_settings(entry: C.SceneEntry, ref_layers, ref_meta, *, alpha=0.01) -> dict:
+    """The cheapest (fewest samples) crop x spp, from :data:`CROP_LADDER` x {16, reference spp},
+    whose expected 5 % colour-shift |z| clears its critical value by :data:`POWER_MARGIN`; if none
+    does, the most powerful one, marked ``reached: False``."""
+    spps = sorted({DETECT_SPP, int(ref_meta["spp"])})
+    options = []
+    for size in CROP_LADDER:
+        crop = validation_crop(entry, size)
+        for s in spps:
+            options.append((crop[2] * crop[3] * s, crop, s))
+    seen, tried = set(), []
+    for samples, crop, s in sorted(options, key=lambda o: (o[0], o[2])):
+        if (crop, s) in seen:
+            continue
+        seen.add((crop, s))
+        p = colour_shift_power(ref_layers, ref_meta, crop, s, passes_for(s), alpha=alpha)
+        tried.append(p)
+        if p["margin"] >= POWER_MARGIN:
+            return {"crop": tuple(crop), "spp": s, "passes": passes_for(s), "power": p, "reached": True,
+                    "tried": tried}
+    p = max(tried, key=lambda q: q["margin"])
+    return {"crop": tuple(p["crop"]), "spp": p["spp"], "passes": p["passes"], "power": p, "reached": False,
+            "tried": tried}
 
 
 def reference_ready(entry, ref_dir=C.DEFAULT_OUT) -> bool:
@@ -67,164 +195,193 @@ def reference_ready(entry, ref_dir=C.DEFAULT_OUT) -> bool:
             and meta.get("scene_sha256") == entry.scene_sha256())
 
 
-def _wait(entry, ref_dir, deadline, log):
-    """Wait (for a reference being rendered in another process) until it is ready or the deadline."""
-    said = False
-    while not reference_ready(entry, ref_dir):
-        if deadline is not None and time.time() > deadline:
-            return False
-        if log and not said:
-            log(f"  {entry.name}: waiting for its reference ...")
-            said = True
-        time.sleep(10)
-    return True
+def code_version() -> str:
+    """The git commit of the working tree the study runs on (+dirty when it has changes)."""
+    root = Path(__file__).resolve().parents[3]
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short=10", "HEAD"], capture_output=True,
+                              text=True, timeout=30).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=30).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return (head or "unknown") + ("+dirty" if dirty else "")
 
 
-def false_alarms(entries, *, trials=50, spps=FA_SPPS, passes=PASSES, crop_size=CROP_SIZE, seed0=100,
-                 alpha=0.01, ref_dir=C.DEFAULT_OUT, log=None, candidates=None, deadline=None) -> dict:
-    """``deadline`` (a ``time.time()`` value): scenes not started by then are listed as skipped."""
+def _defect_row(name, r, power=None) -> dict:
+    worst = max(r["ztest"]["scales"], key=lambda s: s["max_abs_z"])
+    image = next((s for s in r["ztest"]["scales"] if s["label"] == "image"), None)
+    aov = (r["aov"] or {}).get("metrics", {})
+    return {"defect": name, "scene": r["scene"], "applicable": True, "flagged": r["flagged"],
+            "flagged_by": r["flagged_by"], "max_abs_z": worst["max_abs_z"], "max_abs_z_scale": worst["label"],
+            "image_z": None if image is None else image["max_abs_z"], "predicted": power,
+            "ztest_passed": r["ztest"]["passed"],
+            "coverage_iou": (aov.get("coverage") or {}).get("iou"),
+            "yarn_index_agreement": aov.get("yarn_index_agreement"),
+            "normal_p95_deg": (aov.get("normal_angle_deg") or {}).get("p95"),
+            "seconds": r["seconds"], "spp": r["spp"], "crop": list(r["crop"])}
+
+
+def study_scene(entry, index: int, *, trials=50, alpha=0.01, names=None, ref_dir=C.DEFAULT_OUT,
+                log=None) -> dict:
+    """Settings, false alarms and planted defects of one scene (see the module docstring).
+    ``index``: the scene's catalogue position, which fixes its seeds."""
+    layers, meta = C.read_reference(entry, ref_dir)
+    st = detection_settings(entry, layers, meta, alpha=alpha)
+    crop, dspp, dpasses = st["crop"], st["spp"], st["passes"]
+    if log:
+        p = st["power"]
+        log(f"  {entry.name}: crop {list(crop)} at {dspp} spp in {dpasses} passes: 5 % shift expected |z| "
+            f"{p['z']:.1f} ({p['best_scale']}) vs critical {p['crit']:.1f}"
+            + ("" if st["reached"] else f" -- below the {POWER_MARGIN} margin at every setting tried"))
+    spps = list(FA_SPPS) + ([int(meta["spp"])] if int(meta["spp"]) not in FA_SPPS else [])
+    t0 = time.perf_counter()
+    cand = RG.Candidate(entry, crop)
+    load_s = time.perf_counter() - t0
+    fails, zmax, by, per_spp, secs = 0, [], {}, {}, []
+    for t in range(trials):
+        spp = spps[t % len(spps)]
+        seed = SEED0 + SEED_STRIDE * index + t
+        if seed >= C.REFERENCE_SEED_MIN or t >= SEED_STRIDE:
+            raise ValueError(f"seed {seed} would reach the reference seeds or another scene's: use fewer trials")
+        ts = time.perf_counter()
+        r = RG.honest_check(entry, ref_dir, seed=seed, spp=spp, passes=passes_for(spp), alpha=alpha,
+                            candidate=cand)
+        secs.append(time.perf_counter() - ts)
+        bad = not r["passed"]
+        fails += bad
+        ps = per_spp.setdefault(str(spp), [0, 0])
+        ps[0] += bad
+        ps[1] += 1
+        for why in RG.flagged_by(r):
+            by[why] = by.get(why, 0) + 1
+        zmax.append(r["ztest"]["max_abs_z"])
+    fa = {"scene": entry.name, "crop": list(crop), "spps": spps, "trials": trials, "failures": fails,
+          "per_spp": per_spp, "flagged_by": by, "max_abs_z_median": float(np.median(zmax)),
+          "max_abs_z_max": float(np.max(zmax)), "allowed": binomial_upper(trials, alpha),
+          "load_seconds": load_s, "first_trial_seconds": secs[0],
+          "trial_seconds_median": float(np.median(secs[1:] if len(secs) > 1 else secs)),
+          "seconds": time.perf_counter() - t0}
+    if log:
+        log(f"  {entry.name:22s} {fails}/{trials} false alarms (allowed {fa['allowed']}) "
+            f"max|z| median {fa['max_abs_z_median']:.2f} max {fa['max_abs_z_max']:.2f}; first trial "
+            f"{secs[0]:.1f} s, then {fa['trial_seconds_median']:.2f} s median {by if by else ''}")
     rows = []
-    for i, e in enumerate(entries):
-        if not _wait(e, ref_dir, deadline, log) or (deadline is not None and time.time() > deadline):
-            rows.append({"scene": e.name, "skipped": "time budget spent"})
-            continue
-        crop = validation_crop(e, crop_size)
-        t0 = time.perf_counter()
-        cand = RG.Candidate(e, crop)
-        if candidates is not None:
-            candidates[e.name] = cand
-        fails, zmax, by, per_spp = 0, [], {}, {}
-        for t in range(trials):
-            spp = spps[t % len(spps)]
-            seed = seed0 + 500 * i + t           # fresh seeds per scene, below REFERENCE_SEED_MIN
-            if seed >= C.REFERENCE_SEED_MIN:
-                raise ValueError(f"seed {seed} would reach the reference seeds: use fewer scenes or trials")
-            r = RG.honest_check(e, ref_dir, seed=seed, spp=spp, passes=min(passes, spp), alpha=alpha,
-                                candidate=cand)
-            bad = not r["passed"]
-            fails += bad
-            ps = per_spp.setdefault(spp, [0, 0])
-            ps[0] += bad
-            ps[1] += 1
-            for why in RG.flagged_by(r):
-                by[why] = by.get(why, 0) + 1
-            zmax.append(r["ztest"]["max_abs_z"])
-        row = {"scene": e.name, "crop": list(crop), "spps": list(spps), "trials": trials, "failures": fails,
-               "per_spp": {str(k): v for k, v in per_spp.items()}, "flagged_by": by,
-               "max_abs_z_median": float(np.median(zmax)), "max_abs_z_max": float(np.max(zmax)),
-               "allowed": binomial_upper(trials, alpha), "seconds": time.perf_counter() - t0}
-        rows.append(row)
-        if log:
-            log(f"  {e.name:22s} {fails}/{trials} false alarms (allowed {row['allowed']}) "
-                f"max|z| median {row['max_abs_z_median']:.2f} max {row['max_abs_z_max']:.2f} "
-                f"{row['seconds']:.0f} s {by if by else ''}")
-    done = [r for r in rows if "skipped" not in r]
-    k = sum(r["failures"] for r in done)
-    n = sum(r["trials"] for r in done)
-    lo, hi = binomial_interval(k, n)
-    allowed = binomial_upper(n, alpha)
-    return {"alpha": alpha, "failures": k, "trials": n, "rate": k / n if n else 0.0, "ci95": [lo, hi],
-            "allowed": allowed, "passed": k <= allowed, "scenes": rows}
-
-
-def defects(entries, *, names=None, spp=DEFECT_SPP, passes=PASSES, crop_size=CROP_SIZE, seed=7, alpha=0.01,
-            ref_dir=C.DEFAULT_OUT, log=None, candidates=None, deadline=None) -> dict:
-    rows = []
-    # image defects first (they reuse the honest renders), then the scene defects
     order = sorted(names or list(RG.DEFECTS), key=lambda n: RG.DEFECTS[n].kind != "image")
     for name in order:
         d = RG.DEFECTS[name]
-        for e in entries:
-            if (deadline is not None and time.time() > deadline) or not _wait(e, ref_dir, deadline, log):
-                rows.append({"defect": name, "scene": e.name, "applicable": RG.applicable(d, e),
-                             "skipped": "time budget spent"})
-                continue
-            if not RG.applicable(d, e):
-                rows.append({"defect": name, "scene": e.name, "applicable": False})
-                if log:
-                    log(f"  {name:18s} {e.name:22s} n/a (the defect does not change this scene)")
-                continue
-            crop = validation_crop(e, crop_size)
-            cand = (candidates or {}).get(e.name)
-            r = RG.defect_check(d, e, ref_dir, seed=seed, spp=spp, passes=min(passes, spp), alpha=alpha,
-                                crop=crop, candidate=cand if cand is not None and cand.crop == crop else None)
-            worst = max(r["ztest"]["scales"], key=lambda s: s["max_abs_z"])
-            aov = (r["aov"] or {}).get("metrics", {})
-            row = {"defect": name, "scene": e.name, "applicable": True, "flagged": r["flagged"],
-                   "flagged_by": r["flagged_by"], "max_abs_z": worst["max_abs_z"], "max_abs_z_scale": worst["label"],
-                   "ztest_passed": r["ztest"]["passed"],
-                   "coverage_iou": (aov.get("coverage") or {}).get("iou"),
-                   "yarn_index_agreement": aov.get("yarn_index_agreement"),
-                   "normal_p95_deg": (aov.get("normal_angle_deg") or {}).get("p95"),
-                   "seconds": r["seconds"], "spp": spp, "crop": list(crop)}
-            rows.append(row)
-            if log:
-                log(f"  {name:18s} {e.name:22s} {'flagged' if r['flagged'] else 'MISSED '} by "
-                    f"{', '.join(r['flagged_by']) or '-'}; max|z| {worst['max_abs_z']:.1f} ({worst['label']}) "
-                    f"{r['seconds']:.0f} s")
-    app = [r for r in rows if r["applicable"] and "skipped" not in r]
-    skipped = [r for r in rows if r["applicable"] and "skipped" in r]
-    return {"rows": rows, "applicable": len(app), "flagged": sum(r["flagged"] for r in app),
-            "skipped": len(skipped), "passed": all(r["flagged"] for r in app),
-            "seconds_per_check": float(np.mean([r["seconds"] for r in app])) if app else None}
+        if not RG.applicable(d, entry):
+            rows.append({"defect": name, "scene": entry.name, "applicable": False})
+            continue
+        r = RG.defect_check(d, entry, ref_dir, seed=DEFECT_SEED + SEED_STRIDE * index, spp=dspp, passes=dpasses,
+                            alpha=alpha, crop=crop, candidate=cand)
+        rows.append(_defect_row(name, r, st["power"] if name == "colour_shift_5pct" else None))
+        if log:
+            row = rows[-1]
+            log(f"  {name:18s} {entry.name:22s} {'flagged' if r['flagged'] else 'MISSED '} by "
+                f"{', '.join(r['flagged_by']) or '-'}; max|z| {row['max_abs_z']:.1f} ({row['max_abs_z_scale']}) "
+                f"{r['seconds']:.0f} s")
+    settings = {k: st[k] for k in ("crop", "spp", "passes", "reached")} | {"power": st["power"],
+                                                                            "reference_spp": int(meta["spp"])}
+    return {"scene": entry.name, "settings": settings, "false_alarms": fa, "defects": rows,
+            "commit": code_version(), "seconds": time.perf_counter() - t0}
+
+
+def summarise(results: list[dict], alpha: float) -> dict:
+    fa = [r["false_alarms"] for r in results]
+    k = sum(r["failures"] for r in fa)
+    n = sum(r["trials"] for r in fa)
+    lo, hi = binomial_interval(k, n)
+    app = [d for r in results for d in r["defects"] if d["applicable"]]
+    return {"alpha": alpha, "failures": k, "trials": n, "rate": k / n if n else 0.0, "ci95": [lo, hi],
+            "allowed": binomial_upper(n, alpha), "fa_passed": k <= binomial_upper(n, alpha),
+            "scenes_over_allowance": [r["scene"] for r in fa if r["failures"] > r["allowed"]],
+            "applicable": len(app), "flagged": sum(d["flagged"] for d in app),
+            "missed": [(d["defect"], d["scene"]) for d in app if not d["flagged"]],
+            "defects_passed": all(d["flagged"] for d in app)}
 
 
 def _fmt(v, f="{:.3f}"):
     return "–" if v is None else f.format(v)
 
 
-def markdown(fa: dict | None, df: dict | None, *, command: str, seconds: float) -> str:
+def markdown(results: list[dict], skipped: list[dict], *, alpha: float, parts: list[dict]) -> str:
+    """The report section from per-scene results (:func:`study_scene`) of one or more runs."""
+    s = summarise(results, alpha)
+    runs = "; ".join(f"`{p['command']}` (commit {p['commit']}, {p['seconds'] / 60:.1f} min)" for p in parts)
     out = [f"## {SECTION}", "",
-           "Written by `" + command + "` "
-           f"({platform.machine()}, {time.strftime('%Y-%m-%d')}, {seconds / 60:.1f} min on a shared 2-core "
-           "machine). The decision is the one `mitsuba-fabric compare` makes (see docs/oracle.md, "
-           "\"Decision rule\"): multi-scale Z-test with the robust candidate variance, relMSE minus its "
-           "noise part, non-finite values, AOV checks.", ""]
-    if fa:
-        out += [f"### False alarms (alpha = {fa['alpha']})", "",
-                f"Honest re-renders of a {CROP_SIZE} x {CROP_SIZE} crop at fresh seeds, cycling "
-                f"{', '.join(map(str, FA_SPPS))} spp in {PASSES} passes. *Allowed* = the 95 % "
-                "quantile of Binomial(trials, alpha): more failures than that would mean the oracle's "
-                "false-alarm rate exceeds alpha.", "",
-                "| scene | crop x,y,w,h | trials | false alarms | allowed | flagged by | median max abs z | largest max abs z |",
-                "|---|---|---:|---:|---:|---|---:|---:|"]
-        for r in fa["scenes"]:
-            if "skipped" in r:
-                out.append(f"| {r['scene']} | not measured: {r['skipped']} | | | | | | |")
-                continue
-            by = ", ".join(f"{k} {v}" for k, v in r["flagged_by"].items()) or "–"
-            out.append(f"| {r['scene']} | {','.join(map(str, r['crop']))} | {r['trials']} | {r['failures']} | "
-                       f"{r['allowed']} | {by} | {r['max_abs_z_median']:.2f} | {r['max_abs_z_max']:.2f} |")
-        done = [r for r in fa["scenes"] if "skipped" not in r]
-        if len(done) < len(fa["scenes"]) and done:
-            per = sum(r["seconds"] for r in done) / sum(r["trials"] for r in done)
-            out += ["", f"Scenes not measured: the time budget of this run was spent; the measured cost is "
-                    f"{per:.1f} s per trial (load and compilation included) on this shared machine."]
-        out += ["", f"Total: **{fa['failures']} / {fa['trials']}** = {100 * fa['rate']:.2f} % "
-                f"(95 % CI {100 * fa['ci95'][0]:.2f}–{100 * fa['ci95'][1]:.2f} %); allowed at alpha "
-                f"{fa['alpha']}: {fa['allowed']} → **{'PASS' if fa['passed'] else 'FAIL'}**.", ""]
-    if df:
-        out += [f"### Planted defects ({DEFECT_SPP} spp in {PASSES} passes, {CROP_SIZE} x {CROP_SIZE} crop, one seed)", "",
-                "Every defect of `mitsuba_fabric.jobs.reference.regression.DEFECTS` on every reference scene it "
-                "changes (n/a: the scene has nothing the defect acts on, e.g. no metallic cover to remove). "
-                "*max abs z*: the largest |z| over the Z-test scales (and the scale); the per-test critical "
-                "value is about 5.", "",
-                "| defect | scene | flagged | by | max abs z (scale) | coverage IoU | yarn index agreement |",
-                "|---|---|---|---|---:|---:|---:|"]
-        for r in df["rows"]:
-            if not r["applicable"]:
-                out.append(f"| {r['defect']} | {r['scene']} | n/a | | | | |")
-                continue
-            if "skipped" in r:
-                out.append(f"| {r['defect']} | {r['scene']} | not measured: {r['skipped']} | | | | |")
-                continue
-            out.append(f"| {r['defect']} | {r['scene']} | {'yes' if r['flagged'] else '**NO**'} | "
-                       f"{', '.join(r['flagged_by']) or '–'} | {r['max_abs_z']:.1f} ({r['max_abs_z_scale']}) | "
-                       f"{_fmt(r['coverage_iou'], '{:.4f}')} | {_fmt(r['yarn_index_agreement'], '{:.4f}')} |")
-        out += ["", f"Flagged: **{df['flagged']} / {df['applicable']}** applicable (defect, scene) pairs checked"
-                + (f"; {df['skipped']} pairs not measured for lack of time (measured cost "
-                   f"{df['seconds_per_check']:.0f} s per pair on this shared machine)" if df["skipped"] else "")
-                + ".", ""]
+           f"Written by {runs}, on {platform.machine()}, {time.strftime('%Y-%m-%d')}, a 2-core machine shared "
+           "with other jobs (times include their load). The decision is the one `mitsuba-fabric compare` makes "
+           "(see docs/oracle.md, \"Decision rule\"): multi-scale Z-test with the robust candidate variance, "
+           "relMSE minus its noise part, non-finite values, AOV checks.", "",
+           "### Settings: from a power estimate, before rendering", "",
+           "The weakest planted defect is the 5 % red shift (`colour_shift_5pct`). Its expected |z| on a "
+           "block of n pixels is 0.05 · Σr / sqrt(Σ v_r (1 + k(P) · spp_ref / spp) + floor), from the committed "
+           "reference's mean r and variance of the mean v_r (k(P) = E[max(1, χ²_{P−1}/(P−1))]: the robust "
+           "mode's max(scaled reference variance, own pass variance)), against the critical value of its "
+           "scale (Šidák over scales and blocks, Student's t with the oracle's dof cap). Per scene the crop "
+           f"(32, 48, 64, 96 px square, then the whole frame) and spp ({DETECT_SPP}, then the reference's) are "
+           f"the cheapest pair whose best block clears its critical value by {POWER_MARGIN} (detection "
+           "probability ≥ 99.9 %), in min(spp, 8) passes as `mitsuba-fabric render` uses. The false-alarm "
+           "trials use the same crop, at 4, 8, 16 spp and the reference's spp (the detection spp is one of "
+           "them).", "",
+           "| scene | reference spp | crop x,y,w,h | detection spp (passes) | expected abs z (best scale) | "
+           "critical | margin | expected abs z, image scale |",
+           "|---|---:|---|---:|---:|---:|---:|---:|"]
+    for r in results:
+        st, p = r["settings"], r["settings"]["power"]
+        out.append(f"| {r['scene']} | {st['reference_spp']} | "
+                   f"{','.join(map(str, st['crop']))} | {st['spp']} ({st['passes']}) | {p['z']:.1f} ({p['best_scale']}) | "
+                   f"{p['crit']:.1f} | {p['margin']:.1f}{'' if st['reached'] else ' **below target**'} | "
+                   f"{_fmt(p['image_z'], '{:.1f}')} |")
+    out += ["", f"### False alarms (alpha = {alpha})", "",
+            "Honest re-renders at fresh seeds; each scene is loaded and compiled once and re-rendered "
+            "(every trial is an independent render). *Allowed* = the 95 % quantile of Binomial(trials, "
+            "alpha). *Cost*: median seconds per trial after the first (render + comparison), and the first "
+            "trial, which compiles the kernels.", "",
+            "| scene | crop x,y,w,h | spp cycled | trials | false alarms (per spp) | allowed | flagged by | "
+            "median max abs z | largest max abs z | cost per trial [s] | first trial [s] |",
+            "|---|---|---|---:|---|---:|---|---:|---:|---:|---:|"]
+    for r in results:
+        f = r["false_alarms"]
+        per = ", ".join(f"{k}: {v[0]}/{v[1]}" for k, v in f["per_spp"].items())
+        by = ", ".join(f"{k} {v}" for k, v in f["flagged_by"].items()) or "–"
+        out.append(f"| {f['scene']} | {','.join(map(str, f['crop']))} | {', '.join(map(str, f['spps']))} | "
+                   f"{f['trials']} | {f['failures']} ({per}) | {f['allowed']} | {by} | {f['max_abs_z_median']:.2f} | "
+                   f"{f['max_abs_z_max']:.2f} | {f['trial_seconds_median']:.2f} | {f['first_trial_seconds']:.1f} |")
+    for sk in skipped:
+        out.append(f"| {sk['scene']} | not measured: {sk['skipped']} | | | | | | | | | |")
+    out += ["", f"Total: **{s['failures']} / {s['trials']}** = {100 * s['rate']:.2f} % (95 % CI "
+            f"{100 * s['ci95'][0]:.2f}–{100 * s['ci95'][1]:.2f} %); allowed at alpha {alpha}: {s['allowed']} → "
+            f"**{'PASS' if s['fa_passed'] else 'FAIL'}**"
+            + (f"; scenes over their own allowance: {', '.join(s['scenes_over_allowance'])}"
+               if s["scenes_over_allowance"] else "; no scene over its own allowance") + ".", ""]
+    out += ["### Planted defects (detection settings above, one seed)", "",
+            "Every defect of `mitsuba_fabric.jobs.reference.regression.DEFECTS` on every reference scene it "
+            "changes (n/a: the scene has nothing the defect acts on, e.g. no metallic cover to remove). "
+            "*max abs z*: the largest |z| over the Z-test scales (and the scale); *image z*: the whole-crop "
+            "scale's |z|, with the power estimate's expectation for the colour shift.", "",
+            "| defect | scene | flagged | by | max abs z (scale) | image z (expected) | coverage IoU | "
+            "yarn index agreement |",
+            "|---|---|---|---|---:|---:|---:|---:|"]
+    rows = [d for r in results for d in r["defects"]]
+    order = {n: i for i, n in enumerate(sorted(RG.DEFECTS, key=lambda n: RG.DEFECTS[n].kind != "image"))}
+    for d in sorted(rows, key=lambda d: order.get(d["defect"], 99)):
+        if not d["applicable"]:
+            out.append(f"| {d['defect']} | {d['scene']} | n/a | | | | | |")
+            continue
+        pred = d.get("predicted")
+        iz = _fmt(d.get("image_z"), "{:.1f}") + (f" ({pred['image_z']:.1f})" if pred and pred.get("image_z") else "")
+        out.append(f"| {d['defect']} | {d['scene']} | {'yes' if d['flagged'] else '**NO**'} | "
+                   f"{', '.join(d['flagged_by']) or '–'} | {d['max_abs_z']:.1f} ({d['max_abs_z_scale']}) | {iz} | "
+                   f"{_fmt(d['coverage_iou'], '{:.4f}')} | {_fmt(d['yarn_index_agreement'], '{:.4f}')} |")
+    for sk in skipped:
+        out.append(f"| (every defect) | {sk['scene']} | not measured: {sk['skipped']} | | | | | |")
+    app = [d for d in rows if d["applicable"]]
+    out += ["", f"Flagged: **{s['flagged']} / {s['applicable']}** applicable (defect, scene) pairs"
+            + (f"; missed: {', '.join(f'{a} on {b}' for a, b in s['missed'])}" if s["missed"] else "")
+            + (f". Median cost {np.median([d['seconds'] for d in app]):.0f} s per pair (a scene defect "
+               "loads and compiles its own scene)." if app else "."), ""]
     return "\n".join(out) + "\n"
 
 
@@ -244,19 +401,39 @@ def write_section(path, text: str, title: str = SECTION) -> None:
     tmp.replace(path)
 
 
+def merge_parts(parts: list[dict], catalog_names: list[str]) -> tuple[list[dict], list[dict]]:
+    """Per-scene results and skipped scenes of several runs, in catalogue order; a scene measured
+    by two runs is an error (which one would the report show?)."""
+    results, skipped, seen = [], [], {}
+    for p in parts:
+        for r in p["results"]:
+            if r["scene"] in seen:
+                raise ValueError(f"scene '{r['scene']}' is in two parts ({seen[r['scene']]} and {p['command']})")
+            seen[r["scene"]] = p["command"]
+            results.append(r)
+        skipped += p.get("skipped", [])
+    skipped = [s for s in skipped if s["scene"] not in seen]
+    rank = {n: i for i, n in enumerate(catalog_names)}
+    results.sort(key=lambda r: rank.get(r["scene"], len(rank)))
+    return results, skipped
+
+
 # --------------------------------------------------------------------------------------------
 # CLI: ``mitsuba-fabric regression --validation-report FILE.md``
 # --------------------------------------------------------------------------------------------
 def add_options(p) -> None:
-    """Add --validation-report / --time-budget to the ``regression`` sub-command."""
+    """Add --validation-report / --merge-json / --time-budget to the ``regression`` sub-command."""
     from ..arguments import float_in
     p.add_argument("--validation-report", metavar="FILE.md",
-                   help="measure the oracle's false-alarm rate (--false-alarm trials per scene, default 50, "
-                        "on small crops at 4/8/16 spp) and every planted defect on every scene, and write the "
-                        f"section '{SECTION}' of FILE.md")
+                   help="per scene: choose crop and spp from a power estimate, measure the oracle's false-alarm "
+                        "rate (--false-alarm trials, default 50, at 4/8/16 spp and the reference's) and every "
+                        f"planted defect, and write the section '{SECTION}' of FILE.md (scenes in --only order)")
+    p.add_argument("--merge-json", action="append", default=[], metavar="PART.json",
+                   help="with --validation-report: render nothing, write the section from the --json files of "
+                        "earlier runs (e.g. two processes split with --only)")
     p.add_argument("--time-budget", type=float_in(0.0, 1e6, "minutes"), metavar="MINUTES",
-                   help="with --validation-report: start no false-alarm scene after half of it and no defect "
-                        "check after all of it (the report lists what was not measured and the cost)")
+                   help="with --validation-report: start no scene after this many minutes (the report lists "
+                        "the scenes not measured)")
     p.set_defaults(func=cmd_regression_or_report)
 
 
@@ -265,41 +442,73 @@ def cmd_regression_or_report(args) -> int:
 
     from ..arguments import writable_output
     if not args.validation_report:
+        if args.merge_json:
+            print("error: --merge-json needs --validation-report FILE.md", file=sys.stderr)
+            return 2
         return RG.cmd_regression(args)
     why = writable_output(args.validation_report, "--validation-report") or \
         (args.json and writable_output(args.json, "--json"))
     if why:
         print(f"error: {why}", file=sys.stderr)
         return 2
-    entries = C.select(C.load_catalog(args.catalog), args.only)
-    return _validation_report(args, entries)
+    names = [e.name for e in C.load_catalog(args.catalog)]
+    if args.merge_json:
+        parts = []
+        for f in args.merge_json:
+            try:
+                parts.append(json.loads(Path(f).read_text()))
+                parts[-1]["results"]
+            except (OSError, ValueError, KeyError, TypeError) as e:
+                print(f"error: --merge-json {f}: not a validation-report part ({type(e).__name__}: {e})",
+                      file=sys.stderr)
+                return 2
+        try:
+            results, skipped = merge_parts(parts, names)
+        except ValueError as e:
+            print(f"error: --merge-json: {e}", file=sys.stderr)
+            return 2
+        alpha = parts[0]["alpha"]
+        write_section(args.validation_report, markdown(results, skipped, alpha=alpha, parts=parts))
+        s = summarise(results, alpha)
+        print(f"wrote {args.validation_report}: {s['failures']}/{s['trials']} false alarms (allowed {s['allowed']}), "
+              f"flagged {s['flagged']}/{s['applicable']}, {len(skipped)} scenes not measured")
+        return 0 if s["fa_passed"] and s["defects_passed"] and not skipped else 1
+    try:
+        entries = C.select(C.load_catalog(args.catalog), args.only)
+    except Exception as e:  # noqa: BLE001 -- FabricError: unknown scene names
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return _validation_report(args, entries, names)
 
 
-def _validation_report(args, entries) -> int:
+def _validation_report(args, entries, names) -> int:
     import mitsuba_fabric as mf
     mf.set_variant(args.variant or mf.default_variant())
     log = lambda s: print(s, flush=True)  # noqa: E731
     t0 = time.perf_counter()
-    cands: dict = {}
     trials = args.false_alarm or 50
-    log(f"false alarms ({trials} honest re-renders per scene, alpha {args.alpha}):")
     budget = getattr(args, "time_budget", None)
-    start = time.time()
-    fa = false_alarms(entries, trials=trials, alpha=args.alpha, ref_dir=args.refs, log=log, candidates=cands,
-                         deadline=start + 30 * budget if budget else None)
-    log(f"  total {fa['failures']}/{fa['trials']} (allowed {fa['allowed']}): {'PASS' if fa['passed'] else 'FAIL'}")
-    names = None
+    deadline = time.time() + 60 * budget if budget else None
+    defects = None
     if args.defects not in (None, "default", "all"):
-        names = [n.strip() for n in args.defects.split(",") if n.strip()]
-    log("planted defects (every applicable scene):")
-    df = defects(entries, names=names, alpha=args.alpha, ref_dir=args.refs, log=log, candidates=cands,
-                    deadline=start + 60 * budget if budget else None)
-    log(f"  flagged {df['flagged']}/{df['applicable']}")
-    only = f" --only {','.join(e.name for e in entries)}" if len(entries) < len(C.load_catalog(args.catalog)) else ""
+        defects = [n.strip() for n in args.defects.split(",") if n.strip()]
+    results, skipped = [], []
+    log(f"oracle validation, commit {code_version()}: {trials} honest re-renders per scene, alpha {args.alpha}")
+    for e in entries:
+        if deadline is not None and time.time() > deadline:
+            skipped.append({"scene": e.name, "skipped": "time budget spent"})
+            continue
+        results.append(study_scene(e, names.index(e.name), trials=trials, alpha=args.alpha, names=defects,
+                                   ref_dir=args.refs, log=log))
+    only = f" --only {','.join(e.name for e in entries)}" if len(entries) < len(names) else ""
     cmd = (f"mitsuba-fabric regression --validation-report {args.validation_report} --false-alarm {trials}{only}"
            + (f" --time-budget {budget:g}" if budget else ""))
-    write_section(args.validation_report, markdown(fa, df, command=cmd, seconds=time.perf_counter() - t0))
+    part = {"command": cmd, "commit": code_version(), "alpha": args.alpha, "seconds": time.perf_counter() - t0,
+            "results": results, "skipped": skipped}
+    write_section(args.validation_report, markdown(results, skipped, alpha=args.alpha, parts=[part]))
     if args.json:
-        RG._write_json(args.json, {"false_alarms": fa, "defects": df})
-    log(f"wrote {args.validation_report}")
-    return 0 if fa["passed"] and df["passed"] else 1
+        RG._write_json(args.json, part)
+    s = summarise(results, args.alpha)
+    log(f"total {s['failures']}/{s['trials']} false alarms (allowed {s['allowed']}); flagged "
+        f"{s['flagged']}/{s['applicable']}; wrote {args.validation_report}")
+    return 0 if s["fa_passed"] and s["defects_passed"] and not skipped else 1
