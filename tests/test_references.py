@@ -192,3 +192,113 @@ def test_validation_section_is_replaced_not_duplicated(tmp_path):
     text = f.read_text()
     assert text.count("## A") == 1 and "new a" in text and "old a" not in text and "## B\n\nb" in text
     assert text.rstrip().endswith("c")
+
+
+# --------------------------------------------------------------------------------------------
+# The oracle study's power estimate and report parts (no rendering)
+# --------------------------------------------------------------------------------------------
+def _synthetic_reference(rng, h=48, w=48, spp_r=32, rel_sigma=0.8, passes_r=32):
+    """A reference of spp_r samples whose pixels' per-sample sigma is rel_sigma x mean (varied)."""
+    mu = rng.uniform(0.05, 0.5, (h, w, 3))
+    sigma = rel_sigma * mu * rng.uniform(0.5, 1.5, (h, w, 1))
+    v_true = sigma ** 2 / spp_r
+    r = mu + rng.normal(size=mu.shape) * np.sqrt(v_true)
+    v = v_true * rng.chisquare(passes_r - 1, mu.shape) / (passes_r - 1)
+    return mu, sigma, {"rgb": r, "variance": v}, {"spp": spp_r, "variance_dof": passes_r - 1}
+
+
+def _measured_image_z(rng, mu, sigma, ref, meta, spp, passes, shift=0.05):
+    """The oracle's image-scale |z| for an honest candidate with the red channel x (1 + shift)."""
+    from mitsuba_fabric.oracle.multiscale import model_ztest
+    n = spp // passes
+    pass_means = mu + rng.normal(size=(passes,) + mu.shape) * sigma / np.sqrt(n)
+    c = pass_means.mean(0)
+    own = pass_means.var(0, ddof=1) / passes
+    gain = np.array([1.0 + shift, 1.0, 1.0])
+    res = model_ztest(c * gain, ref["rgb"], ref["variance"], meta["variance_dof"], mode="robust",
+                      reference_spp=meta["spp"], candidate_spp=spp, own_variance=own * gain ** 2,
+                      own_dof=passes - 1, scales=(0,))
+    return res["scales"][0]["max_abs_z"]
+
+
+def test_robust_inflation_matches_a_simulation():
+    from mitsuba_fabric.jobs.reference.oracle_validation import robust_inflation
+    rng = np.random.default_rng(3)
+    for p in (2, 4, 8):
+        own = rng.chisquare(p - 1, 400_000) / (p - 1)
+        ref = rng.chisquare(31, 400_000) / 31
+        assert robust_inflation(p) == pytest.approx(np.maximum(1.0, own).mean(), rel=0.01)
+        assert robust_inflation(p, 31, 1.1025) == pytest.approx(np.maximum(ref, 1.1025 * own).mean(), rel=0.01)
+    assert robust_inflation(1) == 1.0
+
+
+@pytest.mark.parametrize("spp,passes", [(16, 8), (32, 8), (4, 4)])
+def test_colour_shift_power_predicts_the_oracles_z(spp, passes, monkeypatch):
+    """The power estimate that chooses the study's crop and spp agrees with the z the oracle
+    measures on simulated honest candidates with the 5 % shift; with the candidate's variance
+    left out of the estimate (a planted defect) it does not."""
+    from mitsuba_fabric.jobs.reference import oracle_validation as OV
+    rng = np.random.default_rng(11)
+    measured, pred, refs = [], [], []
+    for _ in range(120):       # a new reference each time: its own error is part of the z's spread
+        mu, sigma, ref, meta = _synthetic_reference(rng, h=24, w=24, rel_sigma=0.4)
+        crop = (0, 0, mu.shape[1], mu.shape[0])
+        measured.append(_measured_image_z(rng, mu, sigma, ref, meta, spp, passes))
+        pred.append(OV.colour_shift_power(ref, meta, crop, spp, passes, scales=(0,))["image_z"])
+        refs.append((ref, meta, crop))
+    assert np.mean(pred) == pytest.approx(np.mean(measured), rel=0.05), (np.mean(pred), np.mean(measured))
+    monkeypatch.setattr(OV, "robust_inflation", lambda p: 0.0)      # reference noise only
+    wrong = [OV.colour_shift_power(ref, meta, crop, spp, passes, scales=(0,))["image_z"]
+             for ref, meta, crop in refs[:20]]
+    assert np.mean(wrong) > 1.15 * np.mean(measured)
+
+
+def test_detection_settings_take_a_larger_crop_for_a_noisier_reference():
+    from types import SimpleNamespace
+
+    from mitsuba_fabric.jobs.reference import oracle_validation as OV
+    entry = SimpleNamespace(resolution=(128, 96), check=SimpleNamespace(crop=(40, 24, 48, 48)))
+    rng = np.random.default_rng(5)
+    sizes = []
+    for rel in (0.3, 0.8, 1.6):
+        _, _, ref, meta = _synthetic_reference(rng, h=96, w=128, rel_sigma=rel)
+        st = OV.detection_settings(entry, ref, meta)
+        sizes.append(st["crop"][2] * st["crop"][3] * st["spp"])
+        if st["reached"]:
+            assert st["power"]["margin"] >= OV.POWER_MARGIN
+        assert st["spp"] in (OV.DETECT_SPP, meta["spp"]) and st["passes"] == min(st["spp"], OV.MAX_PASSES)
+    assert sizes[0] < sizes[1] < sizes[2]
+    # a reference too noisy for any setting: the most powerful one, marked as short of the target
+    _, _, ref, meta = _synthetic_reference(rng, h=96, w=128, rel_sigma=8.0)
+    st = OV.detection_settings(entry, ref, meta)
+    assert not st["reached"] and st["crop"] == (0, 0, 128, 96) and st["spp"] == 32
+
+
+def _part(scene, command, failures=0, flagged=True):
+    fa = {"scene": scene, "crop": [0, 0, 8, 8], "spps": [4, 8, 16, 32], "trials": 4, "failures": failures,
+          "per_spp": {"4": [failures, 1]}, "flagged_by": {}, "max_abs_z_median": 3.0, "max_abs_z_max": 4.0,
+          "allowed": 0, "trial_seconds_median": 0.5, "first_trial_seconds": 9.0}
+    power = {"z": 7.0, "crit": 3.5, "margin": 3.5, "best_scale": "image", "image_z": 7.0}
+    d = {"defect": "colour_shift_5pct", "scene": scene, "applicable": True, "flagged": flagged,
+         "flagged_by": ["ztest[image]"] if flagged else [], "max_abs_z": 7.2, "max_abs_z_scale": "image",
+         "image_z": 7.2, "predicted": power, "coverage_iou": 1.0, "yarn_index_agreement": 1.0, "seconds": 1.0}
+    return {"command": command, "commit": "abc", "alpha": 0.01, "seconds": 60.0, "skipped": [],
+            "results": [{"scene": scene, "false_alarms": fa, "defects": [d],
+                         "settings": {"crop": [0, 0, 8, 8], "spp": 16, "passes": 8, "reached": True,
+                                      "power": power, "reference_spp": 32}}]}
+
+
+def test_report_parts_merge_in_catalogue_order_and_a_miss_fails():
+    from mitsuba_fabric.jobs.reference import oracle_validation as OV
+    names = [e.name for e in ENTRIES]
+    a, b = _part(names[1], "part a"), _part(names[0], "part b")
+    results, skipped = OV.merge_parts([a, b], names)
+    assert [r["scene"] for r in results] == names[:2] and not skipped
+    text = OV.markdown(results, skipped, alpha=0.01, parts=[a, b])
+    assert "`part a`" in text and "`part b`" in text and "not measured" not in text
+    assert "**PASS**" in text and "**2 / 2**" in text
+    with pytest.raises(ValueError, match="two parts"):
+        OV.merge_parts([a, _part(names[1], "again")], names)
+    s = OV.summarise(OV.merge_parts([a, _part(names[0], "b", failures=3, flagged=False)], names)[0], 0.01)
+    assert not s["defects_passed"] and s["missed"] == [("colour_shift_5pct", names[0])]
+    assert s["scenes_over_allowance"] == [names[0]] and not s["fa_passed"]

@@ -103,15 +103,32 @@ def _chi2_cdf(x: float, nu: float) -> float:
     return min(1.0, math.exp(a * math.log(h) - h - math.lgamma(a)) * total)
 
 
-def robust_inflation(passes: int) -> float:
-    """k(P) = E[max(1, X / nu)], X ~ chi2_nu, nu = P - 1: the robust mode's candidate variance,
-    max(scaled reference variance, own pass variance), in units of the true variance when both
-    estimate it (the reference's estimate taken as exact); 1 for one pass (no own variance).
-    E[max(1, X/nu)] = P[X <= nu] + E[X/nu; X > nu] = P[chi2_nu <= nu] + P[chi2_{nu+2} > nu]."""
+def _chi2_pdf(x: np.ndarray, nu: float) -> np.ndarray:
+    return np.exp((nu / 2 - 1) * np.log(x) - x / 2 - (nu / 2) * math.log(2.0) - math.lgamma(nu / 2))
+
+
+def robust_inflation(passes: int, reference_dof=None, own_scale: float = 1.0) -> float:
+    """k = E[max(A, s B)]: the robust mode's candidate variance, max(scaled reference variance, own
+    pass variance), in units of the true variance. B = chi2_nu / nu, nu = passes - 1, is the own
+    estimate, s = ``own_scale`` what a defect does to it (a gain g scales it by g^2); A = chi2_m / m,
+    m = ``reference_dof``, the reference's (1 when it is taken as exact, ``reference_dof`` None).
+    E[max(a, s B)] = a P[chi2_nu <= a nu / s] + s P[chi2_{nu+2} > a nu / s], averaged over A by
+    quadrature. 1 for one pass (no own variance)."""
     nu = passes - 1
     if nu < 1:
         return 1.0
-    return _chi2_cdf(nu, nu) + 1.0 - _chi2_cdf(nu, nu + 2)
+
+    def e_max(a: float) -> float:
+        t = a * nu / own_scale
+        return a * _chi2_cdf(t, nu) + own_scale * (1.0 - _chi2_cdf(t, nu + 2))
+
+    if not reference_dof or not math.isfinite(float(reference_dof)):
+        return e_max(1.0)
+    m = float(reference_dof)
+    x = np.linspace(max(1e-6, m - 12 * math.sqrt(2 * m)), m + 12 * math.sqrt(2 * m), 801)
+    w = _chi2_pdf(x, m)
+    vals = np.array([e_max(xi / m) for xi in x])
+    return float(np.sum(w * vals) / np.sum(w))
 
 
 def t_critical(level: float, dof) -> np.ndarray:
@@ -137,7 +154,7 @@ def colour_shift_power(ref_layers, ref_meta, crop, spp: int, passes: int, *, alp
     v = np.asarray(ref_layers["variance"], np.float64)[y:y + h, x:x + w, channel:channel + 1]
     spp_r = float(ref_meta["spp"])
     dof_r = ref_meta.get("variance_dof")
-    k = robust_inflation(passes)
+    k = robust_inflation(passes, dof_r, (1.0 + shift) ** 2)
     vt = v * (1.0 + k * spp_r / spp)
     used = [int(s) for s in scales if s == 0 or (s <= h and s <= w)]
     a_scale = sidak_alpha(alpha, len(used))
@@ -493,17 +510,24 @@ def _validation_report(args, entries, names) -> int:
     if args.defects not in (None, "default", "all"):
         defects = [n.strip() for n in args.defects.split(",") if n.strip()]
     results, skipped = [], []
-    log(f"oracle validation, commit {code_version()}: {trials} honest re-renders per scene, alpha {args.alpha}")
-    for e in entries:
+    commit = code_version()
+    only = f" --only {','.join(e.name for e in entries)}" if len(entries) < len(names) else ""
+    cmd = (f"mitsuba-fabric regression --validation-report {args.validation_report} --false-alarm {trials}{only}"
+           + (f" --time-budget {budget:g}" if budget else ""))
+    log(f"oracle validation, commit {commit}: {trials} honest re-renders per scene, alpha {args.alpha}")
+    for i, e in enumerate(entries):
         if deadline is not None and time.time() > deadline:
             skipped.append({"scene": e.name, "skipped": "time budget spent"})
             continue
         results.append(study_scene(e, names.index(e.name), trials=trials, alpha=args.alpha, names=defects,
                                    ref_dir=args.refs, log=log))
-    only = f" --only {','.join(e.name for e in entries)}" if len(entries) < len(names) else ""
-    cmd = (f"mitsuba-fabric regression --validation-report {args.validation_report} --false-alarm {trials}{only}"
-           + (f" --time-budget {budget:g}" if budget else ""))
-    part = {"command": cmd, "commit": code_version(), "alpha": args.alpha, "seconds": time.perf_counter() - t0,
+        if args.json and i + 1 < len(entries):
+            # after every scene: a part stopped early still leaves the scenes it finished
+            left = [{"scene": x.name, "skipped": "run stopped before this scene"} for x in entries[i + 1:]]
+            RG._write_json(args.json, {"command": cmd, "commit": commit, "alpha": args.alpha,
+                                       "seconds": time.perf_counter() - t0, "results": results,
+                                       "skipped": skipped + left})
+    part = {"command": cmd, "commit": commit, "alpha": args.alpha, "seconds": time.perf_counter() - t0,
             "results": results, "skipped": skipped}
     write_section(args.validation_report, markdown(results, skipped, alpha=args.alpha, parts=[part]))
     if args.json:
