@@ -247,7 +247,7 @@ def test_colour_shift_power_predicts_the_oracles_z(spp, passes, monkeypatch):
         pred.append(OV.colour_shift_power(ref, meta, crop, spp, passes, scales=(0,))["image_z"])
         refs.append((ref, meta, crop))
     assert np.mean(pred) == pytest.approx(np.mean(measured), rel=0.05), (np.mean(pred), np.mean(measured))
-    monkeypatch.setattr(OV, "robust_inflation", lambda p: 0.0)      # reference noise only
+    monkeypatch.setattr(OV, "robust_inflation", lambda *a: 0.0)     # reference noise only
     wrong = [OV.colour_shift_power(ref, meta, crop, spp, passes, scales=(0,))["image_z"]
              for ref, meta, crop in refs[:20]]
     assert np.mean(wrong) > 1.15 * np.mean(measured)

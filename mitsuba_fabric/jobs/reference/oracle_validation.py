@@ -343,14 +343,21 @@ def markdown(results: list[dict], skipped: list[dict], *, alpha: float, parts: l
            "trials use the same crop, at 4, 8, 16 spp and the reference's spp (the detection spp is one of "
            "them).", "",
            "| scene | reference spp | crop x,y,w,h | detection spp (passes) | expected abs z (best scale) | "
-           "critical | margin | expected abs z, image scale |",
-           "|---|---:|---|---:|---:|---:|---:|---:|"]
+           "critical | margin | expected abs z, image scale | this report's model |",
+           "|---|---:|---|---:|---:|---:|---:|---:|---|"]
     for r in results:
         st, p = r["settings"], r["settings"]["power"]
+        now = r.get("settings_now")
+        if now is None:
+            same = "–"
+        elif list(now["crop"]) == list(st["crop"]) and now["spp"] == st["spp"]:
+            same = f"same settings (margin {now['margin']:.1f})"
+        else:
+            same = f"**would choose** {','.join(map(str, now['crop']))} at {now['spp']} spp"
         out.append(f"| {r['scene']} | {st['reference_spp']} | "
                    f"{','.join(map(str, st['crop']))} | {st['spp']} ({st['passes']}) | {p['z']:.1f} ({p['best_scale']}) | "
                    f"{p['crit']:.1f} | {p['margin']:.1f}{'' if st['reached'] else ' **below target**'} | "
-                   f"{_fmt(p['image_z'], '{:.1f}')} |")
+                   f"{_fmt(p['image_z'], '{:.1f}')} | {same} |")
     out += ["", f"### False alarms (alpha = {alpha})", "",
             "Honest re-renders at fresh seeds; each scene is loaded and compiled once and re-rendered "
             "(every trial is an independent render). *Allowed* = the 95 % quantile of Binomial(trials, "
@@ -435,6 +442,19 @@ def merge_parts(parts: list[dict], catalog_names: list[str]) -> tuple[list[dict]
     return results, skipped
 
 
+def recheck_settings(results, entries_by_name, ref_dir, alpha) -> None:
+    """Re-derive each scene's settings with this module's power estimate (parts may come from
+    older code) and store them as ``settings_now``: the report says where they would differ."""
+    for r in results:
+        e = entries_by_name.get(r["scene"])
+        try:
+            layers, meta = C.read_reference(e, ref_dir)
+        except Exception:  # noqa: BLE001 -- no reference here: nothing to compare with
+            continue
+        st = detection_settings(e, layers, meta, alpha=alpha)
+        r["settings_now"] = {"crop": list(st["crop"]), "spp": st["spp"], "margin": st["power"]["margin"]}
+
+
 # --------------------------------------------------------------------------------------------
 # CLI: ``mitsuba-fabric regression --validation-report FILE.md``
 # --------------------------------------------------------------------------------------------
@@ -485,6 +505,7 @@ def cmd_regression_or_report(args) -> int:
             print(f"error: --merge-json: {e}", file=sys.stderr)
             return 2
         alpha = parts[0]["alpha"]
+        recheck_settings(results, {e.name: e for e in C.load_catalog(args.catalog)}, args.refs, alpha)
         write_section(args.validation_report, markdown(results, skipped, alpha=alpha, parts=parts))
         s = summarise(results, alpha)
         print(f"wrote {args.validation_report}: {s['failures']}/{s['trials']} false alarms (allowed {s['allowed']}), "
