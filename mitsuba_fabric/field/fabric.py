@@ -30,19 +30,28 @@ Fabric frame (millimetres), seen from the face (+z):
   the end: a face-tied weft nearest, then back wefts by slot; above: back-tied wefts by slot, then
   the face weft). Between crossings it stays level over ``TRANSITION_FLAT`` of an end's half-width
   and changes height by a half cosine in between, so that it passes the ends in the gap between
-  them. Ties do not move the binding end off its ground heights; the ends run half a pick spacing
-  further to carry the last row's picks. The weft layer's compression flattens the supplementary
+  them. Ties do not move the tying main end off its ground heights; the ends run half a pick
+  spacing further to carry the last row's picks. The weft layer's compression flattens the supplementary
   wefts where they change side of the ends (as for the ground).
+* a :class:`~mitsuba_fabric.model.description.BindingWarp` (lampas) is one more warp-like layer
+  (:class:`_BindingLayer`): ends half way between main ends, placed against the ground and
+  supplementary wefts it passes (needs the supplementary wefts on their own picks).
 * ``clip`` (:class:`~mitsuba_fabric.model.clip.ClipPlane`): the field is ``max(d, plane)``.
 
 Yarn index convention (AOV ``yarn_index``): warp end j -> j, weft pick i -> n_ends + i,
-supplementary weft of zone k (0-based) in pick row i -> n_ends + n_picks * (1 + k) + i.
+supplementary weft of zone k (0-based) in pick row i -> n_ends + n_picks * (1 + k) + i, binding
+end b -> n_ends + n_picks * (1 + n_zones) + b.
 
 Precision: positions are centred (yarn ``j`` at ``(j - (n - 1)/2) * spacing``), every offset is
 taken from the nearest yarn / crossing (so no large intermediate sum is formed), and the twist
 phase of the yarn at its reference crossing is computed exactly in 32-bit fixed point
-(``(i * A - B) mod 2^32``), so that fibre detail at the far corner of an 8192 x 5346 fabric is as
-sharp as at its centre (up to the float32 resolution of the point itself).
+(``(i * A - B) mod 2^32``). A fabric-frame float32 point still rounds to its ulp (2.4e-4 mm at
+2048 mm, against creases 2 um apart on stiffly twisted yarns), so the field also takes *cell-local
+coordinates*: a point relative to the centre of a crossing given by its integer indices
+(:meth:`FabricField.distance` with ``cell``). The layers then find their yarns and crossings from
+those indices, every offset they form is small, and the same local point gives the same value at
+any crossing of the same structure (bit-identical where the twists advance by whole turns per
+crossing), however far from the centre.
 """
 from __future__ import annotations
 
@@ -169,15 +178,41 @@ class _LayerBase:
     def _coords(self, p):
         return (p.x, p.y) if self.warp_like else (p.y, p.x)
 
-    def _bracket(self, x, n, s, c):
-        """The two yarns / crossings around coordinate x (centred positions) and their positions."""
-        f = dr.floor(x / s + c)
+    def _bracket(self, x, n, s, c, k=None):
+        """The two yarns / crossings around coordinate x and their positions, in x's frame: x is
+        measured from the fabric centre (``k`` None; yarn m then lies at ``(m - c) s``) or from the
+        centre of yarn ``k`` (an integer-valued Float: cell-local coordinates, so that every offset
+        formed here is small and the yarn's integer index carries the position)."""
+        if k is None:
+            f, ref = dr.floor(x / s + c), c
+        else:
+            f, ref = k + dr.floor(x / s), k
         i0 = dr.clip(f, 0.0, n - 1)
         i1 = dr.clip(f + 1.0, 0.0, n - 1)
-        return i0, i1, (i0 - c) * s, (i1 - c) * s
+        return i0, i1, (i0 - ref) * s, (i1 - ref) * s
 
-    def _across(self, a):
-        j0, j1, x0, x1 = self._bracket(a, self.n_a, self.s_a, self.c_a)
+    def _end_cut(self, l, k):
+        """``|l| - half_len`` for l along this layer's yarns (in l's frame, see :meth:`_bracket`),
+        taken from the nearer end of the yarns in cell-local coordinates, so that it keeps the
+        resolution of l there."""
+        if k is None:
+            return dr.abs(l) - self.half_len
+        extra = self.half_len - 0.5 * self.n_c * self.s_c
+        # l + (k - c) s is the centred coordinate; c + n/2 = n - 1/2 and c - n/2 = -1/2
+        towards_last = l + (k - (self.n_c - 0.5)) * self.s_c
+        towards_first = -l - (k + 0.5) * self.s_c
+        return dr.maximum(towards_last, towards_first) - extra
+
+    def _cell_coords(self, cell):
+        """(across, along) integer indices of the cell anchor as Floats (None: absolute coordinates)."""
+        if cell is None:
+            return None, None
+        mi = self.mi
+        end, pick = mi.Float(cell.x), mi.Float(cell.y)
+        return (end, pick) if self.warp_like else (pick, end)
+
+    def _across(self, a, k=None):
+        j0, j1, x0, x1 = self._bracket(a, self.n_a, self.s_a, self.c_a, k)
         left = dr.select(j0 > 0, a - (x0 - self.s_a), BIG)
         right = dr.select(j1 < self.n_a - 1, (x1 + self.s_a) - a, BIG)
         return j0, j1, x0, x1, dr.minimum(left, right) - self.max_half_width
@@ -386,19 +421,26 @@ class _GroundLayer(_LayerBase):
         return h, dh, sfac, ds, sigma, g, dg
 
     # ---- field ----------------------------------------------------------------------------
-    def evaluate(self, p, want_surface=False, direction=None):
+    @staticmethod
+    def _blend_along(t):
+        return _blend(t)
+
+    def evaluate(self, p, want_surface=False, direction=None, cell=None):
+        """The layer's field at ``p``: fabric-frame coordinates, or with ``cell`` (see
+        :meth:`FabricField.distance`) coordinates relative to that crossing."""
         mi = self.mi
         a, l = self._coords(p)
+        ka, kc = self._cell_coords(cell)
         self._direction = None if direction is None else self._coords(direction) + (direction.z,)
         z = p.z - self.z_offset if self.z_offset != 0.0 else p.z
-        j0, j1, x0, x1, best = self._across(a)
+        j0, j1, x0, x1, best = self._across(a, ka)
         best = self._along_ray(best, 0)
-        i0, i1, y0, _ = self._bracket(l, self.n_c, self.s_c, self.c_c)
+        i0, i1, y0, _ = self._bracket(l, self.n_c, self.s_c, self.c_c, kc)
         t = dr.clip((l - y0) / self.s_c, 0.0, 1.0)
         zloc = self.z_sign * (l - y0)
         ref = _PhaseRef(mi, i0, self.s_c, self.c_c, self.z_sign)
-        cut = dr.abs(l) - self.half_len
-        blend, dblend = _blend(t)
+        cut = self._end_cut(l, kc)
+        blend, dblend = self._blend_along(t)
         c = self.compression
         g0 = dg0 = near0 = None
         if c > 0.0:
@@ -443,8 +485,11 @@ class _GroundLayer(_LayerBase):
                 tangent = tuple(dr.select(closer, b, a_) for a_, b in zip(tangent, tan))
         if not want_surface:
             return best
-        offset = 0 if self.is_warp else self.n_ends
-        return cand, comp, mi.UInt32(index) + offset, type_id, tangent
+        return cand, comp, mi.UInt32(index) + self.index_offset, type_id, tangent
+
+    @property
+    def index_offset(self) -> int:
+        return 0 if self.is_warp else self.n_ends
 
 
 class _ZoneLayer(_LayerBase):
@@ -561,16 +606,18 @@ class _ZoneLayer(_LayerBase):
         dg = dr.select(pressed, -math.pi * dr.sin(2.0 * math.pi * t) / self.s_c, 0.0)
         return g, dg, sigma
 
-    def evaluate(self, p, want_surface=False, direction=None):
+    def evaluate(self, p, want_surface=False, direction=None, cell=None):
+        """The slot's field at ``p`` (fabric frame, or relative to crossing ``cell``)."""
         mi = self.mi
         a, l = self._coords(p)                              # a = y (picks), l = x (ends)
+        ka, kc = self._cell_coords(cell)
         self._direction = None if direction is None else self._coords(direction) + (direction.z,)
         if self.own_pick:
             a = a - self.pick_shift
         z = p.z - self.z_offset if self.z_offset != 0.0 else p.z
-        i0, i1, y0, y1, best = self._across(a)
+        i0, i1, y0, y1, best = self._across(a, ka)
         best = self._along_ray(best, 0)
-        j0, j1, x0, x1 = self._bracket(l, self.n_c, self.s_c, self.c_c)
+        j0, j1, x0, x1 = self._bracket(l, self.n_c, self.s_c, self.c_c, kc)
         half = 0.5 * self.s_c
         # runs not covering j0 or j1 end at least half a spacing away (flat cut planes)
         left = dr.select(j0 > 0, l - (x0 - half), BIG)
@@ -585,7 +632,7 @@ class _ZoneLayer(_LayerBase):
             blend, dblend = _blend(t)
         zloc = l - x0
         ref = _PhaseRef(mi, j0, self.s_c, self.c_c, 1.0)
-        end_cut = dr.abs(l) - self.half_len
+        end_cut = self._end_cut(l, kc)
         lmask = (1 << self.label_bits) - 1
         cand = mi.Float(BIG)
         comp = mi.UInt32(COMPONENT_NONE)
@@ -641,6 +688,141 @@ class _ZoneLayer(_LayerBase):
         return cand, comp, mi.UInt32(index) + self.n_ends, type_id, tangent
 
 
+class _BindingLayer(_LayerBase):
+    """The binding warp of a lampas (:class:`~mitsuba_fabric.model.description.BindingWarp`):
+    warp-like yarns half way between two main ends, one per ``ratio`` main ends, that interlace
+    with the supplementary wefts only.
+
+    Along an end the centre line passes a *knot* at every pick: the ground pick of row i and the
+    S supplementary picks after it, evenly spaced (``weft.spacing / (S + 1)``, the supplementary
+    picks' own positions), with a half cosine between knots. At a supplementary pick the binding
+    end lies against that pick's weft as it passes between the two main ends around the binding
+    end (the higher / lower of its heights at those two ends): over it where the binding weave has
+    the binding end over row i, under it elsewhere; where no weft passes there, at the warp's
+    mid-plane. At a ground pick it lies against the ground weft (the higher / lower of its
+    heights at the two main ends), over it where the mean of the neighbouring knots' heights is
+    above the weft's mean height, under it elsewhere: it does not weave the ground, it passes it
+    on the side the pattern wefts put it. Midway between two main ends the ground and the
+    supplementary wefts are never flattened by compression, so only their centre lines enter."""
+
+    kind = "binding warp"
+
+    def __init__(self, ff):
+        desc = ff.desc
+        bw = desc.binding
+        pat = desc.pattern
+        super().__init__(ff, True, list(bw.yarns), bw.z_offset)
+        self.ff = ff
+        self.S = S = len(pat.slots)
+        self.ratio, self.offset = bw.ratio, bw.offset
+        self.s_main = desc.warp.spacing
+        self.n_a = bw.count(desc.warp.count)
+        self.s_a = bw.ratio * desc.warp.spacing
+        self.c_a = (0.5 * (desc.warp.count - 1) - bw.offset - 0.5) / bw.ratio
+        self.n_rows = desc.weft.count
+        self.n_c = desc.weft.count * (S + 1)
+        self.s_c = desc.weft.spacing / (S + 1)
+        self.c_c = (S + 1) * 0.5 * (desc.weft.count - 1)
+        self.half_len = 0.5 * desc.weft.count * desc.weft.spacing + 0.5 * desc.weft.spacing   # as the main ends
+        self.seq = np.asarray(bw.yarns, np.int32)
+        self.weave_shape = bw.weave.shape
+        self.weave_tex = self.mi.UInt32(np.ascontiguousarray(bw.weave, dtype=np.uint32).ravel())
+        lv = desc.levels()
+        self.hb, self.hz, self.hf = lv.binding_half_height, lv.zone_half_height, lv.weft_half_height
+        self.neutral = desc.warp.offset
+        self.weft_paths, self.zone_paths = ff.weft_paths, ff.zone_paths
+        self.compression = 0.0
+        self._min_scale = 1.0
+        lo, hi = desc.binding_heights()
+        self.flat = lv.binding_flat
+        s_eff = self.s_c * (1.0 - 2.0 * self.flat)
+        slope = 0.5 * math.pi * (hi - lo) / s_eff
+        self.curvature = 0.5 * math.pi ** 2 * (hi - lo) / s_eff ** 2
+        self.max_slope = slope
+        self.slope_l = self.box_l = op.shear_lipschitz(slope)
+        self.lipschitz = self._slope_lipschitz(slope, 1.0)
+        self.index_offset = desc.binding_index_offset
+
+    _type_of = _GroundLayer._type_of
+    evaluate = _GroundLayer.evaluate
+
+    # cell-local coordinates (FabricField.distance with ``cell``): the anchor is a crossing of the
+    # main warp (end e, pick p); knot (S + 1) p lies on ground pick p, and the point is re-measured
+    # from the binding end to the left of main end e (an offset below ratio spacings)
+    def _cell_coords(self, cell):
+        ka, kc = _LayerBase._cell_coords(self, cell)
+        return ka, (None if kc is None else kc * float(self.S + 1))
+
+    def _across(self, a, k=None):
+        if k is None:
+            return _LayerBase._across(self, a)
+        bk = dr.floor((k - self.offset - 0.5) / self.ratio)
+        shift = (k - (bk * self.ratio + self.offset + 0.5)) * self.s_main
+        j0, j1, x0, x1, best = _LayerBase._across(self, a + shift, bk)
+        return j0, j1, x0 - shift, x1 - shift, best
+
+    def _end_cut(self, l, k):
+        if k is None:
+            return dr.abs(l) - self.half_len
+        # l + (k - c) s is the centred coordinate; the ends lie at c +- half_len / s knots
+        towards_last = l + (k - (self.c_c + self.half_len / self.s_c)) * self.s_c
+        towards_first = -l - (k - (self.c_c - self.half_len / self.s_c)) * self.s_c
+        return dr.maximum(towards_last, towards_first)
+
+    def _blend_along(self, t):
+        squeeze = 1.0 / (1.0 - 2.0 * self.flat)
+        blend, dblend = _blend(dr.clip((t - self.flat) * squeeze, 0.0, 1.0))
+        return blend, dblend * squeeze
+
+    def _over_row(self, i, b):
+        """Binding end b over the supplementary wefts of row i (the binding weave)."""
+        mi = self.mi
+        p, e = self.weave_shape
+        if p * e == 1:
+            return mi.Bool(bool(self.ff.desc.binding.weave[0, 0]))
+        return dr.gather(mi.UInt32, self.weave_tex, (mi.UInt32(i) % p) * e + (mi.UInt32(b) % e)) > 0
+
+    def _pattern_knot(self, b, jl, i, s):
+        zl = self.zone_paths[s]
+        lmask = (1 << zl.label_bits) - 1
+        c0, c1 = zl.grid(i, jl), zl.grid(i, jl + 1.0)
+        k0 = c0 & lmask
+        present = (k0 != 0) & (k0 == (c1 & lmask))
+        z0, z1 = zl._placed(i, jl, c0), zl._placed(i, jl + 1.0, c1)
+        reach = self.hz + self.hb
+        h = dr.select(self._over_row(i, b), dr.maximum(z0, z1) + reach, dr.minimum(z0, z1) - reach)
+        return dr.select(present, h, self.neutral)
+
+    def _ground_knot(self, jl, i, before, after):
+        weft = self.weft_paths
+        o0, t0 = weft._over(i, jl)
+        o1, t1 = weft._over(i, jl + 1.0)
+        h0, h1 = weft._height_of(o0, t0), weft._height_of(o1, t1)
+        hi, lo = dr.maximum(h0, h1), dr.minimum(h0, h1)
+        reach = self.hf + self.hb
+        return dr.select(before + after >= hi + lo, hi + reach, lo - reach)
+
+    def _centre_line(self, j, i0, i1, blend, dblend, g0=None, dg0=None, near0=None):
+        """Centre line of binding end ``j`` between knots i0 and i1 = i0 + 1 (clamped at the last)."""
+        S, last = self.S, self.n_rows - 1.0
+        r = dr.floor(i0 / (S + 1))
+        q = i0 - r * (S + 1)
+        jl = j * self.ratio + self.offset
+        P = [self._pattern_knot(j, jl, r, s) for s in range(S)]
+        before = dr.select(r > 0.0, self._pattern_knot(j, jl, dr.maximum(r - 1.0, 0.0), S - 1), P[0])
+        after = self._pattern_knot(j, jl, dr.minimum(r + 1.0, last), 0)
+        g_here = self._ground_knot(jl, r, before, P[0])
+        g_next = self._ground_knot(jl, dr.minimum(r + 1.0, last), P[S - 1], after)
+        h0, h1 = g_here, P[0]
+        for s in range(S):
+            h0 = dr.select(q == s + 1, P[s], h0)
+            h1 = dr.select(q == s + 1, P[s + 1] if s + 1 < S else g_next, h1)
+        h1 = dr.select(i1 == i0, h0, h1)
+        h = h0 + (h1 - h0) * blend
+        dh = (h1 - h0) * dblend / self.s_c
+        return h, dh, None, None, None, None, None
+
+
 class FabricField:
     """The whole fabric's distance field (fabric frame, mm)."""
 
@@ -659,12 +841,21 @@ class FabricField:
         self._seq_cache = {}
         self.layers = [_GroundLayer(self, is_warp) for is_warp, layer in ((True, desc.warp), (False, desc.weft))
                        if layer.visible]
-        if pat is not None and pat.visible:
+        binding = desc.binding is not None and desc.binding.visible
+        if pat is not None and (pat.visible or binding):
             if desc.own_pick_position:
                 # supplementary wefts are placed against the warp ends (visible or not)
                 self.warp_paths = next((x for x in self.layers if isinstance(x, _GroundLayer) and x.is_warp),
                                        None) or _GroundLayer(self, True)
-            self.layers += [_ZoneLayer(self, s) for s in range(len(pat.slots))]
+            zone_layers = [_ZoneLayer(self, s) for s in range(len(pat.slots))]
+            if pat.visible:
+                self.layers += zone_layers
+            if binding:
+                # the binding warp lies against the ground and supplementary wefts (visible or not)
+                self.weft_paths = next((x for x in self.layers if isinstance(x, _GroundLayer) and not x.is_warp),
+                                       None) or _GroundLayer(self, False)
+                self.zone_paths = zone_layers
+                self.layers.append(_BindingLayer(self))
         # geometric hit-threshold floor: a small fraction of the finest feature
         finest = min(min(t.fibre_r, t.cover_t or t.fibre_r, t.radius_height) for t in desc.yarn_types)
         self.feature_size = finest
@@ -685,49 +876,109 @@ class FabricField:
         n += sum(len(k) * 4 for k in self._seq_cache)
         return n
 
-    def distance(self, p, direction=None):
+    # ---- cell-local coordinates ------------------------------------------------------------
+    # Far from the centre of a large fabric a float32 fabric-frame point is coarse (2.4e-4 mm at
+    # 2048 mm), and every evaluation of a ray's point rounds anew. With a ``cell`` (an
+    # mi.Point2i: warp end, weft pick) the field takes p relative to the centre of that crossing
+    # instead: the layers find their yarns and crossings from the cell's integer indices, so all
+    # offsets they form are small, and a point near the cell resolves fibre detail anywhere.
+
+    def cell_of(self, p):
+        """The crossing (warp end, weft pick) nearest to fabric-frame point ``p``, clamped to the
+        fabric: an anchor for cell-local coordinates (mi.Point2i)."""
+        mi = self.mi
+        w, f = self.desc.warp, self.desc.weft
+        j = dr.clip(dr.round(p.x / w.spacing + 0.5 * (w.count - 1)), 0.0, w.count - 1)
+        i = dr.clip(dr.round(p.y / f.spacing + 0.5 * (f.count - 1)), 0.0, f.count - 1)
+        return mi.Point2i(mi.Int32(j), mi.Int32(i))
+
+    def _cell_centre(self, cell):
+        """Fabric-frame centre of crossing ``cell``, ``(m - c) * spacing``, as a float32 value hi and
+        the rest lo (hi + lo to about twice float32 precision): the index offset m - c is a
+        half-integer (exact), the spacing is split into its float32 value and the rest, and the
+        product's rounding error is recovered exactly by a fused multiply-add."""
+        mi = self.mi
+
+        def centre(index, layer):
+            u = mi.Float(index) - 0.5 * (layer.count - 1)
+            s_hi = float(np.float32(layer.spacing))
+            hi = u * s_hi
+            return hi, dr.fma(u, s_hi, -hi) + u * (layer.spacing - s_hi)
+        (hx, lx), (hy, ly) = centre(cell.x, self.desc.warp), centre(cell.y, self.desc.weft)
+        return (hx, hy), (lx, ly)
+
+    def to_cell(self, p, cell):
+        """Fabric-frame point ``p`` relative to the centre of crossing ``cell``. The difference of
+        two nearby floats is exact, so the result carries only the rounding of ``p`` itself."""
+        (hx, hy), (lx, ly) = self._cell_centre(cell)
+        return self.mi.Point3f((p.x - hx) - lx, (p.y - hy) - ly, p.z)
+
+    def from_cell(self, p, cell):
+        """Fabric-frame point (float32) of ``p`` given relative to crossing ``cell``."""
+        (hx, hy), (lx, ly) = self._cell_centre(cell)
+        return self.mi.Point3f(hx + (p.x + lx), hy + (p.y + ly), p.z)
+
+    def cell_step(self, p, cell):
+        """Re-anchor ``p`` (relative to ``cell``) at the crossing nearest to it: (new cell, p
+        relative to it). The shift is a small whole number of spacings, so the result keeps the
+        resolution of p."""
+        mi = self.mi
+        w, f = self.desc.warp, self.desc.weft
+        j = dr.clip(mi.Float(cell.x) + dr.round(p.x / w.spacing), 0.0, w.count - 1)
+        i = dr.clip(mi.Float(cell.y) + dr.round(p.y / f.spacing), 0.0, f.count - 1)
+        dj, di = j - mi.Float(cell.x), i - mi.Float(cell.y)
+        q = mi.Point3f(p.x - dj * w.spacing, p.y - di * f.spacing, p.z)
+        return mi.Point2i(mi.Int32(j), mi.Int32(i)), q
+
+    def distance(self, p, direction=None, cell=None):
         """Distance bound at ``p``; with a unit ``direction``, a bound on the free length along
-        the line ``p + t direction`` (both ways; larger, for tracing) instead of the free radius."""
+        the line ``p + t direction`` (both ways; larger, for tracing) instead of the free radius.
+        ``p`` is in the fabric frame, or with ``cell`` (mi.Point2i, see :meth:`cell_of`) relative
+        to the centre of that crossing: the same field, resolved to the float32 precision of the
+        local offset instead of the fabric-frame position."""
         d = None
         for layer in self.layers:
-            dl = layer.evaluate(p, direction=direction)
+            dl = layer.evaluate(p, direction=direction, cell=cell)
             d = dl if d is None else dr.minimum(d, dl)
         if d is None:
             d = self.mi.Float(BIG)
-        return self._clipped(p, d)
+        return self._clipped(p, d, cell)
 
-    def _clipped(self, p, d):
+    def _clipped(self, p, d, cell=None):
         """Intersection with the kept half-space of the clip plane: max(d, plane) is a lower bound of
         the distance to the intersection (exact off the cut edges), Lipschitz 1; on the cut face the
         yarn whose interior is cut is the one with the lowest d, so surface() names it."""
         if self.desc.clip is None:
             return d
-        return dr.maximum(d, self.desc.clip.signed(p.x, p.y, p.z))
+        q = p if cell is None else self.from_cell(p, cell)
+        return dr.maximum(d, self.desc.clip.signed(q.x, q.y, q.z))
 
-    def surface(self, p):
+    def surface(self, p, cell=None):
         """At a hit point: (distance to the nearest evaluated yarn -- an estimate, not a bound, far
         from it --, its component, yarn index, yarn-type index, tangent Vector3f). At a coarse hit
         (big footprint, far above the cloth) the yarn is the nearest of the candidates evaluated
-        around p by their undivided box distance, i.e. the yarn on top below p."""
+        around p by their undivided box distance, i.e. the yarn on top below p. ``cell``: as for
+        :meth:`distance`."""
         mi = self.mi
         best = mi.Float(BIG)
         comp, index, type_id = mi.UInt32(COMPONENT_NONE), mi.UInt32(0), mi.Int32(-1)
         tangent = mi.Vector3f(0.0)
         for layer in self.layers:
-            d, c, i, t, tan = layer.evaluate(p, want_surface=True)
+            d, c, i, t, tan = layer.evaluate(p, want_surface=True, cell=cell)
             closer = d < best
             best = dr.select(closer, d, best)
             comp = dr.select(closer, c, comp)
             index = dr.select(closer, i, index)
             type_id = dr.select(closer, t, type_id)
             tangent = dr.select(closer, mi.Vector3f(*tan), tangent)
-        return self._clipped(p, best), comp, index, type_id, tangent
+        return self._clipped(p, best, cell), comp, index, type_id, tangent
 
-    def gradient(self, p, h):
-        """Central-difference gradient by the tetrahedron technique (4 evaluations)."""
+    def gradient(self, p, h, cell=None):
+        """Central-difference gradient by the tetrahedron technique (4 evaluations); ``cell``: as
+        for :meth:`distance`."""
         mi = self.mi
         k = [mi.Vector3f(1, -1, -1), mi.Vector3f(-1, -1, 1), mi.Vector3f(-1, 1, -1), mi.Vector3f(1, 1, 1)]
         g = mi.Vector3f(0.0)
         for e in k:
-            g += e * self.distance(p + e * h)
+            g += e * self.distance(p + e * h, cell=cell)
         return g
