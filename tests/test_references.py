@@ -292,10 +292,12 @@ def test_report_parts_merge_in_catalogue_order_and_a_miss_fails():
     from mitsuba_fabric.jobs.reference import oracle_validation as OV
     names = [e.name for e in ENTRIES]
     a, b = _part(names[1], "part a"), _part(names[0], "part b")
-    results, skipped = OV.merge_parts([a, b], names)
+    results, skipped = OV.merge_parts([a, b], names[:2])
     assert [r["scene"] for r in results] == names[:2] and not skipped
     text = OV.markdown(results, skipped, alpha=0.01, parts=[a, b])
     assert "`part a`" in text and "`part b`" in text and "not measured" not in text
+    _, skipped = OV.merge_parts([a, b], names)            # the rest of the catalogue: listed as not measured
+    assert [s["scene"] for s in skipped] == names[2:]
     assert "**PASS**" in text and "**2 / 2**" in text
     with pytest.raises(ValueError, match="two parts"):
         OV.merge_parts([a, _part(names[1], "again")], names)

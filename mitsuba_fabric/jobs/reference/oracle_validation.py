@@ -333,9 +333,11 @@ def markdown(results: list[dict], skipped: list[dict], *, alpha: float, parts: l
            "relMSE minus its noise part, non-finite values, AOV checks.", "",
            "### Settings: from a power estimate, before rendering", "",
            "The weakest planted defect is the 5 % red shift (`colour_shift_5pct`). Its expected |z| on a "
-           "block of n pixels is 0.05 · Σr / sqrt(Σ v_r (1 + k(P) · spp_ref / spp) + floor), from the committed "
-           "reference's mean r and variance of the mean v_r (k(P) = E[max(1, χ²_{P−1}/(P−1))]: the robust "
-           "mode's max(scaled reference variance, own pass variance)), against the critical value of its "
+           "block of n pixels is 0.05 · Σr / sqrt(Σ v_r (1 + k · spp_ref / spp) + floor), from the committed "
+           "reference's mean r and variance of the mean v_r (k = E[max(χ²_m/m, g² χ²_ν/ν)], m the reference's "
+           "dof, ν = passes − 1, g = 1.05: the robust mode's max(scaled reference variance, own pass "
+           "variance); a part run on older code used k = E[max(1, χ²_ν/ν)], and the last column re-derives "
+           "its settings with this report's k), against the critical value of its "
            "scale (Šidák over scales and blocks, Student's t with the oracle's dof cap). Per scene the crop "
            f"(32, 48, 64, 96 px square, then the whole frame) and spp ({DETECT_SPP}, then the reference's) are "
            f"the cheapest pair whose best block clears its critical value by {POWER_MARGIN} (detection "
@@ -437,6 +439,8 @@ def merge_parts(parts: list[dict], catalog_names: list[str]) -> tuple[list[dict]
             results.append(r)
         skipped += p.get("skipped", [])
     skipped = [s for s in skipped if s["scene"] not in seen]
+    listed = seen.keys() | {s["scene"] for s in skipped}
+    skipped += [{"scene": n, "skipped": "in none of the merged parts"} for n in catalog_names if n not in listed]
     rank = {n: i for i, n in enumerate(catalog_names)}
     results.sort(key=lambda r: rank.get(r["scene"], len(rank)))
     return results, skipped
