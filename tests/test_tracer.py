@@ -373,3 +373,27 @@ def test_unresolved_shadow_and_bounce_rays_are_counted(mi, tmp_path, monkeypatch
     assert counts["camera"] == 0, counts
     # every pixel sees the floor and its shadow ray to the light crosses the fabric's box
     assert counts["shadow"] > 0 and counts["bounce"] > 0, counts
+
+
+def test_yarn_hit_depth_is_the_distance_from_the_camera_on_translated_fabrics(mi):
+    """The depth of a yarn hit is formed from cell-local vectors (world positions are coarse far
+    out); on fabrics whose to_world translates them (scenes/reference/exploded.xml: two fabrics
+    at x = -2.1 and +2.1 mm, raised by 0.6 and 0.3 mm) it must still equal the distance of the hit
+    point from the camera. A translation applied to that vector (as to a point) breaks it by
+    up to 4 % on this view."""
+    import os
+    from mitsuba_fabric.jobs import render as R
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    scene = R.load_scene(os.path.join(root, "scenes", "reference", "exploded.xml"), (48, 36))
+    a = R.pixel_centre_aovs(scene, keep_points=True)
+    yarn = np.asarray(a["yarn_index"]) >= 0
+    assert yarn.sum() > 200
+    # the origins of the pixel-centre rays (the camera's, moved to its near plane)
+    w, h = 48, 36
+    idx = np.arange(w * h)
+    pos = mi.Point2f(mi.Float((idx % w + 0.5) / w), mi.Float((idx // w + 0.5) / h))
+    ray, _ = scene.sensors()[0].sample_ray_differential(0.0, 0.5, pos, mi.Point2f(0.5, 0.5))
+    origin = np.stack([np.asarray(c) for c in (ray.o.x, ray.o.y, ray.o.z)], -1).reshape(h, w, 3)
+    expected = np.linalg.norm(np.asarray(a["position"])[yarn] - origin[yarn], axis=-1)
+    rel = np.abs(np.asarray(a["depth"])[yarn] - expected) / expected
+    assert rel.max() < 1e-4, f"depth off the hit's distance by up to {rel.max():.2%}"

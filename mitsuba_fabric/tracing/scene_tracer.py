@@ -249,7 +249,9 @@ class SceneTracer:
         cell, p_hit = field.cell_step(p_stop, cell)
         p_local = self._project(f, p_hit, active, cell)
         # distance from the ray origin without forming world positions (they are coarse far out)
-        travel = mi.Vector3f(p_stop - o_cell) + (p_local - p_hit)
+        # both terms as vectors: Point3f - Point3f stays a Point3f in Dr.Jit, and a transform
+        # applied to a point adds the fabric's translation
+        travel = mi.Vector3f(p_stop - o_cell) + mi.Vector3f(p_local - p_hit)
         _, comp, yarn_index, type_id, tangent = field.surface(p_local, cell)
         g = field.gradient(p_local, f.grad_h, cell)
         n = dr.normalize(f.to_world @ mi.Normal3f(g))
