@@ -1,4 +1,5 @@
-"""The benchmark fabrics of ``fabric_scale.py`` and ``flagship.py``: masks and scene text.
+"""The benchmark fabrics of ``fabric_scale.py`` and ``flagship.py``: masks and scene text (and the
+process memory reading both report).
 
 ``satin`` -- an 8-end satin (step 3), silk warp (2 plies x 7 fibres), weft ``silk silk silk
 gilt`` (every fourth pick a metallic-cover yarn), no masks. ``espolin`` -- the same yarns as a
@@ -124,3 +125,12 @@ def scene_xml(shape: str, sensor: str, width: int, height: int, spp: int, max_de
 <emitter type="directional"><vector name="direction" x="0.3" y="0.4" z="-1"/><rgb name="irradiance" value="2"/></emitter>
 {shape}
 </scene>'''
+
+
+def rss_mb() -> float:
+    """This process's resident memory now (MB), from /proc/self/status."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")

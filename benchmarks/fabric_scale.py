@@ -38,14 +38,6 @@ sys.path.insert(0, HERE)
 import espolin_scene as S  # noqa: E402  (the shared fabric and scene text)
 
 
-def rss_mb() -> float:
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    return float("nan")
-
-
 def scene_xml(n_ends, n_picks, config, view, res, spp):
     X, Y = S.extent(n_ends, n_picks)
     if view == "close":
@@ -64,7 +56,7 @@ def child(args):
     mi = mf.set_variant(args.variant or mf.default_variant())
     from mitsuba_fabric.tracing.registry import fabrics_in
     from mitsuba_fabric.jobs.render import load_scene
-    base = rss_mb()
+    base = S.rss_mb()
     out = {"ends": n_ends, "picks": n_picks, "config": args.config, "base_mb": base}
     with tempfile.TemporaryDirectory() as tmp:
         if args.config == "espolin":
@@ -91,7 +83,7 @@ def child(args):
             out["pattern_bytes"] = field.texture_bytes
             del scene, inst, field
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    out["end_rss_mb"] = rss_mb()
+    out["end_rss_mb"] = S.rss_mb()
     print(json.dumps(out))
 
 

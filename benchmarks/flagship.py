@@ -195,14 +195,6 @@ def sensor_xml(view: str, n_ends: int, n_picks: int) -> str:
     return S.perspective_xml((0.0, -0.5 * dist, dist), (0.0, 0.0, 0.0), fov_axis="smaller")
 
 
-def rss_mb() -> float:
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    return float("nan")
-
-
 def peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -231,7 +223,7 @@ def child(args):
     mi = mf.set_variant(args.variant or mf.default_variant())
     from mitsuba_fabric.jobs.render import load_scene, pass_seed, pixel_centre_aovs
     out = {"view": args.view, "res": [width, height], "passes": args.passes, "spp": args.spp,
-           "base_rss_mb": rss_mb()}
+           "base_rss_mb": S.rss_mb()}
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         S.draw_masks(tmp, n_ends, n_picks)

@@ -317,21 +317,28 @@ def test_compare_profile_option(tmp_path):
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "realtime" in r.stderr
 
 
+def _espolin_lod_at_random_crossings(seed, n):
+    """scenes/espolin.xml's far-field LOD texture (untiled, one texel per crossing) and ``n``
+    random crossings (pick i, end j): (fabric data, scene data, texture, i, j)."""
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    from mitsuba_fabric.realtime import lod
+    _, data = _load(os.path.join(ROOT, "scenes", "espolin.xml"), (8, 8))
+    fd = data.fabrics[0]
+    desc = fd.inst.desc
+    tex, scale, _ = lod.statistics(fd, data.bsdfs)
+    assert scale == 1
+    rng = np.random.default_rng(seed)
+    return fd, data, tex, rng.integers(0, desc.weft.count, n), rng.integers(0, desc.warp.count, n)
+
+
 def test_far_field_statistics_name_the_yarn_on_top():
     """The LOD texture's colour at a crossing is the albedo of the yarn the reference field finds
     on top there (the yarn nearest to a point above the crossing centre), zones included."""
-    import mitsuba_fabric as mf
-    mf.set_variant("llvm_ad_rgb")
     import mitsuba as mi
     from mitsuba_fabric.realtime import lod
-    scene, data = _load(os.path.join(ROOT, "scenes", "espolin.xml"), (8, 8))
-    fd = data.fabrics[0]
+    fd, data, tex, i, j = _espolin_lod_at_random_crossings(seed=5, n=400)
     desc = fd.inst.desc
-    tex, scale, tiled = lod.statistics(fd, data.bsdfs)
-    assert scale == 1
-    rng = np.random.default_rng(5)
-    i = rng.integers(0, desc.weft.count, 400)
-    j = rng.integers(0, desc.warp.count, 400)
     x = (j - 0.5 * (desc.warp.count - 1)) * desc.warp.spacing
     y = (i - 0.5 * (desc.weft.count - 1)) * desc.weft.spacing
     # the yarn on top: the first one a ray straight down through the crossing centre meets
@@ -415,17 +422,9 @@ def test_far_field_mean_normals_match_the_field():
     Registration: the texture is closer to the measured normals at its own crossings than at any
     of the eight one-crossing shifts (no threshold: the right alignment must be the best one).
     Planted defect: the texture shifted by one end is not."""
-    import mitsuba_fabric as mf
-    mf.set_variant("llvm_ad_rgb")
     from mitsuba_fabric.realtime import lod
-    scene, data = _load(os.path.join(ROOT, "scenes", "espolin.xml"), (8, 8))
-    fd = data.fabrics[0]
+    fd, data, tex, i, j = _espolin_lod_at_random_crossings(seed=6, n=200)
     desc = fd.inst.desc
-    tex, scale, tiled = lod.statistics(fd, data.bsdfs)
-    assert scale == 1
-    rng = np.random.default_rng(6)
-    i = rng.integers(0, desc.weft.count, 200)
-    j = rng.integers(0, desc.warp.count, 200)
     ref = _crossing_mean_normals(fd.inst.field(), desc, i, j)
 
     def err(m):

@@ -533,7 +533,7 @@ class FieldGenerator:
             if layer.curvature is not None and layer.max_slope > 0.0:
                 # the shear's factor along the segment to the nearest surface (shorter than |dy|)
                 kk = max(1.0, (R1 / R2) / layer._min_scale)
-                L.append(f"    float dd = box;")
+                L.append("    float dd = box;")
                 L.append(f"    if (!(box > {fl(margin)})) {{ float dy = {name}_d(v, {cy}, zloc, ref);"
                          f" dd = dy / ({fl(kk)} * {self.p}_shl(dh, {fl(layer.curvature)}, dy, {fl(layer.max_slope)})); }}")
             else:
@@ -621,10 +621,15 @@ class FieldGenerator:
         o("}")
 
     def ground_layer(self, lname, layer: _GroundLayer):
-        o, desc, p = self.out, self.desc, self.p
         for ci, f in enumerate(layer.fields):
             self.yarn_fns(f"{lname}_c{ci}", f, layer)
         self.over_height_fns(lname, layer)
+        self._warp_like_evals(lname, layer)
+
+    def _warp_like_evals(self, lname, layer):
+        """The yarn-type sequence constants and the three evaluators (distance, surface, along a
+        direction) of a ground or binding layer, whose height functions are already emitted."""
+        o = self.out
         seq = [int(t) for t in layer.seq]
         multi_cls = len(layer.fields) > 1
         if len(seq) > 1:
@@ -800,15 +805,7 @@ class FieldGenerator:
         o("  h1 = i1 == i0 ? h0 : h1;")
         o(f"  h = h0 + (h1 - h0) * blend; dh = (h1 - h0) * dblend / {fl(layer.s_c)};")
         o("}")
-        seq = [int(t) for t in layer.seq]
-        multi_cls = len(layer.fields) > 1
-        if len(seq) > 1:
-            o(f"const int {lname}_seq[{len(seq)}] = int[{len(seq)}]({', '.join(str(t) for t in seq)});")
-        if multi_cls:
-            cls = [layer.class_of[t] for t in seq]
-            o(f"const int {lname}_cls[{len(seq)}] = int[{len(seq)}]({', '.join(str(c) for c in cls)});")
-        for want_surface in (False, True, "along"):
-            self._ground_eval(lname, layer, want_surface, seq, multi_cls)
+        self._warp_like_evals(lname, layer)
 
     # ---- zone layers ---------------------------------------------------------------------------
     def zone_layer(self, lname, layer: _ZoneLayer):
@@ -885,7 +882,7 @@ class FieldGenerator:
         o("    for (int q = 0; q < 2; q++) {")
         o("      bool valid = q == 0 ? (k0 != 0u) : ((k1 != 0u) && !same);")
         o("      uint label = q == 0 ? k0 : k1;")
-        o(f"      float h = q == 0 ? h0 + (hA1 - h0) * blend : h1;")
+        o("      float h = q == 0 ? h0 + (hA1 - h0) * blend : h1;")
         o(f"      float dh = q == 0 ? (hA1 - h0) * dblend / {fl(sc)} : 0.0;")
         o(f"      float cut = q == 0 ? max(end_cut, same ? -{fl(BIG)} : l - (x0 + {fl(half)})) : max(end_cut, (x1 - {fl(half)}) - l);")
         o("      float w = z - h;")
