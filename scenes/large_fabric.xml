@@ -36,6 +36,9 @@
         <integer name="weft.count" value="5346"/>
         <float name="weft.spacing" value="0.15"/>
         <string name="weft.yarns" value="weft_silk"/>
+        <!-- crimp 0.034375 mm = 1.25 x the default 0.0275 mm (the mean of the layers' half-heights: crossing
+             yarns then touch at the crossing point but overlap beside it; benchmarks/overlap.py) -->
+        <float name="crimp" value="0.034375"/>
         <string name="weave" value="satin(n=8, step=3)"/>
         <string name="technique" value="damask"/>
         <string name="background" value="masks/medallion_repeat.png"/>

@@ -34,6 +34,9 @@
         <integer name="weft.count" value="40"/>
         <float name="weft.spacing" value="0.35"/>
         <string name="weft.yarns" value="weft_silk"/>
+        <!-- crimp 0.0875 mm = 1.25 x the default 0.07 mm (the mean of the layers' half-heights: crossing
+             yarns then touch at the crossing point but overlap beside it; benchmarks/overlap.py) -->
+        <float name="crimp" value="0.0875"/>
         <string name="weave" value="satin(n=8, step=3)"/>
         <string name="technique" value="damask"/>
         <string name="background" value="masks/damask_lily.png"/>

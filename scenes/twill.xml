@@ -30,11 +30,11 @@
         <integer name="warp.count" value="32"/>
         <float name="warp.spacing" value="0.5"/>
         <string name="warp.yarns" value="indigo"/>
-        <float name="warp.crimp" value="0.07"/>
+        <float name="warp.crimp" value="0.1225"/>
         <integer name="weft.count" value="24"/>
         <float name="weft.spacing" value="0.55"/>
         <string name="weft.yarns" value="ecru"/>
-        <float name="weft.crimp" value="0.16"/>
+        <float name="weft.crimp" value="0.28"/>
         <float name="compression" value="0.25"/>
         <string name="weave" value="twill(up=3, down=1, direction=Z)"/>
 

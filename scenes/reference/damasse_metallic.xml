@@ -2,12 +2,14 @@
 <!-- Reference scene "damasse_metallic": scenes/damasse_metallic.xml unchanged except for the box reconstruction filter
      (pixels independent, as the multi-scale Z-test of the oracle requires), mask paths relative
      to this folder and the reference resolution. -->
-<!-- damasse_metallic.xml: a damassé with a metallic weft, 40 x 40 yarns at 0.35 mm. The ground is a
+<!-- damasse_metallic.xml: a damassé with a metallic weft, 40 x 40 passes at 0.35 mm. The ground is a
      silk damask (5-end satin, inverted in the figure of masks/damask_lily.png); a continuous
-     ("lancé") silver-gilt weft runs on every pick, floating on the face in the figure and on the
-     back in the ground, bound on both faces by a binding end every 6 ends (ties moving 2 ends per
-     pick). Its zone has no mask of its own: with technique = damasse_metallic the zone's mask
-     defaults to the figure (outside the background). Units: mm. -->
+     ("lancé") silver-gilt weft follows every ground pick on its own pick, half a pick spacing later
+     (zones.pick_position = between), floating on the face in the figure and on the back in the
+     ground, bound on both faces by a binding end every 6 ends (ties moving 2 ends per pick). The
+     fine ground weft and the gilt weft fit side by side on their picks (0.075 + 0.085 mm half-widths,
+     cover included, within 0.175 mm). Its zone has no mask of its own: with technique =
+     damasse_metallic the zone's mask defaults to the figure (outside the background). Units: mm. -->
 <scene version="3.0.0">
     <default name="spp" value="16"/>
     <default name="resx" value="128"/>
@@ -36,11 +38,12 @@
         <string name="warp.yarns" value="silk"/>
         <integer name="weft.count" value="40"/>
         <float name="weft.spacing" value="0.35"/>
-        <string name="weft.yarns" value="silk"/>
+        <string name="weft.yarns" value="silk_weft"/>
         <string name="weave" value="satin(n=5)"/>
         <string name="technique" value="damasse_metallic"/>
         <string name="background" value="../masks/damask_lily.png"/>
         <string name="zones" value="gilt"/>
+        <string name="zones.pick_position" value="between"/>
 
         <float name="silk.radius_width" value="0.16"/>
         <float name="silk.radius_height" value="0.07"/>
@@ -51,8 +54,17 @@
             <rgb name="reflectance" value="0.1, 0.25, 0.2"/>
         </bsdf>
 
-        <float name="gilt.radius_width" value="0.16"/>
-        <float name="gilt.radius_height" value="0.08"/>
+        <float name="silk_weft.radius_width" value="0.075"/>
+        <float name="silk_weft.radius_height" value="0.06"/>
+        <integer name="silk_weft.fibres" value="7"/>
+        <float name="silk_weft.fibre_twist" value="0.3"/>
+        <bsdf type="yarn" name="silk_weft.bsdf">
+            <string name="preset" value="silk"/>
+            <rgb name="reflectance" value="0.1, 0.25, 0.2"/>
+        </bsdf>
+
+        <float name="gilt.radius_width" value="0.07"/>
+        <float name="gilt.radius_height" value="0.06"/>
         <integer name="gilt.fibres" value="5"/>
         <float name="gilt.cover_bandwidth" value="0.9"/>
         <float name="gilt.cover_twist" value="3.5"/>

@@ -36,6 +36,9 @@
         <integer name="weft.count" value="12"/>
         <float name="weft.spacing" value="0.5"/>
         <string name="weft.yarns" value="silk_weft silk_weft silk_weft gilt"/>
+        <!-- crimp 0.1575 mm = 1.25 x the default 0.126 mm (the mean of the layers' half-heights: crossing
+             yarns then touch at the crossing point but overlap beside it; benchmarks/overlap.py) -->
+        <float name="crimp" value="0.1575"/>
         <string name="weave" value="plain"/>
 
         <float name="silk.radius_width" value="0.22"/>

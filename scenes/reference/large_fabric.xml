@@ -37,6 +37,9 @@
         <integer name="weft.count" value="200"/>
         <float name="weft.spacing" value="0.4"/>
         <string name="weft.yarns" value="cream"/>
+        <!-- crimp 0.125 mm = 1.25 x the default 0.1 mm (the mean of the layers' half-heights: crossing
+             yarns then touch at the crossing point but overlap beside it; benchmarks/overlap.py) -->
+        <float name="crimp" value="0.125"/>
         <string name="weave" value="twill(up=2, down=1)"/>
 
         <float name="red.radius_width" value="0.18"/>

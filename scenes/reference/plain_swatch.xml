@@ -37,6 +37,9 @@
         <integer name="weft.count" value="10"/>
         <float name="weft.spacing" value="0.5"/>
         <string name="weft.yarns" value="weft_silk"/>
+        <!-- crimp 0.15 mm = 1.25 x the default 0.12 mm (the mean of the layers' half-heights: crossing
+             yarns then touch at the crossing point but overlap beside it; benchmarks/overlap.py) -->
+        <float name="crimp" value="0.15"/>
         <string name="weave" value="plain"/>
 
         <float name="warp_silk.radius_width" value="0.22"/>

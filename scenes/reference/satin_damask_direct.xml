@@ -34,6 +34,9 @@
         <integer name="weft.count" value="40"/>
         <float name="weft.spacing" value="0.3"/>
         <string name="weft.yarns" value="weft_silk"/>
+        <!-- crimp 0.075 mm = 1.25 x the default 0.06 mm (the mean of the layers' half-heights: crossing
+             yarns then touch at the crossing point but overlap beside it; benchmarks/overlap.py) -->
+        <float name="crimp" value="0.075"/>
         <string name="weave" value="11101111011110111101;
                                     10111101111011110111;
                                     11110111101111011110;
