@@ -16,8 +16,10 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-SCENES = ["default.xml", "twill.xml", "satin_damask.xml", "damasse_metallic.xml", "espolin.xml", "lampas.xml",
-          "espolin_section.xml", "lampas_section.xml"]
+SCENES = ["default.xml", "twill.xml", "satin_damask.xml", "large_fabric.xml", "damasse_metallic.xml", "espolin.xml",
+          "lampas.xml", "espolin_section.xml", "lampas_section.xml", "reference/plain_swatch.xml",
+          "reference/satin_damask.xml", "reference/large_fabric.xml"]
+SCENE_DIR = os.path.join(HERE, "..", "scenes")
 
 
 def main(argv=None) -> int:
@@ -36,7 +38,7 @@ def main(argv=None) -> int:
     from mitsuba_fabric.field.overlap import format_table, gate, measure
     from mitsuba_fabric.jobs.render import load_scene
     from mitsuba_fabric.tracing.registry import fabrics_in
-    paths = args.scenes or [os.path.join(HERE, "..", "scenes", s) for s in SCENES]
+    paths = args.scenes or [os.path.join(SCENE_DIR, s) for s in SCENES]
     rows, failed = [], []
     for path in paths:
         t0 = time.perf_counter()
@@ -46,7 +48,8 @@ def main(argv=None) -> int:
                 name: dataclasses.replace(lay, crimp=args.crimp_scale * desc.layer_crimp(lay))
                 for name, lay in (("warp", desc.warp), ("weft", desc.weft))})
         r = measure(desc, window_cells=args.cells or None)
-        name = os.path.basename(path)
+        rel = os.path.relpath(os.path.abspath(path), os.path.abspath(SCENE_DIR))
+        name = os.path.basename(path) if rel.startswith("..") else rel
         rows.append((name, r))
         problems = gate(r)
         if problems:

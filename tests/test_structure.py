@@ -57,6 +57,42 @@ def test_overlap_gate_trips_on_planted_defects(mi, defect):
     assert gate(measure(desc, window_cells=None)) != []
 
 
+#: The bundled scenes that keep crossing yarns apart (central 12 x 12 crossings); espolin.xml is
+#: left out on purpose: it keeps the real-time viewers' geometry (wefts on the ground pick's line,
+#: crimp = the layers' mean half-height), see docs/weaves_and_techniques.md.
+SEPARATE_YARN_SCENES = ["default.xml", "twill.xml", "satin_damask.xml", "large_fabric.xml",
+                        "damasse_metallic.xml", "espolin_section.xml", "lampas.xml",
+                        "reference/plain_swatch.xml", "reference/satin_damask.xml",
+                        "reference/large_fabric.xml"]
+
+
+def _scene_desc(mi, name):
+    import os
+
+    from mitsuba_fabric.jobs.render import load_scene
+    from mitsuba_fabric.tracing.registry import fabrics_in
+    root = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scenes")
+    return fabrics_in(load_scene(os.path.join(root, name)))[0].desc
+
+
+@pytest.mark.parametrize("name", SEPARATE_YARN_SCENES)
+def test_bundled_scenes_pass_the_overlap_gate(mi, name):
+    r = measure(_scene_desc(mi, name), window_cells=12)
+    assert gate(r) == [], f"{name}: {gate(r)}"
+
+
+def test_overlap_gate_trips_on_the_touching_crimp(mi):
+    """Planted defect: default.xml with the crimp at which the crossing yarns only touch at the
+    crossing point (the layers' mean half-height) overlaps beside the crossing and fails."""
+    import dataclasses
+    desc = _scene_desc(mi, "default.xml")
+    half_height = lambda layer: max(desc.yarn_types[i].half_height for i in layer.yarns)  # noqa: E731
+    touching = 0.5 * (half_height(desc.warp) + half_height(desc.weft))
+    assert desc.crimp > 1.2 * touching
+    bad = dataclasses.replace(desc, crimp=touching)
+    assert gate(measure(bad, window_cells=12)) != []
+
+
 # ------------------------------------------------------------------------------------------------
 # Section order
 

@@ -184,12 +184,12 @@ def gate(result: OverlapResult, max_percent: float = 1.0) -> list[str]:
 
 
 def format_table(rows: list[tuple[str, OverlapResult]]) -> str:
-    head = (f"| {'scene':<22} | {'layers':>6} | {'step mm':>7} | {'yarn mm3':>9} | {'overlap mm3':>11} | "
+    head = (f"| {'scene':<26} | {'layers':>6} | {'step mm':>7} | {'yarn mm3':>9} | {'overlap mm3':>11} | "
             f"{'overlap %':>9} | {'core cells':>10} | worst pair |")
     lines = [head, "|" + "|".join("-" * (len(c)) for c in head.split("|")[1:-1]) + "|"]
     for name, r in rows:
         worst = max(r.pair_volume.items(), key=lambda kv: kv[1])[0] if r.pair_volume else ("-", "-")
-        lines.append(f"| {name:<22} | {len(r.layers):>6} | {r.step:>7.4f} | {r.yarn_volume:>9.3f} | "
+        lines.append(f"| {name:<26} | {len(r.layers):>6} | {r.step:>7.4f} | {r.yarn_volume:>9.3f} | "
                      f"{r.overlap_volume:>11.4f} | {r.overlap_percent:>9.2f} | {r.core_cells:>10} | "
                      f"{worst[0]} / {worst[1]} |")
     return "\n".join(lines)
