@@ -62,6 +62,16 @@ OVER_RELAXATION = 1.6
 #: After a failed over-relaxed step the ray's excess omega - 1 shrinks by this factor: rays in a
 #: stiff field (where omega = 1.6 keeps failing) settle near plain steps, the others keep 1.6.
 OVER_RELAXATION_BACKOFF = 0.8
+#: Step relaxation from the field's slope along the ray (Bán and Valasek 2023, "Automatic step
+#: size relaxation in sphere tracing"): where the bound grows at slope m per unit length (m from
+#: the last two points), a step s keeps the free spheres of both ends overlapping while
+#: f + (f + m s) >= s, i.e. s <= 2 f / (1 - m); the ray takes SLOPE_SAFETY of that, between 1 and
+#: SLOPE_MAX_OMEGA times f (times the backed-off cap after failures). Only a prediction: the
+#: overlap is still checked after every step, and a step that fails it is undone as above.
+SLOPE_SAFETY = 0.95
+SLOPE_MAX_OMEGA = 4.0
+#: Slopes above this are taken as this (a bound cannot grow faster than the distance, slope 1).
+SLOPE_CLAMP = 0.95
 #: Without a footprint band, a ray whose plain sphere step falls below this fraction of the march
 #: step starts the sign march there instead of creeping on: near a surface of a stiff field (twist
 #: factors in the hundreds) the bound shrinks slowly, while the march crosses in a few fixed steps.
@@ -119,6 +129,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
     f_prev = dr.zeros(Float, dr.width(t))
     f_in = dr.zeros(Float, dr.width(t))               # field at t_in (f_prev then holds it at t_out)
     relaxed_step = dr.zeros(Float, dr.width(t))        # > 0: the last step was over-relaxed
+    last_step = dr.zeros(Float, dr.width(t))           # distance from the previous point
     while active:
         f = side * distance(o + d * t)
         eps = eps_abs + cone_l * t
@@ -152,11 +163,19 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         step = dr.select(escaped, relaxation * f, dr.maximum(f, eps))
         step = dr.select(marching, dr.maximum(step, dr.maximum(march_step, MARCH_MIN_ULPS * ULP * dr.abs(t))), step)
         # (an uncertified step never leaves the span: near its end take the plain step)
-        relaxed = ~failed & ~marching & escaped & (omega > 1.0) & (t + omega * f <= t_end)
-        step = dr.select(relaxed, omega * f, step)
+        # the relaxation from the field's slope along the ray since the previous point (the
+        # fixed omega at the first step and after a failure); its cap shrinks with omega's backoff
+        slope = (f - f_prev) / dr.maximum(last_step, 1e-30)
+        w_slope = SLOPE_SAFETY * 2.0 / (1.0 - dr.clip(slope, -1.0, SLOPE_CLAMP))
+        cap = 1.0 + (omega - 1.0) * ((SLOPE_MAX_OMEGA - 1.0) / (OVER_RELAXATION - 1.0))
+        w = dr.select(last_step > 0.0, dr.clip(w_slope, 1.0, cap), omega)
+        relaxed = ~failed & ~marching & escaped & (w > 1.0) & (t + w * f <= t_end)
+        step = dr.select(relaxed, w * f, step)
         f_prev = dr.select(failed | crossed, f_prev, f)
         relaxed_step = dr.select(relaxed, step, 0.0)
+        t_before = t
         t = dr.select(close | crossed | failed, t, t + step)
+        last_step = t - t_before
         steps += 1
         active &= ~close & ~crossed & (t <= t_end)
         spent = active & ~marching & (steps >= max_steps)
