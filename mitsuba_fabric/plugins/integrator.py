@@ -53,6 +53,29 @@ RR_MAX_SURVIVAL = 0.95
 # hide_emitters: how many directly visible area emitters a camera ray passes through at most
 # (stacked emitter surfaces; more is a degenerate scene, not worth an unbounded loop)
 MAX_HIDDEN_EMITTER_SKIPS = 16
+#: Path vertices traced in one symbolic loop over all paths before the loop switches to dropping
+#: finished paths (see ``sample``), and the vertex after which it switches back for the rare
+#: deeper paths (each compressed bounce is a separate kernel with its own Python tracing).
+COMPACT_AFTER = 1
+COMPACT_UNTIL = 16
+STATE_LABELS = ("sampler", "L", "beta", "eta", "depth", "active", "valid_ray", "prev_si", "prev_bsdf_pdf",
+                "prev_bsdf_delta", "si", "hit", "ray")
+
+
+def loop_stages(max_depth):
+    """The bounce loops ``sample`` runs: (label, mode, compress, vertex count it stops at), without
+    those no path reaches (a path scatters at vertices 0 .. max_depth - 2)."""
+    stages, first = [], 0
+    for label, mode, compress, until in (("fabric_path", "symbolic", None, COMPACT_AFTER),
+                                         ("fabric_path_compressed", "evaluated", True, COMPACT_UNTIL),
+                                         ("fabric_path_deep", "symbolic", None, None)):
+        if first >= max_depth - 1:
+            break
+        stages.append((label, mode, compress, until))
+        if until is None:
+            break
+        first = until
+    return stages
 
 
 def mis_weight(pdf_a, pdf_b):
@@ -215,16 +238,17 @@ class _FabricPath:
         ray = mi.Ray3f(ray)
         # unresolved rays by kind (0 camera, 1 bounce, 2 shadow), added up over render calls
         exhausted = dr.zeros(mi.UInt32, 3)
-        L = mi.Spectrum(0.0)                      # radiance estimate
-        beta = mi.Spectrum(1.0)                   # path throughput
-        eta = mi.Float(1.0)                       # relative IOR along the path
-        depth = mi.UInt32(0)
-        active = mi.Bool(active)
-        valid_ray = mi.Bool(not self.hide_emitters and scene.environment() is not None)
+        n = dr.width(ray.d)
+        L = dr.zeros(mi.Spectrum, n)              # radiance estimate
+        beta = dr.full(mi.Spectrum, 1.0, n)       # path throughput
+        eta = dr.full(mi.Float, 1.0, n)           # relative IOR along the path
+        depth = dr.zeros(mi.UInt32, n)
+        active = mi.Bool(active) & dr.full(mi.Bool, True, n)
+        valid_ray = dr.full(mi.Bool, not self.hide_emitters and scene.environment() is not None, n)
 
-        prev_si = dr.zeros(mi.SurfaceInteraction3f)
-        prev_bsdf_pdf = mi.Float(1.0)
-        prev_bsdf_delta = mi.Bool(True)
+        prev_si = dr.zeros(mi.Interaction3f, n)
+        prev_bsdf_pdf = dr.full(mi.Float, 1.0, n)
+        prev_bsdf_delta = dr.full(mi.Bool, True, n)
 
         # first hit, with its AOVs; hidden area emitters are skipped as Mitsuba's `path` does
         si, hit = tracer.intersect(scene, ray, active, cone, coherent=True)
@@ -239,68 +263,94 @@ class _FabricPath:
         aov_comp = dr.select(hit.exhausted, float(COMPONENT_UNRESOLVED), mi.Float(hit.component))
         dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(0), active & hit.exhausted)
         aov_steps = mi.Float(hit.steps)
+        L, valid_ray, active = self._arrive(scene, si, L, beta, depth, active, valid_ray, prev_si,
+                                            prev_bsdf_pdf, prev_bsdf_delta)
 
-        # the unresolved-ray counters are written by scatter, never loop state
-        while dr.hint(active, max_iterations=-1, label="fabric_path", exclude=[exhausted]):
-            bsdf = dr.select(hit.is_yarn, hit.bsdf, si.bsdf(ray))
-
-            # ---------------------- Direct emission ----------------------
-            ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
-            em_pdf = mi.Float(0.0)
-            if ~prev_bsdf_delta:
-                em_pdf = scene.pdf_emitter_direction(prev_si, ds, ~prev_bsdf_delta)
-            mis_bsdf = mis_weight(prev_bsdf_pdf, em_pdf)
-            visible_em = active & ~(self.hide_emitters & (depth == 0))
-            L += beta * mis_bsdf * ds.emitter.eval(si, visible_em & (prev_bsdf_pdf > 0.0))
-
-            active_next = (depth + 1 < self.max_depth) & si.is_valid()
-            valid_ray |= active & si.is_valid() & ~((si.emitter(scene) != None) & (depth == 0) & self.hide_emitters)  # noqa: E711
-
-            # ---------------------- Emitter sampling ----------------------
-            active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-            ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), False, active_em)
-            active_em &= ds.pdf != 0.0
-            wo = si.to_local(ds.d)
-            bsdf_val, bsdf_pdf = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
-            # a direction the BSDF does not scatter into (below an opaque surface) adds nothing
-            # whatever the visibility: no shadow ray for it
-            active_em &= dr.any(mi.unpolarized_spectrum(bsdf_val) != 0.0)
-            shadow = hit.spawn_ray_to(si, ds.p)
-            blocked, lost = tracer.occluded(scene, shadow, active_em, with_exhausted=True)
-            dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(2), active_em & lost)
-            active_em &= ~blocked
-            mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf))
-            L += dr.select(active_em, beta * mis_em * bsdf_val * em_weight, 0.0)
-
-            # ---------------------- BSDF sampling ----------------------
-            bs, bsdf_weight = bsdf.sample(bsdf_ctx, si, sampler.next_1d(), sampler.next_2d(), active_next)
-            ray = hit.spawn_ray(si, si.to_world(bs.wo))
-            eta *= bs.eta
-            beta *= bsdf_weight
-            prev_si = dr.detach(si, True)
-            prev_bsdf_pdf = bs.pdf
-            prev_bsdf_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
-
-            # ---------------------- Stopping criterion ----------------------
-            beta_max = dr.max(mi.unpolarized_spectrum(beta))
-            active_next &= beta_max != 0.0
-            rr_prob = dr.minimum(beta_max * dr.square(eta), RR_MAX_SURVIVAL)
-            rr_active = depth >= self.rr_depth
-            beta[rr_active] *= dr.rcp(rr_prob)
-            rr_continue = sampler.next_1d() < rr_prob
-            active_next &= ~rr_active | rr_continue
-
-            depth[si.is_valid()] += 1
-            active = active_next
-            # the vertex this ray finds scatters no further when depth + 1 reaches max_depth: there
-            # only an emitter counts, and a yarn (which emits nothing) need not be described
-            si, hit = tracer.intersect(scene, ray, active, yarn_surface=depth + 1 < self.max_depth)
-            dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(1), active & hit.exhausted)
+        # Bounces: one loop iteration per path vertex, a path's lane leaving the loop as soon as
+        # its ray has left the scene. Most paths end within COMPACT_AFTER vertices; after that,
+        # a lane among finished ones in a SIMD packet costs as much as a full packet (a loop runs
+        # until the packet's slowest lane is done), so the next bounces run as an evaluated loop
+        # that drops the finished paths after every bounce (Dr.Jit loop-state compression), and
+        # the rare paths beyond COMPACT_UNTIL vertices finish in one symbolic loop again.
+        state = (sampler, L, beta, eta, depth, active, valid_ray, prev_si, prev_bsdf_pdf,
+                 prev_bsdf_delta, si, hit, ray)
+        body = lambda *s: self._bounce(scene, tracer, bsdf_ctx, exhausted, *s)  # noqa: E731
+        for label, mode, compress, until in loop_stages(self.max_depth):
+            cond = (lambda *s: s[5]) if until is None else (lambda *s, u=until: s[5] & (s[4] < u))
+            state = dr.while_loop(state, cond, body, labels=STATE_LABELS, label=label, mode=mode,
+                                  compress=compress)
+        L, valid_ray = state[1], state[6]
 
         self._exhausted.append(exhausted)
         aovs = [aov_depth, aov_normal.x, aov_normal.y, aov_normal.z, aov_yarn, aov_comp, aov_steps] \
             if self.aovs else []
         return L, valid_ray, aovs
+
+    def _arrive(self, scene, si, L, beta, depth, active, valid_ray, prev_si, prev_bsdf_pdf,
+                prev_bsdf_delta):
+        """A ray of ``active`` paths has found ``si`` (the vertex after ``depth`` scattering
+        events): add what it sees emitted (MIS-weighted against the emitter sampling done at
+        ``prev_si``), and keep the paths whose vertex scatters further."""
+        ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
+        em_pdf = dr.select(~prev_bsdf_delta, scene.pdf_emitter_direction(prev_si, ds, active & ~prev_bsdf_delta), 0.0)
+        mis_bsdf = mis_weight(prev_bsdf_pdf, em_pdf)
+        visible_em = active & ~(self.hide_emitters & (depth == 0)) & (prev_bsdf_pdf > 0.0)
+        # (a path stopped by Russian roulette in this bounce may carry a non-finite beta)
+        L += dr.select(visible_em, beta * mis_bsdf * ds.emitter.eval(si, visible_em), 0.0)
+        valid_ray |= active & si.is_valid() & ~((si.emitter(scene) != None) & (depth == 0) & self.hide_emitters)  # noqa: E711
+        active &= si.is_valid() & (depth + 1 < self.max_depth)
+        return L, valid_ray, active
+
+    @dr.syntax
+    def _bounce(self, scene, tracer, bsdf_ctx, exhausted, sampler, L, beta, eta, depth, active,
+                valid_ray, prev_si, prev_bsdf_pdf, prev_bsdf_delta, si, hit, ray):
+        """One path vertex: next-event estimation at ``si``, a BSDF-sampled direction, Russian
+        roulette, the ray to the next vertex and what it sees emitted there (:meth:`_arrive`)."""
+        bsdf = dr.select(hit.is_yarn, hit.bsdf, si.bsdf(ray))
+
+        # ---------------------- Emitter sampling ----------------------
+        active_em = active & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+        ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), False, active_em)
+        active_em &= ds.pdf != 0.0
+        wo = si.to_local(ds.d)
+        bsdf_val, bsdf_pdf = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
+        # a direction the BSDF does not scatter into (below an opaque surface) adds nothing
+        # whatever the visibility: no shadow ray for it
+        active_em &= dr.any(mi.unpolarized_spectrum(bsdf_val) != 0.0)
+        shadow = hit.spawn_ray_to(si, ds.p)
+        blocked, lost = tracer.occluded(scene, shadow, active_em, with_exhausted=True)
+        dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(2), active_em & lost)
+        active_em &= ~blocked
+        mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf))
+        L += dr.select(active_em, beta * mis_em * bsdf_val * em_weight, 0.0)
+
+        # ---------------------- BSDF sampling ----------------------
+        bs, bsdf_weight = bsdf.sample(bsdf_ctx, si, sampler.next_1d(), sampler.next_2d(), active)
+        ray = hit.spawn_ray(si, si.to_world(bs.wo))
+        eta *= bs.eta
+        beta *= bsdf_weight
+        prev_si = mi.Interaction3f(dr.detach(si, True))
+        prev_bsdf_pdf = bs.pdf
+        prev_bsdf_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+
+        # ---------------------- Stopping criterion ----------------------
+        beta_max = dr.max(mi.unpolarized_spectrum(beta))
+        active &= beta_max != 0.0
+        rr_prob = dr.minimum(beta_max * dr.square(eta), RR_MAX_SURVIVAL)
+        rr_active = depth >= self.rr_depth
+        beta[rr_active] *= dr.rcp(rr_prob)
+        rr_continue = sampler.next_1d() < rr_prob
+        active &= ~rr_active | rr_continue
+
+        depth[active] += 1
+        # the vertex this ray finds scatters no further when depth + 1 reaches max_depth: there
+        # only an emitter counts, and a yarn (which emits nothing) need not be described
+        si, hit = tracer.intersect(scene, ray, active, yarn_surface=depth + 1 < self.max_depth)
+        dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(1), active & hit.exhausted)
+        L, valid_ray, active = self._arrive(scene, si, L, beta, depth, active, valid_ray, prev_si,
+                                            prev_bsdf_pdf, prev_bsdf_delta)
+        return (sampler, L, beta, eta, depth, active, valid_ray, prev_si, prev_bsdf_pdf,
+                prev_bsdf_delta, si, hit, ray)
 
     @dr.syntax
     def _skip_emitters(self, scene, tracer, si, ray, skip):
