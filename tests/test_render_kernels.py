@@ -1,4 +1,6 @@
-"""A fabric_path render is one kernel: the unresolved-ray counters ride along with the image."""
+"""A fabric_path render launches the same kernels whether or not the unresolved-ray counts of
+earlier renders are still pending: the counters ride along with the image, they never make Dr.Jit
+run the render again."""
 import numpy as np
 
 SCENE = """<scene version="3.0.0">
@@ -45,17 +47,18 @@ class _EagerCounts(list):
         super().append(counts)
 
 
-def test_one_kernel_per_render_and_counts_summed_over_renders(mi):
+def test_kernels_per_render_and_counts_summed_over_renders(mi):
     # a small sphere-tracing budget so that some rays sign-march and the counters are written
     scene = mi.load_string(SCENE.format(max_steps=8))
     integrator = scene.integrator()
     np.array(mi.render(scene, spp=2, seed=0))                       # compilation
     integrator.reset_budget_counts()
-    assert len(_render_kernels(mi, scene, 1)) == 1
+    kernels = len(_render_kernels(mi, scene, 1))
+    assert kernels == 1                       # a render this small runs as one symbolic loop
     first = integrator.budget_exhausted
-    assert len(_render_kernels(mi, scene, 2)) == 1                 # also with counts pending
+    assert len(_render_kernels(mi, scene, 2)) == kernels           # also with counts pending
     integrator.reset_budget_counts()
-    assert len(_render_kernels(mi, scene, 2)) == 1
+    assert len(_render_kernels(mi, scene, 2)) == kernels
     second = integrator.budget_exhausted
     integrator.reset_budget_counts()
     _render_kernels(mi, scene, 1)
@@ -65,4 +68,28 @@ def test_one_kernel_per_render_and_counts_summed_over_renders(mi):
     # the check trips on the planted defect (the whole render runs again for the counters)
     integrator._exhausted = _EagerCounts()
     _render_kernels(mi, scene, 1)
-    assert len(_render_kernels(mi, scene, 2)) == 2
+    assert len(_render_kernels(mi, scene, 2)) == 2 * kernels
+
+
+def test_evaluated_bounces_match_the_symbolic_loop(mi, monkeypatch):
+    """The bounce-at-a-time path over live paths only gives the image of the single symbolic
+    loop, bit for bit (same random numbers, same arithmetic), and counts the same unresolved rays;
+    the check fails when the evaluated bounces drop the shadow rays' contributions."""
+    from mitsuba_fabric.plugins import integrator as I
+    scene = mi.load_string(SCENE.format(max_steps=8))
+    integ = scene.integrator()
+
+    def render(threshold):
+        monkeypatch.setattr(I, "EVALUATED_MIN_PATHS", threshold)
+        integ.reset_budget_counts()
+        img = np.array(mi.render(scene, spp=2, seed=4))
+        return img, integ.budget_exhausted
+
+    symbolic, counts_s = render(1 << 30)
+    evaluated, counts_e = render(1)            # every bounce evaluated, down to the last path
+    assert np.array_equal(symbolic, evaluated)
+    assert counts_s == counts_e
+    monkeypatch.setattr(type(integ), "_compacted_shadows",
+                        lambda self, scene, tracer, exhausted, L, *a: L)
+    dropped, _ = render(1)
+    assert not np.allclose(dropped, symbolic)

@@ -15,6 +15,14 @@ queries are skipped where their answer cannot matter: no shadow ray where the BS
 and the ray that ends a path at ``max_depth`` only learns whether a yarn (which emits nothing)
 comes first, not where or with which normal.
 
+Execution: the camera rays, then one bounce at a time while at least ``EVALUATED_MIN_PATHS`` paths
+live. Each such bounce is evaluated on its own, and its shadow rays and bounce rays are traced
+over the paths that cast them only, gathered side by side (``dr.compress``), so that SIMD packets
+hold no finished paths and no lanes without a shadow ray (a packet runs a loop until its slowest
+lane is done). The remaining bounces of the last live paths run as one symbolic loop, as does a
+whole render of fewer samples. Both run the same bounce code on the same random numbers (the
+image does not depend on which ran); a path leaves as soon as its ray has left the scene.
+
 AOVs (first camera-ray hit): ``depth`` (world distance, 0 on a miss), ``normal`` (world shading
 normal), ``yarn_index`` (-1 off yarns; warp j -> j, weft i -> n_ends + i), ``component``
 (0 none / native, 1 fibre, 2 metal cover, 3 unresolved: the camera ray crossed a fabric whose trace
@@ -53,29 +61,14 @@ RR_MAX_SURVIVAL = 0.95
 # hide_emitters: how many directly visible area emitters a camera ray passes through at most
 # (stacked emitter surfaces; more is a degenerate scene, not worth an unbounded loop)
 MAX_HIDDEN_EMITTER_SKIPS = 16
-#: Path vertices traced in one symbolic loop over all paths before the loop switches to dropping
-#: finished paths (see ``sample``), and the vertex after which it switches back for the rare
-#: deeper paths (each compressed bounce is a separate kernel with its own Python tracing).
-COMPACT_AFTER = 1
-COMPACT_UNTIL = 16
+#: Bounces run one at a time over the live paths only (an evaluated loop: shadow rays and bounce
+#: rays of the live paths gathered side by side into SIMD packets) while at least this many paths
+#: live; below it (and for a whole render with fewer samples) the rest run as one symbolic loop.
+#: Each evaluated bounce traces its kernels again in Python (~0.1 s), which a bounce over a few
+#: thousand live paths does not earn back.
+EVALUATED_MIN_PATHS = 1 << 16
 STATE_LABELS = ("sampler", "L", "beta", "eta", "depth", "active", "valid_ray", "prev_si", "prev_bsdf_pdf",
                 "prev_bsdf_delta", "si", "hit", "ray")
-
-
-def loop_stages(max_depth):
-    """The bounce loops ``sample`` runs: (label, mode, compress, vertex count it stops at), without
-    those no path reaches (a path scatters at vertices 0 .. max_depth - 2)."""
-    stages, first = [], 0
-    for label, mode, compress, until in (("fabric_path", "symbolic", None, COMPACT_AFTER),
-                                         ("fabric_path_compressed", "evaluated", True, COMPACT_UNTIL),
-                                         ("fabric_path_deep", "symbolic", None, None)):
-        if first >= max_depth - 1:
-            break
-        stages.append((label, mode, compress, until))
-        if until is None:
-            break
-        first = until
-    return stages
 
 
 def mis_weight(pdf_a, pdf_b):
@@ -266,19 +259,24 @@ class _FabricPath:
         L, valid_ray, active = self._arrive(scene, si, L, beta, depth, active, valid_ray, prev_si,
                                             prev_bsdf_pdf, prev_bsdf_delta)
 
-        # Bounces: one loop iteration per path vertex, a path's lane leaving the loop as soon as
-        # its ray has left the scene. Most paths end within COMPACT_AFTER vertices; after that,
-        # a lane among finished ones in a SIMD packet costs as much as a full packet (a loop runs
-        # until the packet's slowest lane is done), so the next bounces run as an evaluated loop
-        # that drops the finished paths after every bounce (Dr.Jit loop-state compression), and
-        # the rare paths beyond COMPACT_UNTIL vertices finish in one symbolic loop again.
+        # Bounces: one per path vertex; a path stops as soon as its ray has left the scene. While
+        # many paths live, each bounce is evaluated on its own over the live paths only (a lane of
+        # a finished path in a SIMD packet would cost as much as a live one: a loop runs until
+        # the packet's slowest lane is done); the last few live paths finish in a symbolic loop.
         state = (sampler, L, beta, eta, depth, active, valid_ray, prev_si, prev_bsdf_pdf,
                  prev_bsdf_delta, si, hit, ray)
-        body = lambda *s: self._bounce(scene, tracer, bsdf_ctx, exhausted, *s)  # noqa: E731
-        for label, mode, compress, until in loop_stages(self.max_depth):
-            cond = (lambda *s: s[5]) if until is None else (lambda *s, u=until: s[5] & (s[4] < u))
-            state = dr.while_loop(state, cond, body, labels=STATE_LABELS, label=label, mode=mode,
-                                  compress=compress)
+        live = dr.width(ray.d) if self.max_depth > 1 else 0
+        if dr.hint(live >= EVALUATED_MIN_PATHS, mode="scalar"):
+            # the camera hits, once (the AOVs and every bounce read them)
+            dr.eval(state, aov_depth, aov_normal, aov_yarn, aov_comp, aov_steps)
+        while dr.hint(live >= EVALUATED_MIN_PATHS, mode="scalar"):
+            state = self._bounce(scene, tracer, bsdf_ctx, exhausted, True, *state)
+            dr.eval(state)
+            live = dr.count(state[5])[0]
+        if dr.hint(live > 0, mode="scalar"):
+            state = dr.while_loop(state, lambda *s: s[5],
+                                  lambda *s: self._bounce(scene, tracer, bsdf_ctx, exhausted, False, *s),
+                                  labels=STATE_LABELS, label="fabric_path", mode="symbolic")
         L, valid_ray = state[1], state[6]
 
         self._exhausted.append(exhausted)
@@ -301,8 +299,40 @@ class _FabricPath:
         active &= si.is_valid() & (depth + 1 < self.max_depth)
         return L, valid_ray, active
 
+    def _compacted_intersect(self, scene, tracer, ray, active, yarn_surface):
+        """``tracer.intersect`` for the lanes ``active`` only, gathered into a dense array (an
+        evaluated loop's body); the other lanes get an invalid interaction."""
+        ids = dr.compress(active)
+        n = dr.width(active)
+        si = dr.zeros(mi.SurfaceInteraction3f, n)
+        hit = FabricHitInfo()
+        hit = dr.zeros(type(hit), n)
+        if dr.width(ids) == 0:
+            return si, hit
+        si_c, hit_c = tracer.intersect(scene, dr.gather(mi.Ray3f, ray, ids), dr.full(mi.Bool, True, dr.width(ids)),
+                                       yarn_surface=dr.gather(mi.Bool, yarn_surface, ids))
+        dr.eval(si_c, hit_c)
+        dr.scatter(si, si_c, ids)
+        dr.scatter(hit, hit_c, ids)
+        return si, hit
+
+    def _compacted_shadows(self, scene, tracer, exhausted, L, shadow, contribution, cast):
+        """Shadow rays of the lanes ``cast`` only, gathered into a dense array (an evaluated loop's
+        body: the shading before them is evaluated here); adds the unblocked contributions to L."""
+        ids = dr.compress(cast)
+        if dr.width(ids) == 0:
+            return L
+        blocked, lost = tracer.occluded(scene, dr.gather(mi.Ray3f, shadow, ids), dr.full(mi.Bool, True, dr.width(ids)),
+                                        with_exhausted=True)
+        dr.eval(blocked, lost)            # one kernel for both uses below
+        dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(2), lost)
+        add = dr.select(blocked, 0.0, dr.gather(mi.Spectrum, contribution, ids))
+        L = mi.Spectrum(L)
+        dr.scatter_reduce(dr.ReduceOp.Add, L, add, ids)
+        return L
+
     @dr.syntax
-    def _bounce(self, scene, tracer, bsdf_ctx, exhausted, sampler, L, beta, eta, depth, active,
+    def _bounce(self, scene, tracer, bsdf_ctx, exhausted, compact, sampler, L, beta, eta, depth, active,
                 valid_ray, prev_si, prev_bsdf_pdf, prev_bsdf_delta, si, hit, ray):
         """One path vertex: next-event estimation at ``si``, a BSDF-sampled direction, Russian
         roulette, the ray to the next vertex and what it sees emitted there (:meth:`_arrive`)."""
@@ -318,11 +348,15 @@ class _FabricPath:
         # whatever the visibility: no shadow ray for it
         active_em &= dr.any(mi.unpolarized_spectrum(bsdf_val) != 0.0)
         shadow = hit.spawn_ray_to(si, ds.p)
-        blocked, lost = tracer.occluded(scene, shadow, active_em, with_exhausted=True)
-        dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(2), active_em & lost)
-        active_em &= ~blocked
         mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf))
-        L += dr.select(active_em, beta * mis_em * bsdf_val * em_weight, 0.0)
+        contribution = beta * mis_em * bsdf_val * em_weight
+        if dr.hint(compact, mode="scalar"):
+            # only the paths that cast a shadow ray trace one, side by side in the SIMD packets
+            L = self._compacted_shadows(scene, tracer, exhausted, L, shadow, contribution, active_em)
+        else:
+            blocked, lost = tracer.occluded(scene, shadow, active_em, with_exhausted=True)
+            dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(2), active_em & lost)
+            L += dr.select(active_em & ~blocked, contribution, 0.0)
 
         # ---------------------- BSDF sampling ----------------------
         bs, bsdf_weight = bsdf.sample(bsdf_ctx, si, sampler.next_1d(), sampler.next_2d(), active)
@@ -345,7 +379,10 @@ class _FabricPath:
         depth[active] += 1
         # the vertex this ray finds scatters no further when depth + 1 reaches max_depth: there
         # only an emitter counts, and a yarn (which emits nothing) need not be described
-        si, hit = tracer.intersect(scene, ray, active, yarn_surface=depth + 1 < self.max_depth)
+        if dr.hint(compact, mode="scalar"):
+            si, hit = self._compacted_intersect(scene, tracer, ray, active, depth + 1 < self.max_depth)
+        else:
+            si, hit = tracer.intersect(scene, ray, active, yarn_surface=depth + 1 < self.max_depth)
         dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(1), active & hit.exhausted)
         L, valid_ray, active = self._arrive(scene, si, L, beta, depth, active, valid_ray, prev_si,
                                             prev_bsdf_pdf, prev_bsdf_delta)
@@ -360,7 +397,7 @@ class _FabricPath:
         todo = mi.Bool(skip)
         it = mi.UInt32(0)
         r = mi.Ray3f(ray)
-        while todo:
+        while dr.hint(todo, mode="symbolic"):
             r = hit_out.spawn_ray(si_out, r.d)
             s2, h2 = tracer.intersect(scene, r, todo)
             si_out = dr.select(todo, s2, si_out)
