@@ -15,6 +15,14 @@ queries are skipped where their answer cannot matter: no shadow ray where the BS
 and the ray that ends a path at ``max_depth`` only learns whether a yarn (which emits nothing)
 comes first, not where or with which normal.
 
+Execution: the camera rays, then one bounce at a time while at least ``EVALUATED_MIN_PATHS`` paths
+live. Each such bounce is evaluated on its own, and its shadow rays and bounce rays are traced
+over the paths that cast them only, gathered side by side (``dr.compress``), so that SIMD packets
+hold no finished paths and no lanes without a shadow ray (a packet runs a loop until its slowest
+lane is done). The remaining bounces of the last live paths run as one symbolic loop, as does a
+whole render of fewer samples. Both run the same bounce code on the same random numbers (the
+image does not depend on which ran); a path leaves as soon as its ray has left the scene.
+
 AOVs (first camera-ray hit): ``depth`` (world distance, 0 on a miss), ``normal`` (world shading
 normal), ``yarn_index`` (-1 off yarns; warp j -> j, weft i -> n_ends + i), ``component``
 (0 none / native, 1 fibre, 2 metal cover, 3 unresolved: the camera ray crossed a fabric whose trace
@@ -53,6 +61,14 @@ RR_MAX_SURVIVAL = 0.95
 # hide_emitters: how many directly visible area emitters a camera ray passes through at most
 # (stacked emitter surfaces; more is a degenerate scene, not worth an unbounded loop)
 MAX_HIDDEN_EMITTER_SKIPS = 16
+#: Bounces run one at a time over the live paths only (an evaluated loop: shadow rays and bounce
+#: rays of the live paths gathered side by side into SIMD packets) while at least this many paths
+#: live; below it (and for a whole render with fewer samples) the rest run as one symbolic loop.
+#: Each evaluated bounce traces its kernels again in Python (~0.1 s), which a bounce over a few
+#: thousand live paths does not earn back.
+EVALUATED_MIN_PATHS = 1 << 16
+STATE_LABELS = ("sampler", "L", "beta", "eta", "depth", "active", "valid_ray", "prev_si", "prev_bsdf_pdf",
+                "prev_bsdf_delta", "si", "hit", "ray")
 
 
 def mis_weight(pdf_a, pdf_b):
@@ -215,16 +231,17 @@ class _FabricPath:
         ray = mi.Ray3f(ray)
         # unresolved rays by kind (0 camera, 1 bounce, 2 shadow), added up over render calls
         exhausted = dr.zeros(mi.UInt32, 3)
-        L = mi.Spectrum(0.0)                      # radiance estimate
-        beta = mi.Spectrum(1.0)                   # path throughput
-        eta = mi.Float(1.0)                       # relative IOR along the path
-        depth = mi.UInt32(0)
-        active = mi.Bool(active)
-        valid_ray = mi.Bool(not self.hide_emitters and scene.environment() is not None)
+        n = dr.width(ray.d)
+        L = dr.zeros(mi.Spectrum, n)              # radiance estimate
+        beta = dr.full(mi.Spectrum, 1.0, n)       # path throughput
+        eta = dr.full(mi.Float, 1.0, n)           # relative IOR along the path
+        depth = dr.zeros(mi.UInt32, n)
+        active = mi.Bool(active) & dr.full(mi.Bool, True, n)
+        valid_ray = dr.full(mi.Bool, not self.hide_emitters and scene.environment() is not None, n)
 
-        prev_si = dr.zeros(mi.SurfaceInteraction3f)
-        prev_bsdf_pdf = mi.Float(1.0)
-        prev_bsdf_delta = mi.Bool(True)
+        prev_si = dr.zeros(mi.Interaction3f, n)
+        prev_bsdf_pdf = dr.full(mi.Float, 1.0, n)
+        prev_bsdf_delta = dr.full(mi.Bool, True, n)
 
         # first hit, with its AOVs; hidden area emitters are skipped as Mitsuba's `path` does
         si, hit = tracer.intersect(scene, ray, active, cone, coherent=True)
@@ -239,68 +256,138 @@ class _FabricPath:
         aov_comp = dr.select(hit.exhausted, float(COMPONENT_UNRESOLVED), mi.Float(hit.component))
         dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(0), active & hit.exhausted)
         aov_steps = mi.Float(hit.steps)
+        L, valid_ray, active = self._arrive(scene, si, L, beta, depth, active, valid_ray, prev_si,
+                                            prev_bsdf_pdf, prev_bsdf_delta)
 
-        # the unresolved-ray counters are written by scatter, never loop state
-        while dr.hint(active, max_iterations=-1, label="fabric_path", exclude=[exhausted]):
-            bsdf = dr.select(hit.is_yarn, hit.bsdf, si.bsdf(ray))
-
-            # ---------------------- Direct emission ----------------------
-            ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
-            em_pdf = mi.Float(0.0)
-            if ~prev_bsdf_delta:
-                em_pdf = scene.pdf_emitter_direction(prev_si, ds, ~prev_bsdf_delta)
-            mis_bsdf = mis_weight(prev_bsdf_pdf, em_pdf)
-            visible_em = active & ~(self.hide_emitters & (depth == 0))
-            L += beta * mis_bsdf * ds.emitter.eval(si, visible_em & (prev_bsdf_pdf > 0.0))
-
-            active_next = (depth + 1 < self.max_depth) & si.is_valid()
-            valid_ray |= active & si.is_valid() & ~((si.emitter(scene) != None) & (depth == 0) & self.hide_emitters)  # noqa: E711
-
-            # ---------------------- Emitter sampling ----------------------
-            active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-            ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), False, active_em)
-            active_em &= ds.pdf != 0.0
-            wo = si.to_local(ds.d)
-            bsdf_val, bsdf_pdf = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
-            # a direction the BSDF does not scatter into (below an opaque surface) adds nothing
-            # whatever the visibility: no shadow ray for it
-            active_em &= dr.any(mi.unpolarized_spectrum(bsdf_val) != 0.0)
-            shadow = hit.spawn_ray_to(si, ds.p)
-            blocked, lost = tracer.occluded(scene, shadow, active_em, with_exhausted=True)
-            dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(2), active_em & lost)
-            active_em &= ~blocked
-            mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf))
-            L += dr.select(active_em, beta * mis_em * bsdf_val * em_weight, 0.0)
-
-            # ---------------------- BSDF sampling ----------------------
-            bs, bsdf_weight = bsdf.sample(bsdf_ctx, si, sampler.next_1d(), sampler.next_2d(), active_next)
-            ray = hit.spawn_ray(si, si.to_world(bs.wo))
-            eta *= bs.eta
-            beta *= bsdf_weight
-            prev_si = dr.detach(si, True)
-            prev_bsdf_pdf = bs.pdf
-            prev_bsdf_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
-
-            # ---------------------- Stopping criterion ----------------------
-            beta_max = dr.max(mi.unpolarized_spectrum(beta))
-            active_next &= beta_max != 0.0
-            rr_prob = dr.minimum(beta_max * dr.square(eta), RR_MAX_SURVIVAL)
-            rr_active = depth >= self.rr_depth
-            beta[rr_active] *= dr.rcp(rr_prob)
-            rr_continue = sampler.next_1d() < rr_prob
-            active_next &= ~rr_active | rr_continue
-
-            depth[si.is_valid()] += 1
-            active = active_next
-            # the vertex this ray finds scatters no further when depth + 1 reaches max_depth: there
-            # only an emitter counts, and a yarn (which emits nothing) need not be described
-            si, hit = tracer.intersect(scene, ray, active, yarn_surface=depth + 1 < self.max_depth)
-            dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(1), active & hit.exhausted)
+        # Bounces: one per path vertex; a path stops as soon as its ray has left the scene. While
+        # many paths live, each bounce is evaluated on its own over the live paths only (a lane of
+        # a finished path in a SIMD packet would cost as much as a live one: a loop runs until
+        # the packet's slowest lane is done); the last few live paths finish in a symbolic loop.
+        state = (sampler, L, beta, eta, depth, active, valid_ray, prev_si, prev_bsdf_pdf,
+                 prev_bsdf_delta, si, hit, ray)
+        live = dr.width(ray.d) if self.max_depth > 1 else 0
+        if dr.hint(live >= EVALUATED_MIN_PATHS, mode="scalar"):
+            # the camera hits, once (the AOVs and every bounce read them)
+            dr.eval(state, aov_depth, aov_normal, aov_yarn, aov_comp, aov_steps)
+        while dr.hint(live >= EVALUATED_MIN_PATHS, mode="scalar"):
+            state = self._bounce(scene, tracer, bsdf_ctx, exhausted, True, *state)
+            dr.eval(state)
+            live = dr.count(state[5])[0]
+        if dr.hint(live > 0, mode="scalar"):
+            state = dr.while_loop(state, lambda *s: s[5],
+                                  lambda *s: self._bounce(scene, tracer, bsdf_ctx, exhausted, False, *s),
+                                  labels=STATE_LABELS, label="fabric_path", mode="symbolic")
+        L, valid_ray = state[1], state[6]
 
         self._exhausted.append(exhausted)
         aovs = [aov_depth, aov_normal.x, aov_normal.y, aov_normal.z, aov_yarn, aov_comp, aov_steps] \
             if self.aovs else []
         return L, valid_ray, aovs
+
+    def _arrive(self, scene, si, L, beta, depth, active, valid_ray, prev_si, prev_bsdf_pdf,
+                prev_bsdf_delta):
+        """A ray of ``active`` paths has found ``si`` (the vertex after ``depth`` scattering
+        events): add what it sees emitted (MIS-weighted against the emitter sampling done at
+        ``prev_si``), and keep the paths whose vertex scatters further."""
+        ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
+        em_pdf = dr.select(~prev_bsdf_delta, scene.pdf_emitter_direction(prev_si, ds, active & ~prev_bsdf_delta), 0.0)
+        mis_bsdf = mis_weight(prev_bsdf_pdf, em_pdf)
+        visible_em = active & ~(self.hide_emitters & (depth == 0)) & (prev_bsdf_pdf > 0.0)
+        # (a path stopped by Russian roulette in this bounce may carry a non-finite beta)
+        L += dr.select(visible_em, beta * mis_bsdf * ds.emitter.eval(si, visible_em), 0.0)
+        valid_ray |= active & si.is_valid() & ~((si.emitter(scene) != None) & (depth == 0) & self.hide_emitters)  # noqa: E711
+        active &= si.is_valid() & (depth + 1 < self.max_depth)
+        return L, valid_ray, active
+
+    def _compacted_intersect(self, scene, tracer, ray, active, yarn_surface):
+        """``tracer.intersect`` for the lanes ``active`` only, gathered into a dense array (an
+        evaluated loop's body); the other lanes get an invalid interaction."""
+        ids = dr.compress(active)
+        n = dr.width(active)
+        si = dr.zeros(mi.SurfaceInteraction3f, n)
+        hit = FabricHitInfo()
+        hit = dr.zeros(type(hit), n)
+        if dr.width(ids) == 0:
+            return si, hit
+        si_c, hit_c = tracer.intersect(scene, dr.gather(mi.Ray3f, ray, ids), dr.full(mi.Bool, True, dr.width(ids)),
+                                       yarn_surface=dr.gather(mi.Bool, yarn_surface, ids))
+        dr.eval(si_c, hit_c)
+        dr.scatter(si, si_c, ids)
+        dr.scatter(hit, hit_c, ids)
+        return si, hit
+
+    def _compacted_shadows(self, scene, tracer, exhausted, L, shadow, contribution, cast):
+        """Shadow rays of the lanes ``cast`` only, gathered into a dense array (an evaluated loop's
+        body: the shading before them is evaluated here); adds the unblocked contributions to L."""
+        ids = dr.compress(cast)
+        if dr.width(ids) == 0:
+            return L
+        blocked, lost = tracer.occluded(scene, dr.gather(mi.Ray3f, shadow, ids), dr.full(mi.Bool, True, dr.width(ids)),
+                                        with_exhausted=True)
+        dr.eval(blocked, lost)            # one kernel for both uses below
+        dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(2), lost)
+        add = dr.select(blocked, 0.0, dr.gather(mi.Spectrum, contribution, ids))
+        L = mi.Spectrum(L)
+        dr.scatter_reduce(dr.ReduceOp.Add, L, add, ids)
+        return L
+
+    @dr.syntax
+    def _bounce(self, scene, tracer, bsdf_ctx, exhausted, compact, sampler, L, beta, eta, depth, active,
+                valid_ray, prev_si, prev_bsdf_pdf, prev_bsdf_delta, si, hit, ray):
+        """One path vertex: next-event estimation at ``si``, a BSDF-sampled direction, Russian
+        roulette, the ray to the next vertex and what it sees emitted there (:meth:`_arrive`)."""
+        bsdf = dr.select(hit.is_yarn, hit.bsdf, si.bsdf(ray))
+
+        # ---------------------- Emitter sampling ----------------------
+        active_em = active & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+        ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), False, active_em)
+        active_em &= ds.pdf != 0.0
+        wo = si.to_local(ds.d)
+        bsdf_val, bsdf_pdf = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
+        # a direction the BSDF does not scatter into (below an opaque surface) adds nothing
+        # whatever the visibility: no shadow ray for it
+        active_em &= dr.any(mi.unpolarized_spectrum(bsdf_val) != 0.0)
+        shadow = hit.spawn_ray_to(si, ds.p)
+        mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf))
+        contribution = beta * mis_em * bsdf_val * em_weight
+        if dr.hint(compact, mode="scalar"):
+            # only the paths that cast a shadow ray trace one, side by side in the SIMD packets
+            L = self._compacted_shadows(scene, tracer, exhausted, L, shadow, contribution, active_em)
+        else:
+            blocked, lost = tracer.occluded(scene, shadow, active_em, with_exhausted=True)
+            dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(2), active_em & lost)
+            L += dr.select(active_em & ~blocked, contribution, 0.0)
+
+        # ---------------------- BSDF sampling ----------------------
+        bs, bsdf_weight = bsdf.sample(bsdf_ctx, si, sampler.next_1d(), sampler.next_2d(), active)
+        ray = hit.spawn_ray(si, si.to_world(bs.wo))
+        eta *= bs.eta
+        beta *= bsdf_weight
+        prev_si = mi.Interaction3f(dr.detach(si, True))
+        prev_bsdf_pdf = bs.pdf
+        prev_bsdf_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+
+        # ---------------------- Stopping criterion ----------------------
+        beta_max = dr.max(mi.unpolarized_spectrum(beta))
+        active &= beta_max != 0.0
+        rr_prob = dr.minimum(beta_max * dr.square(eta), RR_MAX_SURVIVAL)
+        rr_active = depth >= self.rr_depth
+        beta[rr_active] *= dr.rcp(rr_prob)
+        rr_continue = sampler.next_1d() < rr_prob
+        active &= ~rr_active | rr_continue
+
+        depth[active] += 1
+        # the vertex this ray finds scatters no further when depth + 1 reaches max_depth: there
+        # only an emitter counts, and a yarn (which emits nothing) need not be described
+        if dr.hint(compact, mode="scalar"):
+            si, hit = self._compacted_intersect(scene, tracer, ray, active, depth + 1 < self.max_depth)
+        else:
+            si, hit = tracer.intersect(scene, ray, active, yarn_surface=depth + 1 < self.max_depth)
+        dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(1), active & hit.exhausted)
+        L, valid_ray, active = self._arrive(scene, si, L, beta, depth, active, valid_ray, prev_si,
+                                            prev_bsdf_pdf, prev_bsdf_delta)
+        return (sampler, L, beta, eta, depth, active, valid_ray, prev_si, prev_bsdf_pdf,
+                prev_bsdf_delta, si, hit, ray)
 
     @dr.syntax
     def _skip_emitters(self, scene, tracer, si, ray, skip):
@@ -310,7 +397,7 @@ class _FabricPath:
         todo = mi.Bool(skip)
         it = mi.UInt32(0)
         r = mi.Ray3f(ray)
-        while todo:
+        while dr.hint(todo, mode="symbolic"):
             r = hit_out.spawn_ray(si_out, r.d)
             s2, h2 = tracer.intersect(scene, r, todo)
             si_out = dr.select(todo, s2, si_out)
