@@ -54,11 +54,19 @@ class Counter:
         self.lanes = dr.zeros(mi.UInt32, len(KINDS) * len(PHASES) * DEPTHS * n)
         self.lane = None
 
-    def add(self, kind, phase, depth, mask=True):
+    def add(self, kind, phase, depth, mask=True, width=None):
+        """``width``: the lanes of the array being traced. A query over gathered live paths only
+        (fabric_path's bounces over live paths) counts at its positions in that array, which are
+        its SIMD packets; its paths are all at the same depth, the largest of the full array's."""
         dr, mi = self.dr, self.mi
         k = (KINDS.index(kind) * len(PHASES) + PHASES.index(phase)) * DEPTHS
+        lane = self.lane
+        if width is not None and width != dr.width(self.lane):
+            lane = dr.arange(mi.UInt32, width)
+            if dr.width(depth) not in (1, width):
+                depth = int(dr.max(mi.UInt32(depth))[0])
         d = dr.minimum(mi.UInt32(depth), DEPTHS - 1)
-        idx = (mi.UInt32(k) + d) * self.n + self.lane
+        idx = (mi.UInt32(k) + d) * self.n + lane
         dr.scatter_reduce(dr.ReduceOp.Add, self.lanes, mi.UInt32(1), idx, mi.Bool(mask))
 
 
@@ -117,16 +125,17 @@ def instrument(dr, mi, counter):
 
     def counted_distance(self, p, *args, **kwargs):
         kind, phase, depth, marching = _where(frames())
+        w = dr.width(p)
         if marching is not None:
-            counter.add(kind, "march", depth, marching)
-            counter.add(kind, "sphere", depth, ~marching)
+            counter.add(kind, "march", depth, marching, w)
+            counter.add(kind, "sphere", depth, ~marching, w)
         else:
-            counter.add(kind, phase, depth)
+            counter.add(kind, phase, depth, width=w)
         return distance(self, p, *args, **kwargs)
 
     def counted_surface(self, p, *args, **kwargs):
         kind, _, depth, _ = _where(frames())
-        counter.add(kind, "surface", depth)
+        counter.add(kind, "surface", depth, width=dr.width(p))
         return surface(self, p, *args, **kwargs)
 
     F.FabricField.distance = counted_distance
