@@ -116,7 +116,10 @@ def create_fabric(props):
        - |float|
        - mm, >= 0
        - (R2_warp + R2_weft) / 2
-       - centre-line offset of a yarn above/below the layer plane at a crossing
+       - centre-line offset of a yarn above/below the layer plane at a crossing; the default (the
+         real-time viewers' rule) lets crossing sections touch at the crossing point and overlap
+         beside it, about 1.25 x keeps them apart (see docs/weaves_and_techniques.md, "Yarn
+         interpenetration")
      * - compression
        - |float|
        - [0, 1)

@@ -67,7 +67,8 @@ OVER_RELAXATION_BACKOFF = 0.8
 #: the last two points), a step s keeps the free spheres of both ends overlapping while
 #: f + (f + m s) >= s, i.e. s <= 2 f / (1 - m); the ray takes SLOPE_SAFETY of that, between 1 and
 #: SLOPE_MAX_OMEGA times f (times the backed-off cap after failures). Only a prediction: the
-#: overlap is still checked after every step, and a step that fails it is undone as above.
+#: overlap is still checked after every step, and a step that fails it is undone as above. Exact
+#: hits only (no footprint band).
 SLOPE_SAFETY = 0.95
 SLOPE_MAX_OMEGA = 4.0
 #: Slopes above this are taken as this (a bound cannot grow faster than the distance, slope 1).
@@ -168,7 +169,9 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         slope = (f - f_prev) / dr.maximum(last_step, 1e-30)
         w_slope = SLOPE_SAFETY * 2.0 / (1.0 - dr.clip(slope, -1.0, SLOPE_CLAMP))
         cap = 1.0 + (omega - 1.0) * ((SLOPE_MAX_OMEGA - 1.0) / (OVER_RELAXATION - 1.0))
-        w = dr.select(last_step > 0.0, dr.clip(w_slope, 1.0, cap), omega)
+        # (not in a footprint band: a ray stops at the first point inside the band, which depends
+        # on the steps taken, and a real-time port matched there takes the fixed omega)
+        w = dr.select((last_step > 0.0) & ~band, dr.clip(w_slope, 1.0, cap), omega)
         relaxed = ~failed & ~marching & escaped & (w > 1.0) & (t + w * f <= t_end)
         step = dr.select(relaxed, w * f, step)
         f_prev = dr.select(failed | crossed, f_prev, f)
