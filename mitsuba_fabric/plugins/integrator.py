@@ -43,7 +43,7 @@ from ..model.errors import FabricError
 from ..model.params import boolean, number, unknown_keys
 from ..model.settings import SETTINGS, TracerSettings
 from ..tracing.registry import fabrics_in
-from ..tracing.scene_tracer import COMPONENT_UNRESOLVED, FabricHitInfo, SceneTracer
+from ..tracing.scene_tracer import COMPONENT_UNRESOLVED, FabricHitInfo, SceneTracer, hit_info_type
 from ..variant import subclass, variant_class
 
 AOV_NAMES = ["depth.Y", "normal.X", "normal.Y", "normal.Z", "yarn_index.Y", "component.Y", "sdf_steps.Y"]
@@ -284,13 +284,16 @@ class _FabricPath:
             if self.aovs else []
         return L, valid_ray, aovs
 
+    @dr.syntax
     def _arrive(self, scene, si, L, beta, depth, active, valid_ray, prev_si, prev_bsdf_pdf,
                 prev_bsdf_delta):
         """A ray of ``active`` paths has found ``si`` (the vertex after ``depth`` scattering
         events): add what it sees emitted (MIS-weighted against the emitter sampling done at
         ``prev_si``), and keep the paths whose vertex scatters further."""
         ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
-        em_pdf = dr.select(~prev_bsdf_delta, scene.pdf_emitter_direction(prev_si, ds, active & ~prev_bsdf_delta), 0.0)
+        em_pdf = mi.Float(0.0)
+        if ~prev_bsdf_delta:
+            em_pdf = scene.pdf_emitter_direction(prev_si, ds, ~prev_bsdf_delta)
         mis_bsdf = mis_weight(prev_bsdf_pdf, em_pdf)
         visible_em = active & ~(self.hide_emitters & (depth == 0)) & (prev_bsdf_pdf > 0.0)
         # (a path stopped by Russian roulette in this bounce may carry a non-finite beta)
@@ -305,8 +308,7 @@ class _FabricPath:
         ids = dr.compress(active)
         n = dr.width(active)
         si = dr.zeros(mi.SurfaceInteraction3f, n)
-        hit = FabricHitInfo()
-        hit = dr.zeros(type(hit), n)
+        hit = dr.zeros(hit_info_type(), n)
         if dr.width(ids) == 0:
             return si, hit
         si_c, hit_c = tracer.intersect(scene, dr.gather(mi.Ray3f, ray, ids), dr.full(mi.Bool, True, dr.width(ids)),
@@ -327,7 +329,7 @@ class _FabricPath:
         dr.eval(blocked, lost)            # one kernel for both uses below
         dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(2), lost)
         add = dr.select(blocked, 0.0, dr.gather(mi.Spectrum, contribution, ids))
-        L = mi.Spectrum(L)
+        L = mi.Spectrum(L)                # (a new array: the caller's loop state is not written)
         dr.scatter_reduce(dr.ReduceOp.Add, L, add, ids)
         return L
 
@@ -397,7 +399,7 @@ class _FabricPath:
         todo = mi.Bool(skip)
         it = mi.UInt32(0)
         r = mi.Ray3f(ray)
-        while dr.hint(todo, mode="symbolic"):
+        while todo:
             r = hit_out.spawn_ray(si_out, r.d)
             s2, h2 = tracer.intersect(scene, r, todo)
             si_out = dr.select(todo, s2, si_out)
