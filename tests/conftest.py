@@ -1,4 +1,10 @@
+import argparse
+import json
 import os
+import signal
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -26,3 +32,90 @@ def pytest_runtest_setup(item):
 def mi():
     """Mitsuba in the llvm_ad_rgb variant with every mitsuba-fabric plugin registered."""
     return mitsuba_fabric.set_variant("llvm_ad_rgb")
+
+
+# ----------------------------------------------------------------------------------------------
+# Tests marked ``isolated`` run in a child interpreter, so that a crash of the JIT-compiled code
+# (a segmentation fault takes the whole interpreter down) fails that test, by name, instead of
+# ending the run without a summary. The isolated tests of one module run together in one child;
+# after a crash the child is restarted for the tests that had not run yet.
+
+_CHILD_OPTION = "--isolated-child-log"
+
+
+_child_log_path = None  # set in a child: where it writes each test's outcome
+
+
+def pytest_addoption(parser):
+    parser.addoption(_CHILD_OPTION, default=None, help=argparse.SUPPRESS)
+
+
+def pytest_configure(config):
+    global _child_log_path
+    config.addinivalue_line("markers", "isolated: run in a child interpreter (a crash fails the test, "
+                                       "it does not end the run)")
+    config._isolated_results = {}
+    _child_log_path = config.getoption(_CHILD_OPTION)
+
+
+def pytest_runtest_logreport(report):
+    """In a child: append each test's outcome to the log the parent reads."""
+    if _child_log_path is None or (report.when != "call" and report.outcome == "passed"):
+        return
+    with open(_child_log_path, "a") as f:
+        f.write(json.dumps({"nodeid": report.nodeid, "when": report.when, "outcome": report.outcome,
+                            "text": report.longreprtext if report.failed else ""}) + "\n")
+
+
+def _run_children(item):
+    """Run every isolated test of ``item``'s module that has no result yet; fill the results."""
+    config = item.config
+    results = config._isolated_results
+    todo = [i.nodeid for i in item.session.items
+            if i.get_closest_marker("isolated") and i.module is item.module and i.nodeid not in results]
+    root = str(config.rootpath)
+    while todo:
+        with tempfile.NamedTemporaryFile("r", suffix=".jsonl", delete=False) as log:
+            path = log.name
+        cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-o", "addopts=",
+               "--rootdir", root, f"{_CHILD_OPTION}={path}", *todo]
+        proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
+        with open(path) as f:
+            lines = [json.loads(x) for x in f if x.strip()]
+        os.unlink(path)
+        for rec in lines:
+            prev = results.get(rec["nodeid"])
+            if prev is None or prev["outcome"] == "passed":
+                results[rec["nodeid"]] = rec
+        done = {r["nodeid"] for r in lines if r["when"] == "call" or r["outcome"] != "passed"}
+        remaining = [n for n in todo if n not in done]
+        if proc.returncode < 0 or (remaining and proc.returncode not in (0, 1)):
+            if not remaining:
+                break
+            crashed = remaining[0]  # tests run in order: the first without a result died
+            sig = -proc.returncode if proc.returncode < 0 else None
+            how = (f"signal {sig} ({signal.Signals(sig).name})" if sig else f"exit status {proc.returncode}")
+            tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-30:])
+            results[crashed] = {"nodeid": crashed, "when": "call", "outcome": "crashed",
+                                "text": f"the child interpreter running this test died: {how}\n{tail}"}
+            todo = remaining[1:]
+        else:
+            for n in remaining:  # deselected or not collected in the child: say so
+                results[n] = {"nodeid": n, "when": "call", "outcome": "failed",
+                              "text": "not run in the child interpreter:\n" + (proc.stdout + proc.stderr)[-3000:]}
+            todo = []
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_pyfunc_call(pyfuncitem):
+    if _child_log_path is not None or not pyfuncitem.get_closest_marker("isolated"):
+        return None
+    results = pyfuncitem.config._isolated_results
+    if pyfuncitem.nodeid not in results:
+        _run_children(pyfuncitem)
+    rec = results[pyfuncitem.nodeid]
+    if rec["outcome"] == "skipped":
+        pytest.skip(rec["text"].strip().splitlines()[-1] if rec["text"] else "skipped in the child")
+    if rec["outcome"] != "passed":
+        pytest.fail(f"[isolated child] {rec['text']}", pytrace=False)
+    return True

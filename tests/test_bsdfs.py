@@ -559,11 +559,8 @@ def frames(n):
     return [zero, nan, degenerate_frame(), skewed_frame()]
 
 
-@pytest.mark.parametrize("variant", [RGB, SPEC])
-@pytest.mark.parametrize("d", ROBUST_CASES, ids=lambda d: "-".join(f"{k}={v}" for k, v in d.items()))
-def test_no_nan_or_inf(variant, d):
-    use(variant)
-    b = load(d)
+def robustness_inputs():
+    """Every pair of special directions (wi, wo) and sample values spread over [0, 1]."""
     dirs = special_directions()
     k = len(dirs)
     wi_np = np.repeat(dirs, k, axis=0)
@@ -575,6 +572,16 @@ def test_no_nan_or_inf(variant, d):
     u = np.linspace(0, 1, n).astype(np.float32)
     s1 = mi.Float(u)
     s2 = mi.Point2f(mi.Float(u[::-1].copy()), mi.Float(((u * 7.3) % 1.0).astype(np.float32)))
+    return n, wi, wo, ctx, u, s1, s2
+
+
+@pytest.mark.isolated  # a crash in the JIT-compiled code fails this case by name, not the whole run
+@pytest.mark.parametrize("variant", [RGB, SPEC])
+@pytest.mark.parametrize("d", ROBUST_CASES, ids=lambda d: "-".join(f"{k}={v}" for k, v in d.items()))
+def test_no_nan_or_inf(variant, d):
+    use(variant)
+    b = load(d)
+    n, wi, wo, ctx, u, s1, s2 = robustness_inputs()
     for frame in frames(n):
         si = make_si(n, wi, frame)
         if frame is None and mi.is_spectral:
@@ -595,6 +602,41 @@ def test_no_nan_or_inf(variant, d):
             assert np.all(arr >= 0), "negative output"
         wo_s = np.stack([bs.wo.x.numpy(), bs.wo.y.numpy(), bs.wo.z.numpy()])
         assert np.all(np.isfinite(wo_s))
+
+
+TABLE_CASES = [dict(type=Y), dict(type=Y, anisotropy=0.5),
+               dict(type=M, material="gilt_silver", metallicity=0.5)]  # BSDFs with an albedo table
+
+
+@pytest.mark.isolated
+@pytest.mark.parametrize("d", TABLE_CASES, ids=lambda d: "-".join(f"{k}={v}" for k, v in d.items()))
+def test_table_lookups_stay_in_bounds(d, capfd):
+    """Under Dr.Jit's debug mode every gather checks its index: a non-finite direction (a sampled
+    wo of an inactive lane, a NaN wi) must never become a table index. Such an index faults on
+    AVX2 and reads beside the table on AVX-512; the check catches it on any CPU."""
+    use(RGB)
+    b = load(d)
+    n, wi, wo, ctx, u, s1, s2 = robustness_inputs()
+    dr.set_flag(dr.JitFlag.Debug, True)
+    try:
+        for frame in frames(n):
+            si = make_si(n, wi, frame)
+            bs, w = b.sample(ctx, si, s1, s2)
+            v, p = b.eval_pdf(ctx, si, wo)
+            dr.eval(bs, w, v, p)
+    finally:
+        dr.set_flag(dr.JitFlag.Debug, False)
+    err = capfd.readouterr().err
+    assert "out-of-bounds" not in err, err[:2000]
+
+
+def test_lattice_cell_of_non_finite_coordinates():
+    use(RGB)
+    x = mi.Float([float("nan"), float("inf"), -float("inf"), -3.0, 0.0, 2.5, 7.0, 9.0])
+    from mitsuba_fabric.plugins.bsdfs.lobes import lattice_cell
+    i, f = lattice_cell(x, 8)
+    assert i.numpy().tolist() == [0, 0, 0, 0, 0, 2, 6, 6]
+    assert np.allclose(f.numpy(), [0, 0, 0, 0, 0, 0.5, 1, 1])
 
 
 # ----------------------------------------------------------------------------- frames

@@ -329,6 +329,20 @@ def fresnel_schlick(f0, cos_i):
     return f0 + (1.0 - f0) * (c2 * c2 * c)
 
 
+def lattice_cell(x, n: int):
+    """Cell index in [0, n - 2] and fraction in [0, 1] of a coordinate ``x`` on a lattice of ``n``
+    nodes, for table lookups; a non-finite ``x`` maps to cell 0, fraction 0.
+
+    ``dr.clip`` keeps a NaN (Dr.Jit's minimum/maximum propagate it) and a float-to-integer
+    conversion of NaN is undefined: on AVX2 it yields 2^31, an address 8 GiB before the table
+    (a segmentation fault), on AVX-512 0xFFFFFFFF, 4 bytes before it (a silent bad read). See
+    docs/bsdfs.md, "Table lookups and non-finite directions"."""
+    finite = dr.isfinite(x)
+    x = dr.select(finite, dr.clip(x, 0.0, n - 1.0), 0.0)
+    i = dr.minimum(dr.floor(x), n - 2.0)
+    return mi.UInt32(i), x - i
+
+
 # --------------------------------------------------------------------------------------
 # Directional albedo of the white GGX dielectric reflection lobe (for the coupled diffuse)
 # --------------------------------------------------------------------------------------
@@ -357,31 +371,28 @@ class SpecularAlbedo:
         self.table = mi.Float(table.ravel().astype(np.float32))
         self.inv_norm = 1.0 / (math.pi * (1.0 - self.e_avg))
 
-    def eval(self, w):
-        """E at the local direction(s) ``w`` (assumed normalised; w.z <= 0 -> value at grazing)."""
+    def eval(self, w, active=True):
+        """E at the local direction(s) ``w`` (assumed normalised; w.z <= 0 -> value at grazing).
+        Lanes that are not ``active`` read no memory and return 0."""
         nt, npp = self.N_T, self.n_p
-        t = dr.sqrt(dr.clip(w.z, 0.0, 1.0)) * (nt - 1)
-        i0 = mi.UInt32(dr.clip(dr.floor(t), 0, nt - 2))
-        ft = t - mi.Float(i0)
+        i0, ft = lattice_cell(dr.sqrt(dr.clip(w.z, 0.0, 1.0)) * (nt - 1), nt)
         if npp == 1:
-            e0 = dr.gather(mi.Float, self.table, i0)
-            e1 = dr.gather(mi.Float, self.table, i0 + 1)
+            e0 = dr.gather(mi.Float, self.table, i0, active)
+            e1 = dr.gather(mi.Float, self.table, i0 + 1, active)
             return dr.lerp(e0, e1, ft)
-        p = dr.atan2(dr.abs(w.y), dr.abs(w.x)) * ((npp - 1) / (0.5 * math.pi))
-        j0 = mi.UInt32(dr.clip(dr.floor(p), 0, npp - 2))
-        fp = p - mi.Float(j0)
+        j0, fp = lattice_cell(dr.atan2(dr.abs(w.y), dr.abs(w.x)) * ((npp - 1) / (0.5 * math.pi)), npp)
         base = i0 * npp + j0
-        e00 = dr.gather(mi.Float, self.table, base)
-        e01 = dr.gather(mi.Float, self.table, base + 1)
-        e10 = dr.gather(mi.Float, self.table, base + npp)
-        e11 = dr.gather(mi.Float, self.table, base + npp + 1)
+        e00 = dr.gather(mi.Float, self.table, base, active)
+        e01 = dr.gather(mi.Float, self.table, base + 1, active)
+        e10 = dr.gather(mi.Float, self.table, base + npp, active)
+        e11 = dr.gather(mi.Float, self.table, base + npp + 1, active)
         return dr.lerp(dr.lerp(e00, e01, fp), dr.lerp(e10, e11, fp), ft)
 
-    def coupled_diffuse(self, wi, wo, e_wi=None):
+    def coupled_diffuse(self, wi, wo, e_wi=None, active=True):
         """(1 - E(wi)) (1 - E(wo)) cos_o / (pi (1 - E_avg)) for wi, wo in the upper hemisphere."""
         if e_wi is None:
-            e_wi = self.eval(wi)
-        e_wo = self.eval(wo)
+            e_wi = self.eval(wi, active)
+        e_wo = self.eval(wo, active)
         v = (1.0 - e_wi) * (1.0 - e_wo) * dr.maximum(wo.z, 0.0) * self.inv_norm
         return dr.select((wi.z > 0) & (wo.z > 0), dr.maximum(v, 0.0), 0.0)
 

@@ -174,7 +174,7 @@ class _MetalCoverImpl(L.LocalFrameBSDF):
         value = dr.zeros(mi.Spectrum)
         pdf = mi.Float(0.0)
         rho_d = mi.Spectrum(self.dielectric_reflectance.eval(si, active)) if self.m < 1.0 else None
-        e_wi = self.albedo.eval(wi) if self.albedo is not None else mi.Float(0.0)
+        e_wi = self.albedo.eval(wi, active) if self.albedo is not None else mi.Float(0.0)
         if en_g:
             if self.conductors:
                 si_c = mi.SurfaceInteraction3f(si)
@@ -186,7 +186,7 @@ class _MetalCoverImpl(L.LocalFrameBSDF):
                 base, _, wih, _ = L.microfacet_base(self.distr, wi, wo)
                 value += (1.0 - self.m_op) * L.fresnel_dielectric(wih, self.dielectric_eta) * base
         if en_d:
-            value += rho_d * ((1.0 - self.m_op) * self.albedo.coupled_diffuse(wi, wo, e_wi))
+            value += rho_d * ((1.0 - self.m_op) * self.albedo.coupled_diffuse(wi, wo, e_wi, active))
         p_g = self._glossy_prob(rho_d, e_wi, en_g, en_d)
         if en_g:
             pdf += p_g * L.microfacet_pdf(self.distr, wi, wo)
@@ -200,7 +200,7 @@ class _MetalCoverImpl(L.LocalFrameBSDF):
         active = active & (wi.z > 0)
         en_g, en_d = self._flags(ctx)
         rho_d = mi.Spectrum(self.dielectric_reflectance.eval(si, active)) if self.m < 1.0 else None
-        e_wi = self.albedo.eval(wi) if self.albedo is not None else mi.Float(0.0)
+        e_wi = self.albedo.eval(wi, active) if self.albedo is not None else mi.Float(0.0)
         p_g = self._glossy_prob(rho_d, e_wi, en_g, en_d)
         choose_g = s1 < p_g
         wo = dr.zeros(mi.Vector3f)

@@ -311,7 +311,7 @@ class _YarnImpl(L.LocalFrameBSDF):
         en_d = ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1) and self.m < 1.0
         rho = self._reflectance(si, active)
         active = active & (wi.z > 0) & (wo.z > 0)
-        e_wi = self.albedo.eval(wi) if self.albedo is not None else mi.Float(0.0)
+        e_wi = self.albedo.eval(wi, active) if self.albedo is not None else mi.Float(0.0)
         value = dr.zeros(mi.Spectrum)
         base, _, wih, _ = L.microfacet_base(self.distr, wi, wo)
         if en_g:
@@ -320,7 +320,7 @@ class _YarnImpl(L.LocalFrameBSDF):
                 spec += (1.0 - self.m_op) * L.fresnel_dielectric(wih, self.eta) * base
             value += spec
         if en_d:
-            value += rho * ((1.0 - self.m_op) * self.albedo.coupled_diffuse(wi, wo, e_wi))
+            value += rho * ((1.0 - self.m_op) * self.albedo.coupled_diffuse(wi, wo, e_wi, active))
         p_g = self._glossy_prob(rho, e_wi, en_g, en_d)
         pdf = mi.Float(0.0)
         if en_g:
@@ -336,7 +336,7 @@ class _YarnImpl(L.LocalFrameBSDF):
         en_d = ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1) and self.m < 1.0
         active = active & (wi.z > 0)
         rho = self._reflectance(si, active)
-        e_wi = self.albedo.eval(wi) if self.albedo is not None else mi.Float(0.0)
+        e_wi = self.albedo.eval(wi, active) if self.albedo is not None else mi.Float(0.0)
         p_g = self._glossy_prob(rho, e_wi, en_g, en_d)
         choose_g = s1 < p_g
         wo = dr.zeros(mi.Vector3f)
