@@ -119,3 +119,31 @@ def pytest_pyfunc_call(pyfuncitem):
     if rec["outcome"] != "passed":
         pytest.fail(f"[isolated child] {rec['text']}", pytrace=False)
     return True
+
+
+# ----------------------------------------------------------------------------------------------
+# With MITSUBA_FABRIC_KERNEL_LOG=FILE, every test (children included) appends a line to FILE:
+# its node id, wall time, and the kernels it compiled (Dr.Jit kernel history: neither a memory nor
+# a disk cache hit) with their LLVM back-end time. scripts/kernel_report.py summarises the file.
+
+_KERNEL_LOG = os.environ.get("MITSUBA_FABRIC_KERNEL_LOG")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    if not _KERNEL_LOG:
+        yield
+        return
+    import time
+    import drjit as dr
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    dr.kernel_history()  # drop what earlier code recorded
+    t0 = time.perf_counter()
+    yield
+    wall = time.perf_counter() - t0
+    compiled = [k for k in dr.kernel_history() if "hash" in k and not k.get("cache_hit") and not k.get("cache_disk")]
+    with open(_KERNEL_LOG, "a") as f:
+        f.write(json.dumps({"nodeid": item.nodeid, "wall_s": wall, "kernels": len(compiled),
+                            "backend_s": sum(k.get("backend_time", 0.0) for k in compiled) / 1000.0,
+                            "codegen_s": sum(k.get("codegen_time", 0.0) for k in compiled) / 1000.0,
+                            "pid": os.getpid()}) + "\n")
