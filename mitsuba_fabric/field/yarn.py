@@ -8,8 +8,8 @@ frame by scaling the perpendicular axis by R1/R2, so the final section is an ell
 Construction (the model of the real-time viewers, evaluated exactly or as a stated bound):
 
 * ``plies`` ply cylinders of radius ``r_p`` on a circle of radius ``R1 - r_p`` (polar repetition),
-  twisted about the yarn axis by ``ply_twist`` turns/mm. With ``plies == 1`` the ply *is* the
-  yarn and this level is not generated at all.
+  twisted about the yarn axis by ``ply_twist`` turns/mm. Without a ply level (every yarn type of
+  the structure has ``plies == 1``) the ply *is* the yarn and this level is not generated at all.
 * inside each ply, ``fibres`` fibre cylinders of radius ``r_f`` on a circle of radius ``r_p - r_f``,
   twisted about the ply axis by ``fibre_twist`` turns/mm. One fibre = a solid ply.
 * twist sign: S > 0, Z < 0 (an S-twisted yarn is a left-handed helix).
@@ -17,24 +17,34 @@ Construction (the model of the real-time viewers, evaluated exactly or as a stat
   axis is a wedge of half-angle ``bandwidth * pi`` twisted at ``cover_twist`` turns/mm -- intersected
   with an onion (hollow cylinder) of thickness ``cover_thickness`` lying on the core (centre radius
   ``R1 + t/2``). The result is a flat helical strip covering the fraction ``bandwidth`` of the
-  surface (1 = a closed metal tube hiding the core; 0 = no cover, no code generated).
+  surface (1 = a closed metal tube hiding the core; no yarn type with a cover: no code generated).
+
+Structure and values: :class:`YarnStructure` says which levels exist (a ply level, a cover); it is
+code. Every number -- counts, radii, twists, the derived orbits, sectors and Lipschitz factors --
+is a parameter of the yarn's type (:func:`type_values`), read through a view ``Y`` of
+:class:`~mitsuba_fabric.field.backend.TypeParams`; a type with ``plies == 1`` in a structure with
+a ply level is a ring of one ply on the axis (the same surface), a type without a cover in a
+structure with one has its cover switched off by ``c_on = 0``.
 
 Distances returned here are valid lower bounds in the circular frame; their Lipschitz factors are
 accounted for inside, so only the caller's own maps (compression, crimp shear) remain to divide by.
+Written in the restricted form of :mod:`.ops` (Dr.Jit and GLSL from this one source).
 """
 from __future__ import annotations
 
 import math
-
-import drjit as dr
+from dataclasses import dataclass
 
 from ..model.yarn_type import COMPONENT_COVER, COMPONENT_FIBRE, YarnType
+from . import ops
 from . import sdf as op
+from .ops import Vec3
 
 # How far outside a twisted group's bounding cylinder the detailed field is still evaluated (as a
 # fraction of the cylinder radius). Beyond it the exact bounding distance is returned instead, which
 # keeps the twist's Lipschitz factor finite.
 BOUND_MARGIN = 0.25
+BIG = 1e30
 
 
 def twist_rate(turns_per_mm: float) -> float:
@@ -43,76 +53,126 @@ def twist_rate(turns_per_mm: float) -> float:
     return -2.0 * math.pi * turns_per_mm
 
 
-# --------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------
+# Structure and values
+
+
+@dataclass(frozen=True)
+class YarnStructure:
+    """Which levels the yarn types of one code path have: a ply level, a metal cover."""
+
+    plies: bool
+    cover: bool
+
+    @classmethod
+    def of(cls, types) -> "YarnStructure":
+        types = list(types)
+        return cls(any(t.has_plies for t in types), any(t.has_cover for t in types))
+
+
+def _level_values(prefix: str, count: int, radius: float, child_radius: float, turns: float) -> dict:
+    sector = 2.0 * math.pi / count
+    rate = twist_rate(turns)
+    return {
+        f"{prefix}_count": float(count),
+        f"{prefix}_radius": radius,
+        f"{prefix}_child": child_radius,
+        f"{prefix}_orbit": radius - child_radius if count > 1 else 0.0,
+        f"{prefix}_rate": rate,
+        f"{prefix}_inv_sector": 1.0 / sector,
+        f"{prefix}_sector": sector,
+        f"{prefix}_cos": math.cos(sector),
+        f"{prefix}_sin": math.sin(sector),
+        f"{prefix}_rest_cos": math.cos(min(sector, math.pi)),
+        # one child has no others: the bound on the rest is switched off (a ring of one ply in a
+        # structure with a ply level)
+        f"{prefix}_rest_add": 0.0 if count > 1 else BIG,
+        f"{prefix}_margin": BOUND_MARGIN * radius,
+    }
+
+
+def type_values(t: YarnType) -> dict:
+    """Every parameter a yarn type's field reads, from its plain data (host floats)."""
+    R = t.radius_width
+    v = {"R": R, "k": t.radius_width / t.radius_height, "outer": t.outer_radius,
+         "far2": (t.outer_radius * (1.0 + BOUND_MARGIN)) ** 2,
+         "half_width": t.half_width, "half_height": t.half_height}
+    v.update(_level_values("p", t.plies, R, t.ply_r, t.ply_twist if t.has_plies else 0.0))
+    v.update(_level_values("f", t.fibres, t.ply_r, t.fibre_r, t.fibre_twist))
+    ct = t.cover_t
+    half_angle = t.cover_bandwidth * math.pi
+    v.update({"c_on": 1.0 if t.has_cover else 0.0, "c_rc": R + 0.5 * ct, "c_half_t": 0.5 * ct,
+              "c_rate": twist_rate(t.cover_twist) if t.has_cover else 0.0, "c_half_angle": half_angle,
+              "c_full": 1.0 if half_angle >= math.pi else 0.0, "c_outer": R + ct,
+              "c_margin": BOUND_MARGIN * R})
+    return v
+
+
+def twist_turns(t: YarnType) -> tuple[float, float, float]:
+    """(ply, fibre, cover) twists in turns/mm (0 where the level is absent): the phases' rates."""
+    return (t.ply_twist if t.has_plies else 0.0, t.fibre_twist, t.cover_twist if t.has_cover else 0.0)
+
+
+def type_lipschitz(t: YarnType) -> float:
+    """Largest factor the field of type ``t`` divides by (product over its twisted levels)."""
+    core = 1.0
+    if t.has_plies and t.ply_twist != 0.0:
+        core *= op.twist_lipschitz(twist_rate(t.ply_twist), t.radius_width * (1.0 + BOUND_MARGIN))
+    if t.fibre_twist != 0.0:
+        core *= op.twist_lipschitz(twist_rate(t.fibre_twist), t.ply_r * (1.0 + BOUND_MARGIN))
+    cover = 1.0
+    if t.has_cover and t.cover_bandwidth < 1.0 and t.cover_twist != 0.0:
+        cover = op.twist_lipschitz(twist_rate(t.cover_twist), (t.radius_width + t.cover_t) * (1.0 + BOUND_MARGIN))
+    return max(core, cover)
+
+
+# ------------------------------------------------------------------------------------------------
 # Field evaluation
 
 
-def _push_tangent(px, py, pz, rate, angle, tx, ty, tz, phase=None):
-    """Push a tangent (tx, ty, tz) from a child frame out through a polar-sector rotation by
-    ``angle`` and a twist of ``rate``, at the parent point p. Parent from child:
-    p_xy = Rot(rate z) (Rot(angle) q_xy + orbit), so along a curve
-    v_xy = Rot(rate z + angle) v'_xy + rate v_z perp(p_xy). ``phase``: the twist angle already
-    accumulated before z = 0 (see :class:`YarnField`)."""
-    total = angle + rate * pz if rate != 0.0 else angle
-    if phase is not None and rate != 0.0:
-        total = total + phase
-    vx, vy = op.rotate2(tx, ty, total)
-    if rate != 0.0:
-        vx = vx - rate * tz * py
-        vy = vy + rate * tz * px
-    return vx, vy, tz
+def _push_tangent(px, py, pz, rate, angle, t: Vec3, phase) -> Vec3:
+    """Push a tangent from a child frame out through a polar-sector rotation by ``angle`` and a
+    twist of ``rate``, at the parent point p. Parent from child:
+    p_xy = Rot(rate z + phase) (Rot(angle) q_xy + orbit), so along a curve
+    v_xy = Rot(rate z + phase + angle) v'_xy + rate v_z perp(p_xy)."""
+    vx, vy = op.rotate2(t.x, t.y, angle + rate * pz + phase)
+    return Vec3(vx - rate * t.z * py, vy + rate * t.z * px, t.z)
 
 
 class _Level:
-    """One twisted ring of identical children (plies in a yarn, or fibres in a ply)."""
+    """One twisted ring of identical children (plies in a yarn, or fibres in a ply): the values of
+    the yarn type's level ``prefix`` ("p" or "f") read from the view ``Y``."""
 
-    def __init__(self, count, radius, child_radius, turns_per_mm):
-        self.count = count
-        self.radius = radius
-        self.child_radius = child_radius
-        self.orbit = radius - child_radius if count > 1 else 0.0
-        self.turns = turns_per_mm
-        self.rate = twist_rate(turns_per_mm)
-        self.lipschitz = op.twist_lipschitz(self.rate, radius * (1.0 + BOUND_MARGIN))
+    def __init__(self, Y, prefix: str):
+        g = lambda n: getattr(Y, f"{prefix}_{n}")  # noqa: E731
+        self.count, self.radius, self.child = g("count"), g("radius"), g("child")
+        self.orbit, self.rate = g("orbit"), g("rate")
+        self.sector, self.inv_sector = g("sector"), g("inv_sector")
+        self.cos, self.sin, self.rest_cos, self.margin = g("cos"), g("sin"), g("rest_cos"), g("margin")
+        self.rest_add = g("rest_add")
 
     def local_lipschitz(self, r, d):
-        """Lipschitz factor of the twist valid for a detailed distance ``d`` (a bound in the
-        untwisted frame) at radius ``r``: see :func:`op.twist_lipschitz_local`."""
+        """Lipschitz factor of the twist valid for a detailed distance ``d`` at radius ``r``
+        (:func:`op.twist_lipschitz_local`)."""
         return op.twist_lipschitz_local(self.rate, r, d, self.radius)
 
     def tau(self, r, d):
-        """|rate| times the largest radius along a segment shorter than |d| from radius r (the
-        twist's shear of a direction's axial component; see :func:`op.twist_lipschitz_local`)."""
-        if self.rate == 0.0:
-            return 0.0
-        return abs(self.rate) * dr.minimum(r + dr.abs(d), dr.maximum(r, self.radius))
+        """|rate| times the largest radius along a segment shorter than |d| from radius r."""
+        return ops.abs(self.rate) * ops.minimum(r + ops.abs(d), ops.maximum(r, self.radius))
 
-    def twist_angle(self, z, phase=None):
-        if self.rate == 0.0:
-            return None
-        return self.rate * z if phase is None else self.rate * z + phase
-
-    def repeat(self, x, y, z, phase=None):
-        """Nearest child: (index, point relative to its centre, residual angle); one atan2 and
-        one sincos (:func:`op.op_polar_repeat` of the twisted ring). A single child lies on the
-        axis and is round: no rotation needed."""
-        if self.count == 1:
-            return 0.0, x, y, None
-        i, qx, qy, res = op.op_polar_repeat(x, y, self.count, self.twist_angle(z, phase))
+    def repeat(self, x, y, z, phase):
+        """Nearest child: (index, point relative to its centre, residual angle)."""
+        i, qx, qy, res = op.op_polar_repeat(x, y, self.inv_sector, self.sector, self.rate * z + phase)
         return i, qx - self.orbit, qy, res
 
     def neighbour(self, cx, cy, residual):
         """The second-nearest child: (index offset, point relative to its centre)."""
-        step, bx, by = op.polar_neighbour(cx + self.orbit, cy, residual, self.count)
+        step, bx, by = op.polar_neighbour(cx + self.orbit, cy, residual, self.cos, self.sin)
         return step, bx - self.orbit, by
 
     def rest_bound(self, r):
         """Lower bound on the distance to every child other than the nearest two."""
-        return op.polar_rest_bound(r, self.count, self.orbit, self.child_radius)
-
-
-def _NO_TWIST(d):
-    return 0.0
+        return op.polar_rest_bound(r, self.rest_cos, self.orbit, self.child) + self.rest_add
 
 
 def _bounded(ring_distance, detail, lipschitz, margin):
@@ -120,141 +180,93 @@ def _bounded(ring_distance, detail, lipschitz, margin):
     Lipschitz factor) only within ``margin`` of the bounding surface. Both pieces are lower bounds,
     so the switch may jump but never overestimates; no max() with the bound is taken because its
     kink where the two touch would tilt normals computed by finite differences."""
-    return dr.select(ring_distance > margin, ring_distance, detail / lipschitz)
+    return ops.select(ring_distance > margin, ring_distance, detail / lipschitz)
 
 
-class YarnField:
-    """Distance field of one :class:`YarnType` in its circular frame; code generated per type so
-    that absent features (plies, twist, cover) are not in the kernel.
+def _radius(x, y):
+    return ops.sqrt(x * x + y * y)
 
-    Precision: :meth:`distance` and :meth:`surface` take an optional ``ref``, a callable
-    ``turns_per_mm -> angle`` returning the twist angle ``-2 pi turns z_ref`` (reduced mod 2 pi)
-    accumulated up to a reference point z_ref on the yarn axis; ``z`` is then measured from that
-    point. Callers far from the yarn's origin (a big fabric) pass a cell-local z and an exactly
-    reduced phase, so that no large angle is formed in float32. Without ``ref`` the angles are
-    ``rate * z`` (no extra code)."""
 
-    def __init__(self, yarn: YarnType):
-        self.yarn = yarn
-        self.R = yarn.radius_width
-        self.plies = _Level(yarn.plies, self.R, yarn.ply_r, yarn.ply_twist) if yarn.has_plies else None
-        self.fibres = _Level(yarn.fibres, yarn.ply_r, yarn.fibre_r, yarn.fibre_twist)
-        if yarn.has_cover:
-            self.cover_t = yarn.cover_t
-            self.cover_rc = self.R + 0.5 * self.cover_t
-            self.cover_rate = twist_rate(yarn.cover_twist)
-            self.cover_half_angle = yarn.cover_bandwidth * math.pi
-            self.cover_lipschitz = op.twist_lipschitz(self.cover_rate, (self.R + self.cover_t) * (1.0 + BOUND_MARGIN))
+class YarnKernel:
+    """Distance field of the yarn types of one :class:`YarnStructure` in their circular frame.
+    Methods take ``Y``, a view of one type's parameters (scalars, or gathered by the type index),
+    and ``phases`` = (ply, fibre, cover) twist angles accumulated up to the reference point
+    ``z = 0`` on the yarn axis (the caller passes a cell-local z and exactly reduced phases, so that
+    no large angle is formed in float32 far from the fabric's origin)."""
 
-    @property
-    def lipschitz(self) -> float:
-        """Largest factor this field divides by (product over its twisted levels)."""
-        core = 1.0
-        if self.plies is not None and self.plies.rate != 0.0:
-            core *= self.plies.lipschitz
-        if self.fibres.rate != 0.0:
-            core *= self.fibres.lipschitz
-        cover = self.cover_lipschitz if self.yarn.has_cover and self.cover_half_angle < math.pi else 1.0
-        return max(core, cover)
+    def __init__(self, structure: YarnStructure):
+        self.structure = structure
 
     # ---- core ---------------------------------------------------------------------------
-    def phases(self, ref):
-        """(ply, fibre, cover) twist phases for ``ref`` (None where absent or untwisted)."""
-        if ref is None:
-            return (None, None, None)
-        ply = ref(self.plies.turns) if self.plies is not None and self.plies.rate != 0.0 else None
-        fibre = ref(self.fibres.turns) if self.fibres.rate != 0.0 else None
-        cover = ref(self.yarn.cover_twist) if self.yarn.has_cover and self.cover_rate != 0.0 else None
-        return (ply, fibre, cover)
-
-    def _ply(self, x, y, z, want_tangent, ph=None):
+    def _ply(self, Y, x, y, z, want_tangent, phase):
         """Fibres of one ply; (x, y) relative to the ply axis. Returns (d, tangent or None)."""
-        lv = self.fibres
-        i, cx, cy, _ = lv.repeat(x, y, z, ph)
-        d_detail = dr.sqrt(dr.square(cx) + dr.square(cy)) - lv.child_radius   # exact, untwisted
-        if lv.rate != 0.0:
-            r = dr.sqrt(dr.square(x) + dr.square(y))
-            d = _bounded(r - lv.radius, d_detail, lv.local_lipschitz(r, d_detail), BOUND_MARGIN * lv.radius)
-        else:
-            d = d_detail
+        lv = _Level(Y, "f")
+        i, cx, cy, _ = lv.repeat(x, y, z, phase)
+        d_detail = _radius(cx, cy) - lv.child                            # exact, untwisted
+        r = _radius(x, y)
+        d = _bounded(r - lv.radius, d_detail, lv.local_lipschitz(r, d_detail), lv.margin)
         tangent = None
         if want_tangent:
-            tangent = _push_tangent(x, y, z, lv.rate, i * (2.0 * math.pi / lv.count), 0.0, 0.0, 1.0, ph)
+            tangent = _push_tangent(x, y, z, lv.rate, i * lv.sector, Vec3(0.0, 0.0, 1.0), phase)
         return d, tangent
 
-    def core(self, x, y, z, want_tangent=False, phases=(None, None, None)):
-        if self.plies is None:
-            return self._ply(x, y, z, want_tangent, phases[1])
-        lv = self.plies
-        ph = phases[0]
-        i0, ax, ay, res = lv.repeat(x, y, z, ph)
+    def core(self, Y, x, y, z, want_tangent, phases):
+        if not self.structure.plies:
+            return self._ply(Y, x, y, z, want_tangent, phases[1])
+        lv = _Level(Y, "p")
+        i0, ax, ay, res = lv.repeat(x, y, z, phases[0])
         step, bx, by = lv.neighbour(ax, ay, res)
-        i1 = i0 + step
-        da, ta = self._ply(ax, ay, z, want_tangent, phases[1])
-        db, tb = self._ply(bx, by, z, want_tangent, phases[1])
-        take_b = db < da
-        r = dr.sqrt(dr.square(x) + dr.square(y))
-        d_detail = dr.minimum(dr.minimum(da, db), lv.rest_bound(r))
-        if lv.rate != 0.0:
-            d = _bounded(r - lv.radius, d_detail, lv.local_lipschitz(r, d_detail), BOUND_MARGIN * lv.radius)
-        else:
-            d = d_detail
+        da, ta = self._ply(Y, ax, ay, z, want_tangent, phases[1])
+        db, tb = self._ply(Y, bx, by, z, want_tangent, phases[1])
+        r = _radius(x, y)
+        d_detail = ops.minimum(ops.minimum(da, db), lv.rest_bound(r))
+        d = _bounded(r - lv.radius, d_detail, lv.local_lipschitz(r, d_detail), lv.margin)
         tangent = None
         if want_tangent:
-            idx = dr.select(take_b, i1, i0)
-            t = [dr.select(take_b, b, a) for a, b in zip(ta, tb)]
-            tangent = _push_tangent(x, y, z, lv.rate, idx * (2.0 * math.pi / lv.count), *t, ph)
+            take_b = db < da
+            idx = ops.select(take_b, i0 + step, i0)
+            tangent = _push_tangent(x, y, z, lv.rate, idx * lv.sector, ops.vselect(take_b, tb, ta), phases[0])
         return d, tangent
 
     # ---- cover --------------------------------------------------------------------------
-    def cover(self, x, y, z, want_tangent=False, ph=None, lipschitz=True):
-        """Cover distance bound (``lipschitz=False``: the strip's detailed distance in its
-        untwisted frame, undivided)."""
-        r = dr.sqrt(dr.square(x) + dr.square(y))
-        shell = dr.abs(r - self.cover_rc) - 0.5 * self.cover_t        # exact onion, twist-invariant
-        if self.cover_half_angle < math.pi:
-            if self.cover_rate != 0.0:
-                angle = self.cover_rate * z if ph is None else self.cover_rate * z + ph
-                ux, uy = op.rotate2(x, y, -angle)
-            else:
-                ux, uy = x, y
-            r_ = dr.maximum(r, 1e-30)
-            delta = dr.abs(dr.atan2(uy, ux)) - self.cover_half_angle
-            wedge = dr.sign(delta) * r_ * dr.sin(dr.minimum(dr.abs(delta), 0.5 * math.pi))
-            detail = dr.maximum(shell, wedge)
-            if not lipschitz:
-                return detail, None
-            lip = op.twist_lipschitz_local(self.cover_rate, r, detail, self.R + self.cover_t)
-            d = _bounded(shell, detail, lip, BOUND_MARGIN * self.R)
-        else:
-            d = shell
+    def _cover_detail(self, Y, x, y, z, phase, r):
+        """The strip's shell (exact onion, twist-invariant) and its detailed distance in the
+        untwisted frame (the wedge cut; a closed tube, ``c_full``, is the shell alone)."""
+        shell = ops.abs(r - Y.c_rc) - Y.c_half_t
+        ux, uy = op.rotate2(x, y, -(Y.c_rate * z + phase))
+        wedge = op.sd_wedge_xy(ux, uy, Y.c_half_angle, ops.maximum(r, 1e-30))
+        detail = ops.select(Y.c_full > 0.0, shell, ops.maximum(shell, wedge))
+        return shell, detail
+
+    def cover(self, Y, x, y, z, want_tangent, phase):
+        """Cover distance bound (BIG where the type has no cover) and its tangent."""
+        r = _radius(x, y)
+        shell, detail = self._cover_detail(Y, x, y, z, phase, r)
+        lip = op.twist_lipschitz_local(Y.c_rate, r, detail, Y.c_outer)
+        d = ops.select(Y.c_full > 0.0, shell, _bounded(shell, detail, lip, Y.c_margin))
+        d = ops.select(Y.c_on > 0.0, d, BIG)
         tangent = None
         if want_tangent:
-            tangent = _push_tangent(x, y, z, self.cover_rate, 0.0, 0.0, 0.0, 1.0, ph)
+            tangent = _push_tangent(x, y, z, Y.c_rate, 0.0, Vec3(0.0, 0.0, 1.0), phase)
         return d, tangent
 
     # ---- whole yarn ---------------------------------------------------------------------
-    def distance(self, x, y, z, ref=None):
+    def distance(self, Y, x, y, z, phases):
         """Distance bound in the circular frame. Away from the yarn's bounding cylinder only the
-        exact cylinder distance is computed: a real branch (symbolic conditional), so packets of
-        rays far from this yarn skip the fibre-level work entirely."""
-        r_out = self.yarn.outer_radius
-        far = dr.square(x) + dr.square(y) > dr.square(r_out * (1.0 + BOUND_MARGIN))
-        phases = self.phases(ref)
-        present = tuple(p for p in phases if p is not None)
+        exact cylinder distance is computed: a real branch, so packets of rays far from this
+        yarn skip the fibre-level work entirely."""
+        far = x * x + y * y > Y.far2
 
-        def near(x, y, z, *given):
-            it = iter(given)
-            ph = tuple(None if p is None else next(it) for p in phases)
-            return self._near_distance(x, y, z, ph)
+        def near(x, y, z, p0, p1, p2):
+            d, _ = self.core(Y, x, y, z, False, (p0, p1, p2))
+            if self.structure.cover:
+                d = ops.minimum(d, self.cover(Y, x, y, z, False, p2)[0])
+            return d
 
-        return dr.if_stmt(
-            args=(x, y, z) + present, cond=far,
-            true_fn=lambda x, y, z, *_: dr.sqrt(dr.square(x) + dr.square(y)) - r_out,
-            false_fn=near,
-            label="yarn_far_field")
+        return ops.if_stmt((x, y, z) + tuple(phases), far,
+                           lambda x, y, z, *_: _radius(x, y) - Y.outer, near, label="yarn_far_field")
 
-    def distance_along(self, x, y, z, ref, stretch, stretch_args):
+    def distance_along(self, Y, x, y, z, phases, stretch, stretch_args):
         """Like :meth:`distance`, but a bound on the free length *along a ray* (segment tracing,
         Galin et al. 2020) and already divided by every factor: ``stretch(d, tau, *stretch_args)``
         bounds how much the caller's map and then twists (summed ``tau``, see :meth:`_Level.tau`)
@@ -263,79 +275,64 @@ class YarnField:
         along the yarn. Every level takes the max with the exact distance to its bounding
         cylinder (both are bounds everywhere, the local factors being valid at any radius; no
         normals are taken from this field, so the kink of the max does not matter)."""
-        r_out = self.yarn.outer_radius
-        far = dr.square(x) + dr.square(y) > dr.square(r_out * (1.0 + BOUND_MARGIN))
-        phases = self.phases(ref)
-        present = tuple(p for p in phases if p is not None)
-        n = len(present)
+        far = x * x + y * y > Y.far2
+        n = len(stretch_args)
 
-        def far_fn(x, y, z, *rest):
-            d = dr.sqrt(dr.square(x) + dr.square(y)) - r_out
-            return d / stretch(d, 0.0, *rest[n:])
+        def far_fn(x, y, z, p0, p1, p2, *sa):
+            d = _radius(x, y) - Y.outer
+            return d / stretch(d, 0.0, *sa)
 
-        def near(x, y, z, *rest):
-            it = iter(rest[:n])
-            ph = tuple(None if p is None else next(it) for p in phases)
-            return self._near_along(x, y, z, ph, lambda d, tau: stretch(d, tau, *rest[n:]))
+        def near(x, y, z, p0, p1, p2, *sa):
+            return self._near_along(Y, x, y, z, (p0, p1, p2), lambda d, tau: stretch(d, tau, *sa))
 
-        return dr.if_stmt(args=(x, y, z) + present + tuple(stretch_args), cond=far,
-                          true_fn=far_fn, false_fn=near, label="yarn_far_field_along")
+        assert n > 0
+        return ops.if_stmt((x, y, z) + tuple(phases) + tuple(stretch_args), far, far_fn, near,
+                           label="yarn_far_field_along")
 
-    def _fibres_along(self, x, y, z, ph, stretch, tau_outer, r_outer):
+    def _fibres_along(self, Y, x, y, z, phase, stretch, tau_outer):
         """Fibres of one ply along a ray; (x, y) relative to the ply axis, ``tau_outer(d)`` the
-        twists outside this ply."""
-        lv = self.fibres
-        _, cx, cy, _ = lv.repeat(x, y, z, ph)
-        d = dr.sqrt(dr.square(cx) + dr.square(cy)) - lv.child_radius
-        r = dr.sqrt(dr.square(x) + dr.square(y))
-        detail = d / stretch(d, tau_outer(d) + lv.tau(r, d))
-        if lv.rate == 0.0 and tau_outer is _NO_TWIST:
-            return detail
+        twists outside this ply (None: none)."""
+        lv = _Level(Y, "f")
+        _, cx, cy, _ = lv.repeat(x, y, z, phase)
+        d = _radius(cx, cy) - lv.child
+        r = _radius(x, y)
+        outer = (lambda dd: 0.0) if tau_outer is None else tau_outer
+        detail = d / stretch(d, outer(d) + lv.tau(r, d))
         ring = r - lv.radius                          # exact in the ply frame
-        return dr.maximum(ring / stretch(ring, tau_outer(ring)), detail)
+        return ops.maximum(ring / stretch(ring, outer(ring)), detail)
 
-    def _near_along(self, x, y, z, phases, stretch):
-        if self.plies is None:
-            d = self._fibres_along(x, y, z, phases[1], stretch, _NO_TWIST, None)
+    def _near_along(self, Y, x, y, z, phases, stretch):
+        if not self.structure.plies:
+            d = self._fibres_along(Y, x, y, z, phases[1], stretch, None)
         else:
-            lv = self.plies
-            r = dr.sqrt(dr.square(x) + dr.square(y))
+            lv = _Level(Y, "p")
+            r = _radius(x, y)
             _, ax, ay, res = lv.repeat(x, y, z, phases[0])
             _, bx, by = lv.neighbour(ax, ay, res)
             outer = lambda dd: lv.tau(r, dd)           # noqa: E731
-            da = self._fibres_along(ax, ay, z, phases[1], stretch, outer, r)
-            db = self._fibres_along(bx, by, z, phases[1], stretch, outer, r)
+            da = self._fibres_along(Y, ax, ay, z, phases[1], stretch, outer)
+            db = self._fibres_along(Y, bx, by, z, phases[1], stretch, outer)
             rest = lv.rest_bound(r)
-            d = dr.minimum(dr.minimum(da, db), rest / stretch(rest, outer(rest)))
+            d = ops.minimum(ops.minimum(da, db), rest / stretch(rest, outer(rest)))
             ring = r - lv.radius
-            d = dr.maximum(ring / stretch(ring, 0.0), d)
-        if self.yarn.has_cover:
-            r = dr.sqrt(dr.square(x) + dr.square(y))
-            shell = dr.abs(r - self.cover_rc) - 0.5 * self.cover_t
+            d = ops.maximum(ring / stretch(ring, 0.0), d)
+        if self.structure.cover:
+            r = _radius(x, y)
+            shell, detail = self._cover_detail(Y, x, y, z, phases[2], r)
             dc = shell / stretch(shell, 0.0)
-            if self.cover_half_angle < math.pi:
-                dc_detail, _ = self.cover(x, y, z, ph=phases[2], lipschitz=False)
-                tau = abs(self.cover_rate) * dr.minimum(r + dr.abs(dc_detail), dr.maximum(r, self.R + self.cover_t))
-                dc = dr.maximum(dc, dc_detail / stretch(dc_detail, tau))
-            d = dr.minimum(d, dc)
+            tau = ops.abs(Y.c_rate) * ops.minimum(r + ops.abs(detail), ops.maximum(r, Y.c_outer))
+            dc = ops.select(Y.c_full > 0.0, dc, ops.maximum(dc, detail / stretch(detail, tau)))
+            d = ops.minimum(d, ops.select(Y.c_on > 0.0, dc, BIG))
         return d
 
-    def _near_distance(self, x, y, z, phases=(None, None, None)):
-        d, _ = self.core(x, y, z, phases=phases)
-        if self.yarn.has_cover:
-            d = dr.minimum(d, self.cover(x, y, z, ph=phases[2])[0])
-        return d
-
-    def surface(self, x, y, z, ref=None):
-        """(distance, component id, tangent (x, y, z) in the circular frame, unnormalised)."""
-        phases = self.phases(ref)
-        d, t = self.core(x, y, z, want_tangent=True, phases=phases)
-        comp = dr.full(type(d), COMPONENT_FIBRE, dr.width(d))
-        if self.yarn.has_cover:
-            dc, tc = self.cover(x, y, z, want_tangent=True, ph=phases[2])
+    def surface(self, Y, x, y, z, phases):
+        """(distance, component id, tangent Vec3 in the circular frame, unnormalised)."""
+        d, t = self.core(Y, x, y, z, True, phases)
+        comp = ops.full("float", COMPONENT_FIBRE, d)
+        if self.structure.cover:
+            dc, tc = self.cover(Y, x, y, z, True, phases[2])
             on_cover = dc < d
-            d = dr.minimum(d, dc)
-            comp = dr.select(on_cover, COMPONENT_COVER, comp)
-            t = tuple(dr.select(on_cover, b, a) for a, b in zip(t, tc))
-        t = tuple(dr.zeros(type(d), dr.width(d)) + c for c in t)
+            d = ops.minimum(d, dc)
+            comp = ops.select(on_cover, float(COMPONENT_COVER), comp)
+            t = ops.vselect(on_cover, tc, t)
         return d, comp, t

@@ -200,6 +200,10 @@ class _FabricPath:
         self._exhausted = [mi.UInt32(c)]
         return {"camera": c[0], "bounce": c[1], "shadow": c[2]}
 
+    def _depth_limit(self):
+        """``max_depth`` as data (only whether paths bounce at all, max_depth > 1, is code)."""
+        return dr.opaque(mi.UInt32, self.max_depth)
+
     def reset_budget_counts(self):
         self._exhausted = []
 
@@ -224,9 +228,9 @@ class _FabricPath:
         # that so the geometry does not depend on the number of samples per render call.
         cone = mi.Float(0.0)
         if dr.hint(isinstance(ray, mi.RayDifferential3f), mode="scalar"):
-            spp_scale = float(max(sampler.sample_count(), 1)) ** 0.5
-            cone = dr.select(ray.has_differentials,
-                             self.settings.footprint * spp_scale * dr.norm(ray.d_x - ray.d), 0.0)
+            # (data: renders of any spp and footprint share the kernel)
+            band = dr.opaque(mi.Float, self.settings.footprint * float(max(sampler.sample_count(), 1)) ** 0.5)
+            cone = dr.select(ray.has_differentials, band * dr.norm(ray.d_x - ray.d), 0.0)
 
         ray = mi.Ray3f(ray)
         # unresolved rays by kind (0 camera, 1 bounce, 2 shadow), added up over render calls
@@ -299,7 +303,7 @@ class _FabricPath:
         # (a path stopped by Russian roulette in this bounce may carry a non-finite beta)
         L += dr.select(visible_em, beta * mis_bsdf * ds.emitter.eval(si, visible_em), 0.0)
         valid_ray |= active & si.is_valid() & ~((si.emitter(scene) != None) & (depth == 0) & self.hide_emitters)  # noqa: E711
-        active &= si.is_valid() & (depth + 1 < self.max_depth)
+        active &= si.is_valid() & (depth + 1 < self._depth_limit())
         return L, valid_ray, active
 
     def _compacted_intersect(self, scene, tracer, ray, active, yarn_surface):
@@ -373,7 +377,7 @@ class _FabricPath:
         beta_max = dr.max(mi.unpolarized_spectrum(beta))
         active &= beta_max != 0.0
         rr_prob = dr.minimum(beta_max * dr.square(eta), RR_MAX_SURVIVAL)
-        rr_active = depth >= self.rr_depth
+        rr_active = depth >= dr.opaque(mi.UInt32, self.rr_depth)
         beta[rr_active] *= dr.rcp(rr_prob)
         rr_continue = sampler.next_1d() < rr_prob
         active &= ~rr_active | rr_continue
@@ -382,9 +386,9 @@ class _FabricPath:
         # the vertex this ray finds scatters no further when depth + 1 reaches max_depth: there
         # only an emitter counts, and a yarn (which emits nothing) need not be described
         if dr.hint(compact, mode="scalar"):
-            si, hit = self._compacted_intersect(scene, tracer, ray, active, depth + 1 < self.max_depth)
+            si, hit = self._compacted_intersect(scene, tracer, ray, active, depth + 1 < self._depth_limit())
         else:
-            si, hit = tracer.intersect(scene, ray, active, yarn_surface=depth + 1 < self.max_depth)
+            si, hit = tracer.intersect(scene, ray, active, yarn_surface=depth + 1 < self._depth_limit())
         dr.scatter_reduce(dr.ReduceOp.Add, exhausted, mi.UInt32(1), mi.UInt32(1), active & hit.exhausted)
         L, valid_ray, active = self._arrive(scene, si, L, beta, depth, active, valid_ray, prev_si,
                                             prev_bsdf_pdf, prev_bsdf_delta)

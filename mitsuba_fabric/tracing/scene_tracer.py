@@ -23,6 +23,7 @@ from ..model.yarn_type import COMPONENT_COVER, COMPONENT_NONE
 from ..model.settings import TracerSettings
 from ..variant import variant_class
 from .registry import fabrics_in, shape_key
+from ..field import ops
 
 #: Normals are central differences with a step of 1e-3 of the finest normal scale (see
 #: :func:`normal_scale`), taken in coordinates local to the crossing at the hit, so never below 16
@@ -52,6 +53,14 @@ def normal_scale(desc, feature_size):
     return scale
 
 
+def _point(v) -> mi.Point3f:
+    return mi.Point3f(v.x, v.y, v.z)
+
+
+def _vector(v) -> mi.Vector3f:
+    return mi.Vector3f(v.x, v.y, v.z)
+
+
 class FabricPrecisionWarning(UserWarning):
     """Crossing cells too coarse for float32 normals of the finest detail (see NORMAL_STEP_LIMIT)."""
 
@@ -69,28 +78,35 @@ PROJECTION_STEPS = 8
 MARCH_STEP_FRACTION = 1.0 / 256.0
 
 
+def _opaque(value):
+    return dr.opaque(mi.Float, float(value))
+
+
 class FabricTarget:
-    """Per-fabric constants baked into the kernel (placement, field, BSDF tables)."""
+    """Per-fabric values of the tracer (placement, step sizes, BSDF tables), all passed to the
+    kernel as data: two fabrics of one structure, or one fabric after an edit, trace with the same
+    code. ``host`` keeps the numbers."""
 
     def __init__(self, inst, hit_threshold):
         self.inst = inst
         self.field = inst.field()
-        self.key = shape_key(inst.proxy)
+        self.key = dr.opaque(mi.UInt32, shape_key(inst.proxy))
         self.to_world = mi.Transform4f(inst.to_world)
         self.to_local = mi.Transform4f(inst.to_world.inverse())
-        self.half = inst.box_half_extents
+        dr.make_opaque(self.to_world, self.to_local)
+        self.half = tuple(_opaque(h) for h in inst.box_half_extents)
         # geometric hit floor: a fraction of the finest feature, divided by the field's Lipschitz
         # factor (so the true stopping distance stays ~ hit_threshold * feature), and never below a
         # few float ulps of the extent. (Rays march in coordinates local to a crossing, which round
         # far finer on a large fabric; the floor only decides where a ray starts confirming a hit
         # by the sign march -- hits are sign changes -- and a floor tied to the ray's own reach
         # took 9 % more steps on a 128-yarn fabric seen close up.)
-        extent = max(self.half)
+        extent = max(inst.box_half_extents)
         self.eps_hit = hit_threshold * self.field.feature_size / self.field.lipschitz
         self.eps_abs = max(self.eps_hit, EPS_ULPS * ULP * extent)
         # a hit is re-anchored at its own crossing: coordinates there reach at most about a cell
         desc = inst.desc
-        cell = max(desc.warp.spacing, desc.weft.spacing, self.half[2])
+        cell = max(desc.warp.spacing, desc.weft.spacing, inst.box_half_extents[2])
         self.eps_cell = max(self.eps_hit, EPS_ULPS * ULP * cell)
         # normal by central differences: small against the finest normal scale, large against
         # float ulps of the cell-local coordinates
@@ -112,6 +128,12 @@ class FabricTarget:
         self.spawn_offset = 2.0 * max(1e-3 * self.field.feature_size, GRAD_ULPS * ULP * extent)
         # sign-march step once the sphere-tracing budget is spent: a fraction of the finest feature
         self.march_step = MARCH_STEP_FRACTION * self.field.feature_size
+        self.host = {k: getattr(self, k) for k in ("eps_hit", "eps_abs", "eps_cell", "normal_scale", "grad_h",
+                                                   "spawn_offset", "march_step")}
+        self.host["lipschitz"] = self.field.lipschitz
+        for k, v in self.host.items():
+            setattr(self, k, _opaque(v))
+        self.lipschitz2 = _opaque(self.field.lipschitz ** 2)
         self.fibre_bsdfs = mi.BSDFPtr(inst.fibre_bsdfs)
         self.cover_bsdfs = mi.BSDFPtr([c if c is not None else inst.fibre_bsdfs[i]
                                        for i, c in enumerate(inst.cover_bsdfs)])
@@ -174,10 +196,11 @@ class SceneTracer:
         settings = TracerSettings() if settings is None else settings
         self.settings = settings
         self.targets = [FabricTarget(f, settings.hit_threshold) for f in fabrics]
+        # settings are data too: a sweep over them compiles nothing
         self.footprint = settings.footprint
-        self.max_steps = settings.max_steps
-        self.relaxation = settings.relaxation
-        self.max_crossings = settings.max_crossings
+        self.max_steps = dr.opaque(mi.UInt32, settings.max_steps)
+        self.relaxation = dr.opaque(mi.Float, settings.relaxation)
+        self.max_crossings = dr.opaque(mi.UInt32, settings.max_crossings)
 
     @classmethod
     def for_scene(cls, scene, settings: TracerSettings | None = None) -> "SceneTracer":
@@ -204,11 +227,18 @@ class SceneTracer:
         # the ray's points then round at the ulps of its reach from there, not of the fabric's
         # extent (2.4e-4 mm at 2048 mm), and the field finds its cells from the integer anchor
         cell = f.field.cell_of(o + d * t0)
-        o = f.field.to_cell(o, cell)
-        hit, t, steps, exhausted = sphere_trace(
-            lambda p: f.field.distance(p, d, cell), o, d, t0, t1, f.eps_abs, cone, self.max_steps,
-            self.relaxation, active & (t0 <= t1), lipschitz=f.field.lipschitz, march_step=f.march_step,
-            locate=locate)
+        o = _point(f.field.to_cell(o, cell))
+
+        # one function for every traced segment of this fabric (camera, shadow and bounce rays):
+        # its code, the field's included, is compiled once however many rays a kernel traces
+        def trace(ox, oy, oz, dx, dy, dz, t0, t1, cx, cy, cone, run, locate):
+            o, d, cell = mi.Point3f(ox, oy, oz), mi.Vector3f(dx, dy, dz), (cx, cy)
+            return sphere_trace(
+                lambda p: f.field.distance(p, d, cell), o, d, t0, t1, f.eps_abs, cone, self.max_steps,
+                self.relaxation, run, lipschitz=f.lipschitz, march_step=f.march_step, locate=locate)
+        run = mi.Bool(active) & (t0 <= t1)
+        hit, t, steps, exhausted = ops.call(trace, o.x, o.y, o.z, d.x, d.y, d.z, t0, t1, cell[0], cell[1],
+                                            mi.Float(cone) + 0.0 * t0, run, mi.Bool(locate) | ~run)
         return hit, t / scale, steps, (cell, o, o + d * t), exhausted
 
     @dr.syntax
@@ -219,13 +249,13 @@ class SceneTracer:
         a tenth of the hit floor; each step is clamped to ``L^2 |f|``, the bound on the true
         distance, so that a flat gradient cannot throw the point onto another yarn."""
         field = f.field
-        l2 = field.lipschitz * field.lipschitz
+        l2 = f.lipschitz2
         tol = 0.1 * f.eps_cell
         it = mi.UInt32(0)
         d = field.distance(p, cell=cell)
         todo = mi.Bool(active) & (dr.abs(d) > tol)
         while todo:
-            g = field.gradient(p, f.grad_h, cell) / (4.0 * f.grad_h)
+            g = _vector(field.gradient(p, f.grad_h, cell)) / (4.0 * f.grad_h)
             g2 = dr.maximum(dr.squared_norm(g), 1e-30)
             step = g * (d / g2)
             limit = l2 * dr.abs(d)
@@ -246,21 +276,33 @@ class SceneTracer:
         normal's step is small against the fibres anywhere on the fabric."""
         field = f.field
         cell, o_cell, p_stop = stop
-        cell, p_hit = field.cell_step(p_stop, cell)
-        p_local = self._project(f, p_hit, active, cell)
+
+        # the field's part, one function for every hit a kernel describes: the hit re-anchored at
+        # its own crossing, projected onto the surface, its attributes and the field's gradient
+        def describe(px, py, pz, cx, cy, run):
+            cell, p_hit = field.cell_step(mi.Point3f(px, py, pz), (cx, cy))
+            p_hit = _point(p_hit)
+            p_local = self._project(f, p_hit, run, cell)
+            _, comp, index, type_id, tangent = field.surface(p_local, cell)
+            g = field.gradient(p_local, f.grad_h, cell)
+            q = field.from_cell(p_local, cell)
+            return (p_local.x - p_hit.x, p_local.y - p_hit.y, p_local.z - p_hit.z, q.x, q.y, q.z, comp, index,
+                    type_id, tangent.x, tangent.y, tangent.z, g.x, g.y, g.z)
+        r = ops.call(describe, p_stop.x, p_stop.y, p_stop.z, cell[0], cell[1], mi.Bool(active))
+        moved, q = mi.Vector3f(*r[0:3]), mi.Point3f(*r[3:6])
+        comp, yarn_index, type_id = mi.UInt32(r[6]), mi.UInt32(r[7]), mi.Int32(r[8])
+        tangent, g = mi.Vector3f(*r[9:12]), mi.Vector3f(*r[12:15])
         # distance from the ray origin without forming world positions (they are coarse far out)
         # both terms as vectors: Point3f - Point3f stays a Point3f in Dr.Jit, and a transform
         # applied to a point adds the fabric's translation
-        travel = mi.Vector3f(p_stop - o_cell) + mi.Vector3f(p_local - p_hit)
-        _, comp, yarn_index, type_id, tangent = field.surface(p_local, cell)
-        g = field.gradient(p_local, f.grad_h, cell)
+        travel = mi.Vector3f(p_stop - o_cell) + moved
         n = dr.normalize(f.to_world @ mi.Normal3f(g))
         s = f.to_world @ tangent
         s = s - n * dr.dot(s, n)
         degenerate = dr.squared_norm(s) < 1e-12
         s = dr.select(degenerate, mi.coordinate_system(n)[0], dr.normalize(s))
         si = dr.zeros(mi.SurfaceInteraction3f)
-        si.p = f.to_world @ field.from_cell(p_local, cell)
+        si.p = f.to_world @ q
         si.t = dr.norm(f.to_world @ travel)
         si.n = n
         si.sh_frame = mi.Frame3f(s, dr.cross(n, s), n)

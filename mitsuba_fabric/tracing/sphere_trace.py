@@ -100,11 +100,13 @@ def slab_interval(o, d, half_extents):
 
 @dr.syntax
 def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relaxation, active,
-                 lipschitz=1.0, march_step=0.0, over_relaxation=None, locate=True):
+                 lipschitz=1.0, march_step=None, over_relaxation=None, locate=True):
     """March along ``o + t d`` (``d`` unit) from ``t_start`` to ``t_end``.
 
     ``distance`` is a callable ``Point -> Float``: a lower bound of the distance, divided by
-    ``lipschitz``. ``march_step`` > 0 enables the sign-march fallback after ``max_steps``.
+    ``lipschitz``. A ``march_step`` (> 0; a number or data) enables the sign-march fallback after
+    ``max_steps``; the numbers may be Python floats or opaque Dr.Jit values (the kernel is then
+    the same for any of them).
     ``locate`` (a bool or a mask) asks for the crossing itself, not only the bracket.
     Returns ``(hit, t, steps, exhausted)``: ``steps`` counts sphere and sign-march steps;
     ``exhausted`` marks rays that spent every budget without a resolved answer (never hits)."""
@@ -144,7 +146,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         omega = dr.select(failed, 1.0 + OVER_RELAXATION_BACKOFF * (omega - 1.0), omega)
         escaped |= ~failed & (f > 2.0 * eps)
         close = ~failed & ~marching & (f < eps) & escaped
-        if march_step > 0.0:
+        if march_step is not None:
             # without a footprint band, a ray within the hit floor confirms the surface by the
             # sign march (a graze that does not enter the yarn goes on): hits are sign changes
             hit |= close & band
@@ -159,10 +161,12 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         t_out = dr.select(crossed, t_out, t)
         # a ray that started the sign march near a surface and came clear of it (a graze) goes
         # back to sphere tracing; one out of its sphere-tracing budget marches to the end
-        marching &= ~(~failed & ~crossed & ~out_of_budget & (f > SIGN_MARCH_UNTIL * march_step))
+        if march_step is not None:
+            marching &= ~(~failed & ~crossed & ~out_of_budget & (f > SIGN_MARCH_UNTIL * march_step))
         # before escaping, creep out at least eps per step (the band is 2 eps thick)
         step = dr.select(escaped, relaxation * f, dr.maximum(f, eps))
-        step = dr.select(marching, dr.maximum(step, dr.maximum(march_step, MARCH_MIN_ULPS * ULP * dr.abs(t))), step)
+        if march_step is not None:
+            step = dr.select(marching, dr.maximum(step, dr.maximum(march_step, MARCH_MIN_ULPS * ULP * dr.abs(t))), step)
         # (an uncertified step never leaves the span: near its end take the plain step)
         # the relaxation from the field's slope along the ray since the previous point (the
         # fixed omega at the first step and after a failure); its cap shrinks with omega's backoff
@@ -182,7 +186,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         steps += 1
         active &= ~close & ~crossed & (t <= t_end)
         spent = active & ~marching & (steps >= max_steps)
-        if march_step > 0.0:
+        if march_step is not None:
             marching |= spent
             out_of_budget |= spent
         else:
@@ -195,7 +199,7 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
     # falsi: the probe interpolates the field's values at the bracket's ends, the probe's sign
     # replaces one end, and an end kept twice in a row has its value halved (so both ends converge)
     it = dr.zeros(dr.uint32_array_t(Float), dr.width(t))
-    tol = march_step * BISECTION_TOLERANCE
+    tol = 0.0 if march_step is None else march_step * BISECTION_TOLERANCE
     f_tol = ROOT_TOLERANCE * eps_abs
     f_out = dr.maximum(f_prev, 0.0)               # (values only place the probe; signs decide)
     f_in = dr.minimum(f_in, 0.0)

@@ -1,0 +1,261 @@
+"""The restricted form in which the fields and the tracer are written, once, for two back-ends.
+
+Model code (:mod:`.sdf`, :mod:`.yarn`, :mod:`.fabric`, :mod:`mitsuba_fabric.tracing.march`) is
+written against this module only: scalar values (``Float``, ``UInt``, ``Int``, ``Bool``) combined
+by Python's operators and the functions below, small vectors as :class:`Vec3` of scalars, tables
+read by :func:`gather`, data-dependent control flow by :func:`if_stmt` and :func:`while_loop`,
+and function boundaries by :func:`call`. Python's own ``if`` and ``for`` only see structure (which
+layers, levels and features exist), never values. A value is either
+
+* a Dr.Jit array of the current Mitsuba variant (``mi.Float``, ``mi.UInt32``, ...): every
+  function maps to Dr.Jit's, :func:`call` to a symbolic call (the body is compiled once however
+  many call sites it has), :func:`if_stmt` / :func:`while_loop` to Dr.Jit's symbolic ones; or
+* a :class:`~mitsuba_fabric.field.glsl.Expr` of the GLSL recorder, which writes each operation as
+  a line of GLSL (330 core and 300 es): :func:`call` becomes a GLSL function, :func:`if_stmt` an
+  ``if``, :func:`while_loop` a ``while``.
+
+Python numbers mix with either (they become literals: only structural constants may be Python
+numbers; every parameter value reaches the code as data through a back-end, see
+:mod:`.params`). The functions dispatch on their arguments' type.
+"""
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+
+from . import glsl as _g
+
+
+def _recorded(*xs) -> bool:
+    return any(isinstance(x, _g.Expr) for x in xs)
+
+
+# ------------------------------------------------------------------------------------------------
+# Elementwise functions
+
+
+def sqrt(x):
+    return _g.call1("sqrt", x) if _recorded(x) else dr.sqrt(x)
+
+
+def square(x):
+    return x * x
+
+
+def abs(x):  # noqa: A001  (the restricted form's name)
+    return _g.call1("abs", x) if _recorded(x) else dr.abs(x)
+
+
+def minimum(a, b):
+    return _g.call2("min", a, b) if _recorded(a, b) else dr.minimum(a, b)
+
+
+def maximum(a, b):
+    return _g.call2("max", a, b) if _recorded(a, b) else dr.maximum(a, b)
+
+
+def clip(x, lo, hi):
+    return minimum(maximum(x, lo), hi)
+
+
+def floor(x):
+    return _g.call1("floor", x) if _recorded(x) else dr.floor(x)
+
+
+def round(x):  # noqa: A001
+    """Round half to even (Dr.Jit's ``round``, GLSL's ``roundEven``)."""
+    return _g.call1("roundEven", x) if _recorded(x) else dr.round(x)
+
+
+def sign(x):
+    return _g.call1("sign", x) if _recorded(x) else dr.sign(x)
+
+
+def sin(x):
+    return _g.call1("sin", x) if _recorded(x) else dr.sin(x)
+
+
+def cos(x):
+    return _g.call1("cos", x) if _recorded(x) else dr.cos(x)
+
+
+def sincos(x):
+    if _recorded(x):
+        return _g.call1("sin", x), _g.call1("cos", x)
+    return dr.sincos(x)
+
+
+def atan2(y, x):
+    return _g.call2("atan", y, x) if _recorded(y, x) else dr.atan2(y, x)
+
+
+def remainder(x, n):
+    """x mod n of unsigned integers, for a divisor ``n`` >= 1 that is data. The divisor is kept
+    at least 1: inside a symbolic call Dr.Jit reads the inputs of the lanes it masks off as 0,
+    and an integer division by zero traps (SIGFPE) even in a masked-off lane."""
+    return x % maximum(n, 1)
+
+
+def fma(a, b, c):
+    """a * b + c with one rounding (GLSL: ``fma`` where the target has it, else a * b + c)."""
+    return _g.fma(a, b, c) if _recorded(a, b, c) else dr.fma(a, b, c)
+
+
+def isfinite(x):
+    return _g.isfinite(x) if _recorded(x) else dr.isfinite(x)
+
+
+def select(mask, a, b):
+    if _recorded(mask, a, b):
+        return _g.select(mask, a, b)
+    return dr.select(mask, a, b)
+
+
+def lerp(a, b, t):
+    return a + (b - a) * t
+
+
+# ------------------------------------------------------------------------------------------------
+# Conversions (a float converted to an integer is truncated; a non-finite float never is:
+# see :func:`mitsuba_fabric.plugins.bsdfs.lobes.lattice_cell`)
+
+
+def to_float(x):
+    if _recorded(x):
+        return _g.convert(x, "float")
+    import mitsuba as mi
+    return mi.Float(x)
+
+
+def to_uint(x):
+    if _recorded(x):
+        return _g.convert(x, "uint")
+    import mitsuba as mi
+    return mi.UInt32(x)
+
+
+def to_int(x):
+    if _recorded(x):
+        return _g.convert(x, "int")
+    import mitsuba as mi
+    return mi.Int32(x)
+
+
+_DR_TYPES = {"float": "Float", "uint": "UInt32", "int": "Int32", "bool": "Bool"}
+
+
+def full(kind: str, value, like):
+    """A ``kind`` ("float", "uint", "int", "bool") value equal to ``value`` with the width of
+    ``like`` (loop state, results that must not stay literals)."""
+    if _recorded(like):
+        return _g.as_expr(value, kind)
+    import mitsuba as mi
+    return dr.full(getattr(mi, _DR_TYPES[kind]), value, dr.width(like))
+
+
+# ------------------------------------------------------------------------------------------------
+# Tables, calls, control flow
+
+
+def gather(table, index, active=True):
+    """Element ``index`` of a table made by a back-end (:meth:`Backend.table`)."""
+    return table.read(index, active)
+
+
+def call(fn, *args):
+    """``fn(*args)`` behind a function boundary: Dr.Jit compiles the body once for all its call
+    sites (a symbolic call; identical bodies are merged), GLSL writes it as one function. ``fn``
+    reads nothing from the enclosing scope's values but its arguments (scalars, flat), and
+    returns a scalar or a tuple of scalars."""
+    if _recorded(*args):
+        return _g.function_call(fn, args)
+    import mitsuba as mi
+    if args and dr.is_mask_v(args[-1]):
+        # dr.switch takes a trailing mask argument as the call's active mask (lanes where it is
+        # False are skipped and get zeros): a mask argument is an ordinary one here
+        return dr.switch(_zero(mi), [lambda *a: fn(*a[:-1])], *args, _zero(mi))
+    return dr.switch(_zero(mi), [fn], *args)
+
+
+def subroutine(fn, *args):
+    """``fn(*args)`` as a function of its own in GLSL (one definition for all call sites, as
+    :func:`call`), inlined in Dr.Jit: Dr.Jit merges identical symbolic calls only when they
+    contain no calls themselves (a nested call's data lies at an offset that differs per call
+    site), so the Dr.Jit code keeps one level of calls (:func:`call`) and inlines what is inside."""
+    if _recorded(*args):
+        return _g.function_call(fn, args)
+    return fn(*args)
+
+
+def _zero(mi):
+    # an opaque index: a literal one would let Dr.Jit inline the body at every call site
+    return dr.opaque(mi.UInt32, 0)
+
+
+def if_stmt(args, cond, true_fn, false_fn, label=None):
+    """``true_fn(*args)`` where ``cond`` else ``false_fn(*args)``: a real branch (work is skipped,
+    per SIMD packet in Dr.Jit). Both return the same tuple structure."""
+    if _recorded(cond, *args):
+        return _g.if_stmt(tuple(args), cond, true_fn, false_fn)
+    return dr.if_stmt(args=tuple(args), cond=cond, true_fn=true_fn, false_fn=false_fn, label=label)
+
+
+def while_loop(state, cond, body, labels=None, label=None):
+    """``while cond(*state): state = body(*state)``; returns the final state tuple."""
+    if _recorded(*state):
+        return _g.while_loop(tuple(state), cond, body)
+    kw = {} if labels is None else {"labels": labels}
+    return dr.while_loop(tuple(state), cond, body, label=label, **kw)
+
+
+# ------------------------------------------------------------------------------------------------
+# Small vectors of scalars
+
+
+class Vec3:
+    """Three scalars with vector arithmetic (both back-ends)."""
+
+    __slots__ = ("x", "y", "z")
+
+    def __init__(self, x, y, z):
+        self.x, self.y, self.z = x, y, z
+
+    def __iter__(self):
+        return iter((self.x, self.y, self.z))
+
+    def __add__(self, o):
+        return Vec3(self.x + o.x, self.y + o.y, self.z + o.z)
+
+    def __sub__(self, o):
+        return Vec3(self.x - o.x, self.y - o.y, self.z - o.z)
+
+    def __neg__(self):
+        return Vec3(-self.x, -self.y, -self.z)
+
+    def __mul__(self, s):
+        return Vec3(self.x * s, self.y * s, self.z * s)
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, s):
+        return Vec3(self.x / s, self.y / s, self.z / s)
+
+    def scaled(self, o):
+        """Componentwise product."""
+        return Vec3(self.x * o.x, self.y * o.y, self.z * o.z)
+
+
+def dot(a: Vec3, b: Vec3):
+    return a.x * b.x + a.y * b.y + a.z * b.z
+
+
+def norm(a: Vec3):
+    return sqrt(dot(a, a))
+
+
+def vselect(mask, a: Vec3, b: Vec3) -> Vec3:
+    return Vec3(select(mask, a.x, b.x), select(mask, a.y, b.y), select(mask, a.z, b.z))
+
+
+TWO_PI = 2.0 * math.pi
