@@ -93,20 +93,38 @@ class Params:
             setattr(self, name, backend.uparam(v, name) if name in uints else backend.param(v, name))
 
 
+#: Up to this many yarn types a layer selects among its types' parameters (plain parameters, a
+#: select per type); more types gather a row of a table by the type index, so the code stops
+#: growing there. Measured: a select costs one instruction, a gather of one value (8 lanes) about
+#: as much as ten; see docs/model.md, "Parameters as data".
+SELECT_TYPES = 4
+
+
 class TypeParams:
     """Per-yarn-type parameters of one layer: ``rows[t]`` maps names to the host numbers of the
     layer's type ``t`` (its position in the layer's type list). With one type the values are plain
-    parameters; with several, one float table and one uint table hold them row by row and
-    :meth:`at` gathers a row by a type index (a back-end uint), inside the function that uses it."""
+    parameters; with up to :data:`SELECT_TYPES`, plain parameters per type chosen by the type index;
+    with more, one float table and one uint table hold them row by row and :meth:`at` gathers a row
+    by a type index (a back-end uint), inside the function that uses it."""
 
-    def __init__(self, backend, rows: Sequence[Mapping[str, float]], uints: Sequence[str] = ()):
-        self.rows = [dict(r) for r in rows]
+    def __init__(self, backend, rows: Sequence[Mapping[str, float]], uints: Sequence[str] = (),
+                 shared: Sequence[Params] | None = None):
+        own = [dict(r) for r in rows]
+        # ``shared``: each type's parameters kept elsewhere (the fabric's), read through this view
+        self.rows = [r | (shared[t].values if shared else {}) for t, r in enumerate(own)]
         self.names = list(self.rows[0])
         self.uints = [n for n in self.names if n in uints]
         self.floats = [n for n in self.names if n not in uints]
         self.single = len(self.rows) == 1
-        if self.single:
-            self.scalars = Params(backend, self.rows[0], uints)
+        self.per_type = None
+        if len(self.rows) <= SELECT_TYPES:
+            views = [Params(backend, r, uints) for r in own]
+            if shared:
+                views = [_Merged(v, sh) for v, sh in zip(views, shared)]
+            if self.single:
+                self.scalars = views[0]
+            else:
+                self.per_type = views
         else:
             # rows padded to a multiple of four values (packet loads, see DrJitTable.read_row)
             self.fstride, self.ustride = _pad4(len(self.floats)), _pad4(len(self.uints))
@@ -123,7 +141,11 @@ class TypeParams:
 
     def at(self, index):
         """The parameters of type ``index`` (ignored with one type)."""
-        return self.scalars if self.single else _Row(self, index)
+        if self.single:
+            return self.scalars
+        if self.per_type is not None:
+            return _Selected(self.per_type, index)
+        return _Row(self, index)
 
     def host(self, name: str) -> list[float]:
         return [r[name] for r in self.rows]
@@ -165,3 +187,35 @@ class _Row:
             else:
                 raise AttributeError(f"no yarn-type parameter {name!r}")
         return cache[name]
+
+
+class _Merged:
+    """A layer's own parameters of a type, then the type's shared ones."""
+
+    def __init__(self, own: Params, shared: Params):
+        self._own, self._shared = own, shared
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        if name in self._own.values:
+            return getattr(self._own, name)
+        return getattr(self._shared, name)
+
+
+class _Selected:
+    """One type's parameters chosen among a few types' plain parameters by the type index."""
+
+    def __init__(self, per_type, index):
+        self._per, self._index, self._cache = per_type, index, {}
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        if name not in self._cache:
+            from . import ops
+            v = getattr(self._per[-1], name)
+            for t in range(len(self._per) - 2, -1, -1):
+                v = ops.select(self._index == t, getattr(self._per[t], name), v)
+            self._cache[name] = v
+        return self._cache[name]

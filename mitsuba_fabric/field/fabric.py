@@ -118,8 +118,8 @@ class _Grid:
     def __init__(self, backend, grid, tile: bool):
         self.words = backend.table(grid.words, "uint")
         H, W = grid.shape
-        self.P = Params(backend, {"H": H, "W": W, "H_last": H - 1, "W_last": W - 1},
-                        uints=("H", "W", "H_last", "W_last"))
+        self.P = Params(backend, {"H": H, "W": W, "H_last": H - 1, "W_last": W - 1, "inv_H": 1.0 / H,
+                                  "inv_W": 1.0 / W}, uints=("H", "W", "H_last", "W_last"))
         self.bits = grid.bits
         self.per = 32 // grid.bits
         self.log_per = int(math.log2(self.per))
@@ -132,7 +132,7 @@ class _Grid:
         # evaluated too, with non-finite positions): modulo when tiled, else clamped
         P = self.P
         if self.tile:
-            i, j = ops.remainder(i, P.H), ops.remainder(j, P.W)
+            i, j = ops.remainder(i, P.H, P.inv_H), ops.remainder(j, P.W, P.inv_W)
         else:
             i, j = ops.minimum(i, P.H_last), ops.minimum(j, P.W_last)
         e = i * P.W + j
@@ -148,11 +148,12 @@ class _Weave:
     def __init__(self, backend, weave: np.ndarray):
         p, e = weave.shape
         self.table = backend.table(np.ascontiguousarray(weave, np.uint32).ravel(), "uint")
-        self.P = Params(backend, {"p": p, "e": e}, uints=("p", "e"))
+        self.P = Params(backend, {"p": p, "e": e, "inv_p": 1.0 / p, "inv_e": 1.0 / e}, uints=("p", "e"))
 
     def __call__(self, pick, end):
         ii, jj = ops.to_uint(pick), ops.to_uint(end)
-        return ops.gather(self.table, ops.remainder(ii, self.P.p) * self.P.e + ops.remainder(jj, self.P.e)) > 0
+        P = self.P
+        return ops.gather(self.table, ops.remainder(ii, P.p, P.inv_p) * P.e + ops.remainder(jj, P.e, P.inv_e)) > 0
 
 
 def _blend(t):
@@ -220,15 +221,14 @@ class _LayerBase:
         self.P = Params(self.backend, host, uints)
         rows = []
         for t, y in zip(self.type_ids, self.yarns):
-            row = type_values(y)
-            k = row["k"]
-            row["lipk"] = max(1.0, k / host["min_scale"])
-            row["type_id"] = float(t)
+            row = {"lipk": max(1.0, (y.radius_width / y.radius_height) / host["min_scale"])}
             for name, turns in zip("pfc", twist_turns(y)):
                 a, b = phase_constants(turns, host["s_c"], host["c_c"], self.z_sign)
                 row[f"ph_{name}A"], row[f"ph_{name}B"] = a, b
             rows.append(row)
-        self.T = TypeParams(self.backend, rows, uints=[f"ph_{n}{x}" for n in "pfc" for x in "AB"])
+        # the types' own values are the fabric's (shared by every layer that has the type)
+        self.T = TypeParams(self.backend, rows, uints=[f"ph_{n}{x}" for n in "pfc" for x in "AB"],
+                            shared=[self.ff.type_params[t] for t in self.type_ids])
         self.lipschitz = self._slope_lipschitz(host["slope_iso"], host["min_scale"])
 
     def _slope_lipschitz(self, slope, scale):
@@ -362,8 +362,8 @@ class _LayerBase:
         k = Y.k
         hh = Y.half_height
         sf = 1.0 if sfac is None else sfac
-        box = ops.maximum(ops.abs(v) - Y.half_width, (ops.abs(w) - hh * sf) * P.inv_box_l)
-        margin = BOUND_MARGIN * Y.half_width
+        box = ops.maximum(ops.abs(v) - Y.outer, (ops.abs(w) - hh * sf) * P.inv_box_l)
+        margin = BOUND_MARGIN * Y.outer
         cy = w * k if sfac is None else w * (k / sfac)
         kern = self.kernel
         if not want_surface and direction is not None:
@@ -378,7 +378,7 @@ class _LayerBase:
                 return ops.sqrt(ops.square(m + tau * dl) + dl * dl)
             detail = kern.distance_along(Y, v, cy, zloc, phases, stretch, (da, dl, dz, dh))
             # the box as two slabs, each a free length along the ray (the yarn lies in both)
-            box_along = ops.maximum((ops.abs(v) - Y.half_width) / ops.maximum(da, MIN_DIRECTION),
+            box_along = ops.maximum((ops.abs(v) - Y.outer) / ops.maximum(da, MIN_DIRECTION),
                                     (ops.abs(w) - hh) / ops.maximum(dz + max_slope * dl, MIN_DIRECTION))
             return ops.maximum(ops.maximum(box_along, detail), cut / ops.maximum(dl, MIN_DIRECTION))
         if not want_surface:
@@ -394,7 +394,7 @@ class _LayerBase:
         # for choosing the yarn at a hit: far from it, its box distance *not* divided by the layer's
         # slope factor (bounds of different layers are scaled differently; a coarse hit far above
         # the cloth must still name the yarn on top); near it, the detailed bound (~ the distance)
-        box_raw = ops.maximum(ops.abs(v) - Y.half_width, ops.abs(w) - hh * sf)
+        box_raw = ops.maximum(ops.abs(v) - Y.outer, ops.abs(w) - hh * sf)
         d = ops.maximum(ops.select(box > margin, box_raw, d / (Y.lipk * P.slope_l)), cut)
         dl = self.z_sign * t.z                                  # along the fabric axis of the yarn
         dz = t.y * (sf / k) + dh * dl
@@ -453,7 +453,8 @@ class _GroundLayer(_LayerBase):
                 # cell-local end cut: the ends lie at c_c +- half_len / s_c crossings
                 "end_last": c_c + half_len / s_c, "end_first": c_c - half_len / s_c,
                 "z_offset": layer.z_offset, "max_half_width": self.max_half_width,
-                "index_offset": 0.0 if is_warp else float(desc.warp.count), "n_seq": len(self.seq), **h}
+                "index_offset": 0.0 if is_warp else float(desc.warp.count), "n_seq": len(self.seq),
+                "inv_n_seq": 1.0 / len(self.seq), **h}
         host.update(self._slopes(heights, s_c, layer.compression))
         self.compressed = layer.compression > 0.0
         self._finish(host, uints=("n_seq",))
@@ -498,7 +499,7 @@ class _GroundLayer(_LayerBase):
         """The layer-local type index of yarn ``j`` (None: the layer has one type)."""
         if len(self.type_ids) == 1:
             return None
-        return ops.gather(self.seq_tab, ops.remainder(ops.to_uint(j), self.P.n_seq))
+        return ops.gather(self.seq_tab, ops.remainder(ops.to_uint(j), self.P.n_seq, self.P.inv_n_seq))
 
     # ---- centre line ----------------------------------------------------------------------
     def _flattening(self, t):
@@ -808,6 +809,7 @@ class _BindingLayer(_GroundLayer):
                 "end_last": c_c + half_len / s_c, "end_first": c_c - half_len / s_c,
                 "z_offset": bw.z_offset, "max_half_width": self.max_half_width,
                 "index_offset": float(desc.binding_index_offset), "n_seq": len(self.seq),
+                "inv_n_seq": 1.0 / len(self.seq),
                 "ratio": float(bw.ratio), "offset": float(bw.offset), "s_main": desc.warp.spacing,
                 "rows_last": n_rows - 1.0, "hb": lv.binding_half_height, "hz": lv.zone_half_height,
                 "hf": lv.weft_half_height, "neutral": desc.warp.offset,
@@ -896,6 +898,9 @@ class FabricField:
     def __init__(self, desc: FabricDescription, backend=None):
         self.backend = backend = DrJitBackend() if backend is None else backend
         self.desc = desc
+        # every yarn type's values, once (the layers that have a type read the same parameters)
+        self.type_params = [Params(backend, type_values(t) | {"type_id": float(i)})
+                            for i, t in enumerate(desc.yarn_types)]
         self.weave = _Weave(backend, desc.weave)
         pat = desc.pattern
         self.ground = _Grid(backend, pat.ground, pat.tile) if pat is not None and pat.ground is not None else None

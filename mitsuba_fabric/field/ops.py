@@ -90,11 +90,29 @@ def atan2(y, x):
     return _g.call2("atan", y, x) if _recorded(y, x) else dr.atan2(y, x)
 
 
-def remainder(x, n):
-    """x mod n of unsigned integers, for a divisor ``n`` >= 1 that is data. The divisor is kept
-    at least 1: inside a symbolic call Dr.Jit reads the inputs of the lanes it masks off as 0,
-    and an integer division by zero traps (SIGFPE) even in a masked-off lane."""
-    return x % maximum(n, 1)
+#: :func:`remainder` is exact for dividends below this (indices of yarns and grid cells are).
+REMAINDER_RANGE = 1 << 24
+
+
+def remainder(x, n, inv_n):
+    """x mod n of unsigned integers below :data:`REMAINDER_RANGE` (larger x, such as an index
+    made from a non-finite coordinate, are clamped: the result stays in [0, n)), for a divisor
+    ``n`` >= 1 that is data, with ``inv_n`` = 1 / n (float data).
+
+    Dr.Jit: a vector integer division by a value that is not a constant is a scalar ``div`` per
+    lane on x86 (tens of cycles each), and traps on a zero divisor even in a masked-off lane of a
+    symbolic call (which reads its inputs as 0). So the quotient comes from a float multiply,
+    exact to +-1 below 2^24, and the remainder from integer arithmetic, corrected once either way.
+    GLSL: ``x % n``."""
+    if _recorded(x, n):
+        return x % maximum(n, 1)
+    xi = minimum(x, REMAINDER_RANGE - 1)
+    q = to_uint(floor(to_float(xi) * inv_n))
+    ni = to_int(n)
+    r = to_int(xi) - to_int(q) * ni
+    r = select(r < 0, r + ni, r)
+    r = select(r >= ni, r - ni, r)
+    return to_uint(r)
 
 
 def fma(a, b, c):
@@ -171,6 +189,9 @@ def call(fn, *args):
     if _recorded(*args):
         return _g.function_call(fn, args)
     import mitsuba as mi
+    import os
+    if os.environ.get("FINLINE"):
+        return fn(*args)
     if args and dr.is_mask_v(args[-1]):
         # dr.switch takes a trailing mask argument as the call's active mask (lanes where it is
         # False are skipped and get zeros): a mask argument is an ordinary one here

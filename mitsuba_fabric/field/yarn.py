@@ -75,7 +75,6 @@ def _level_values(prefix: str, count: int, radius: float, child_radius: float, t
     rate = twist_rate(turns)
     return {
         f"{prefix}_count": float(count),
-        f"{prefix}_radius": radius,
         f"{prefix}_child": child_radius,
         f"{prefix}_orbit": radius - child_radius if count > 1 else 0.0,
         f"{prefix}_rate": rate,
@@ -94,9 +93,10 @@ def _level_values(prefix: str, count: int, radius: float, child_radius: float, t
 def type_values(t: YarnType) -> dict:
     """Every parameter a yarn type's field reads, from its plain data (host floats)."""
     R = t.radius_width
+    # (the outer radius is the half-width across the cloth; a level's radius is its parent's
+    # child radius: R for the ply level, the ply radius for the fibre level)
     v = {"R": R, "k": t.radius_width / t.radius_height, "outer": t.outer_radius,
-         "far2": (t.outer_radius * (1.0 + BOUND_MARGIN)) ** 2,
-         "half_width": t.half_width, "half_height": t.half_height}
+         "far2": (t.outer_radius * (1.0 + BOUND_MARGIN)) ** 2, "half_height": t.half_height}
     v.update(_level_values("p", t.plies, R, t.ply_r, t.ply_twist if t.has_plies else 0.0))
     v.update(_level_values("f", t.fibres, t.ply_r, t.fibre_r, t.fibre_twist))
     ct = t.cover_t
@@ -145,7 +145,8 @@ class _Level:
 
     def __init__(self, Y, prefix: str):
         g = lambda n: getattr(Y, f"{prefix}_{n}")  # noqa: E731
-        self.count, self.radius, self.child = g("count"), g("radius"), g("child")
+        self.count, self.child = g("count"), g("child")
+        self.radius = Y.R if prefix == "p" else Y.p_child
         self.orbit, self.rate = g("orbit"), g("rate")
         self.sector, self.inv_sector = g("sector"), g("inv_sector")
         self.cos, self.sin, self.rest_cos, self.margin = g("cos"), g("sin"), g("rest_cos"), g("margin")

@@ -18,7 +18,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from .sphere_trace import slab_interval, sphere_trace
+from .sphere_trace import project_to_surface, slab_interval, sphere_trace
 from ..model.yarn_type import COMPONENT_COVER, COMPONENT_NONE
 from ..model.settings import TracerSettings
 from ..variant import variant_class
@@ -241,32 +241,6 @@ class SceneTracer:
                                             mi.Float(cone) + 0.0 * t0, run, mi.Bool(locate) | ~run)
         return hit, t / scale, steps, (cell, o, o + d * t), exhausted
 
-    @dr.syntax
-    def _project(self, f, p, active, cell):
-        """Move a stop point onto the surface by Newton steps ``p -= f grad / |grad|^2`` on the
-        field, with the gradient's magnitude: on a field divided by its Lipschitz factor L a unit
-        step along the normalised gradient under-shoots by up to L. Iterates until ``|f|`` is below
-        a tenth of the hit floor; each step is clamped to ``L^2 |f|``, the bound on the true
-        distance, so that a flat gradient cannot throw the point onto another yarn."""
-        field = f.field
-        l2 = f.lipschitz2
-        tol = 0.1 * f.eps_cell
-        it = mi.UInt32(0)
-        d = field.distance(p, cell=cell)
-        todo = mi.Bool(active) & (dr.abs(d) > tol)
-        while todo:
-            g = _vector(field.gradient(p, f.grad_h, cell)) / (4.0 * f.grad_h)
-            g2 = dr.maximum(dr.squared_norm(g), 1e-30)
-            step = g * (d / g2)
-            limit = l2 * dr.abs(d)
-            n = dr.norm(step)
-            step = dr.select(n > limit, step * (limit / dr.maximum(n, 1e-30)), step)
-            p = dr.select(todo, p - step, p)
-            d = dr.select(todo, field.distance(p, cell=cell), d)
-            it += 1
-            todo &= (dr.abs(d) > tol) & (it < PROJECTION_STEPS)
-        return p
-
     def _yarn_interaction(self, f, ray, t_world, stop, active):
         """Build the surface interaction at a yarn hit (world frame): the stop point (up to the hit
         floor, or the optional footprint band, off the surface) is projected onto the surface first,
@@ -281,10 +255,10 @@ class SceneTracer:
         # its own crossing, projected onto the surface, its attributes and the field's gradient
         def describe(px, py, pz, cx, cy, run):
             cell, p_hit = field.cell_step(mi.Point3f(px, py, pz), (cx, cy))
-            p_hit = _point(p_hit)
-            p_local = self._project(f, p_hit, run, cell)
+            # onto the surface, to a tenth of the hit floor
+            p_local, g = project_to_surface(lambda q: field.distance(q, cell=cell), p_hit, f.grad_h,
+                                            0.1 * f.eps_cell, f.lipschitz2, PROJECTION_STEPS, run)
             _, comp, index, type_id, tangent = field.surface(p_local, cell)
-            g = field.gradient(p_local, f.grad_h, cell)
             q = field.from_cell(p_local, cell)
             return (p_local.x - p_hit.x, p_local.y - p_hit.y, p_local.z - p_hit.z, q.x, q.y, q.z, comp, index,
                     type_id, tangent.x, tangent.y, tangent.z, g.x, g.y, g.z)

@@ -31,10 +31,17 @@ bound of the true distance (its Lipschitz factor L divided out), so a step never
   where bisection takes twelve). A ray that
   also spends the sign march's budget (``SIGN_MARCH_BUDGET`` steps) is *unresolved*: reported as
   such (``exhausted``), never as a hit.
+
+One loop evaluates the field once per iteration, whatever a lane is doing: the first iteration
+takes the field's sign at the start (the first step's own point), the marching lanes step, and the
+lanes that bracketed a crossing probe it -- so the field's code appears once in the tracer, and
+lanes at different stages share a SIMD packet's evaluation. Written in the restricted form of
+:mod:`mitsuba_fabric.field.ops` (Dr.Jit and GLSL from this one source).
 """
 from __future__ import annotations
 
-import drjit as dr
+from ..field import ops
+from ..field.ops import Vec3
 
 #: Sign-march steps allowed after the sphere-tracing budget. At a step of 1/256 of the finest
 #: feature this crosses 64 features (a 9-fibre yarn seen edge-on is ~40), and a ray far from every
@@ -89,142 +96,243 @@ SIGN_MARCH_UNTIL = 2.0
 def slab_interval(o, d, half_extents):
     """Ray/box slab test in the fabric frame: returns (t_near, t_far) for the box
     ``|p| <= half_extents`` (t_near > t_far means a miss). Exact, division-safe."""
-    hx, hy, hz = half_extents
-    inv = dr.rcp(d)
-    t_a = (type(o)(-hx, -hy, -hz) - o) * inv
-    t_b = (type(o)(hx, hy, hz) - o) * inv
-    t_min = dr.minimum(t_a, t_b)
-    t_max = dr.maximum(t_a, t_b)
-    return dr.max(t_min), dr.min(t_max)
+    t_near = t_far = None
+    for oc, dc, h in zip((o.x, o.y, o.z), (d.x, d.y, d.z), half_extents):
+        inv = 1.0 / dc
+        ta, tb = (-h - oc) * inv, (h - oc) * inv
+        lo, hi = ops.minimum(ta, tb), ops.maximum(ta, tb)
+        t_near = lo if t_near is None else ops.maximum(t_near, lo)
+        t_far = hi if t_far is None else ops.minimum(t_far, hi)
+    return t_near, t_far
 
 
-@dr.syntax
 def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relaxation, active,
                  lipschitz=1.0, march_step=None, over_relaxation=None, locate=True):
     """March along ``o + t d`` (``d`` unit) from ``t_start`` to ``t_end``.
 
-    ``distance`` is a callable ``Point -> Float``: a lower bound of the distance, divided by
-    ``lipschitz``. A ``march_step`` (> 0; a number or data) enables the sign-march fallback after
-    ``max_steps``; the numbers may be Python floats or opaque Dr.Jit values (the kernel is then
-    the same for any of them).
-    ``locate`` (a bool or a mask) asks for the crossing itself, not only the bracket.
+    ``distance`` is a callable ``point -> distance``: a lower bound of the distance, divided by
+    ``lipschitz``; ``o``, ``d`` anything with ``.x``, ``.y``, ``.z``. A ``march_step`` (> 0; a
+    number or data) enables the sign-march fallback after ``max_steps``; the numbers may be Python
+    numbers or data (the code is then the same for any of them). ``locate`` (a bool or a mask)
+    asks for the crossing itself, not only the bracket.
     Returns ``(hit, t, steps, exhausted)``: ``steps`` counts sphere and sign-march steps;
     ``exhausted`` marks rays that spent every budget without a resolved answer (never hits)."""
-    Float = type(t_start)
-    Bool = dr.mask_t(Float)
-    t = Float(t_start)
-    steps = dr.zeros(dr.uint32_array_t(Float), dr.width(t))
-    hit = dr.zeros(Bool, dr.width(t))
-    exhausted = dr.zeros(Bool, dr.width(t))
+    o, d = Vec3(o.x, o.y, o.z), Vec3(d.x, d.y, d.z)
+    sign_march = march_step is not None
+    t0 = t_start + 0.0 * t_end
+    zero = 0.0 * t0
+    false = zero > 1.0
     cone_l = cone / lipschitz                     # footprint band on the bound: true band = cone * t
-    f0 = distance(o + d * t)
-    side = dr.select(f0 < 0.0, -1.0, 1.0)
-    # only a ray that starts inside the box (t_start = 0) can start on a surface
-    escaped = (t_start > 0.0) | (dr.abs(f0) > 2.0 * (eps_abs + cone_l * t))
-    active = Bool(active) & (t_start <= t_end)
-    marching = dr.zeros(Bool, dr.width(t))
-    out_of_budget = dr.zeros(Bool, dr.width(t))     # spent max_steps: sign march to the end
-    t_out = Float(t)                              # last point on the origin's side
-    t_in = Float(t_end)                           # first point past a crossing (sign march)
-    bracketed = dr.zeros(Bool, dr.width(t))
-    band = dr.zeros(Bool, dr.width(t)) | (cone_l > 0.0)   # footprint band: stop in it, no confirming
-    omega = dr.full(Float, OVER_RELAXATION if over_relaxation is None else over_relaxation, dr.width(t))
-    f_prev = dr.zeros(Float, dr.width(t))
-    f_in = dr.zeros(Float, dr.width(t))               # field at t_in (f_prev then holds it at t_out)
-    relaxed_step = dr.zeros(Float, dr.width(t))        # > 0: the last step was over-relaxed
-    last_step = dr.zeros(Float, dr.width(t))           # distance from the previous point
-    while active:
-        f = side * distance(o + d * t)
+    band = (zero + cone_l) > 0.0                  # footprint band: stop in it, no confirming
+    omega0 = OVER_RELAXATION if over_relaxation is None else over_relaxation
+    tol = 0.0 if march_step is None else march_step * BISECTION_TOLERANCE
+    f_tol = ROOT_TOLERANCE * eps_abs
+    want_root = (zero < 1.0) & locate
+
+    def probe_point(t, t_in, t_out, f_out, f_in, locating):
+        # a locating lane probes its bracket (Illinois regula falsi: the probe interpolates the
+        # field's values at the bracket's ends; a probe at an end gains nothing: the midpoint)
+        w = t_in - t_out
+        frac = f_out / ops.maximum(f_out - f_in, 1e-30)
+        frac = ops.select((frac > 0.0) & (frac < 1.0), frac, 0.5)
+        mid = ops.maximum(ops.minimum(t_out + w * frac, t_in), t_out)
+        return ops.select(locating, mid, t)
+
+    def cond(t, steps, hit, exhausted, side, escaped, active, marching, out_of_budget, t_out, t_in,
+             bracketed, omega, f_prev, f_in, relaxed_step, last_step, first, locating, it, f_out,
+             kept_in, kept_out):
+        return active | locating
+
+    def body(t, steps, hit, exhausted, side, escaped, active, marching, out_of_budget, t_out, t_in,
+             bracketed, omega, f_prev, f_in, relaxed_step, last_step, first, locating, it, f_out,
+             kept_in, kept_out):
+        q = probe_point(t, t_in, t_out, f_out, f_in, locating)
+        raw = distance(o + d * q)                 # the field, once per iteration
+        # ---- the first iteration: the sign at the start (its point is the first step's own)
+        side = ops.select(first, ops.select(raw < 0.0, -1.0, 1.0), side)
+        # only a ray that starts inside the box (t_start = 0) can start on a surface
+        escaped = ops.select(first, (t0 > 0.0) | (ops.abs(raw) > 2.0 * (eps_abs + cone_l * t0)), escaped)
+        first = false
+        f = side * raw
+
+        # ---- locating lanes: one probe of the bracket t_out (origin's side) < root <= t_in; the
+        # probe's sign replaces one end, an end kept twice in a row has its value halved
+        past = f < 0.0
+        loc = locating
+        t_in_l = ops.select(past, q, t_in)
+        t_out_l = ops.select(past, t_out, q)
+        f_out_l = ops.select(past, ops.select(kept_out, 0.5 * f_out, f_out), f)
+        f_in_l = ops.select(past, f, ops.select(kept_in, 0.5 * f_in, f_in))
+        located = ~past & (f < f_tol)
+        it_l = it + 1
+        still = ~located & (it_l < BISECTION_STEPS) & (t_in_l - t_out_l > tol)
+
+        # ---- marching lanes: a sphere-tracing or sign-march step
         eps = eps_abs + cone_l * t
         # an over-relaxed step is certified when the free spheres at both ends overlap; else go
         # back to the plain step from the previous point (and over-relax again from there:
         # keeping omega = 1 for the rest of the ray, as Keinert et al. do, loses the gain because
         # the piecewise bound jumps where the detailed field takes over)
         failed = (relaxed_step > 0.0) & ((f < 0.0) | (f + f_prev < relaxed_step))
-        t = dr.select(failed, t - relaxed_step + relaxation * f_prev, t)
-        relaxed_step = dr.select(failed, 0.0, relaxed_step)
-        omega = dr.select(failed, 1.0 + OVER_RELAXATION_BACKOFF * (omega - 1.0), omega)
-        escaped |= ~failed & (f > 2.0 * eps)
-        close = ~failed & ~marching & (f < eps) & escaped
-        if march_step is not None:
+        t_m = ops.select(failed, t - relaxed_step + relaxation * f_prev, t)
+        relaxed_m = ops.select(failed, 0.0, relaxed_step)
+        omega_m = ops.select(failed, 1.0 + OVER_RELAXATION_BACKOFF * (omega - 1.0), omega)
+        escaped_m = escaped | (~failed & (f > 2.0 * eps))
+        close = ~failed & ~marching & (f < eps) & escaped_m
+        hit_m, marching_m = hit, marching
+        if sign_march:
             # without a footprint band, a ray within the hit floor confirms the surface by the
             # sign march (a graze that does not enter the yarn goes on): hits are sign changes
-            hit |= close & band
-            marching |= (close | (~failed & escaped & (relaxation * f < SIGN_MARCH_FROM * march_step))) & ~band
-            close &= band
+            hit_m = hit | (close & band)
+            marching_m = marching | ((close | (~failed & escaped_m & (relaxation * f < SIGN_MARCH_FROM * march_step)))
+                                     & ~band)
+            close = close & band
         else:
-            hit |= close
-        crossed = ~failed & marching & (f < 0.0)  # the sign march went through a surface
-        bracketed |= crossed
-        t_in = dr.select(crossed, t, t_in)
-        f_in = dr.select(crossed, f, f_in)
-        t_out = dr.select(crossed, t_out, t)
-        # a ray that started the sign march near a surface and came clear of it (a graze) goes
-        # back to sphere tracing; one out of its sphere-tracing budget marches to the end
-        if march_step is not None:
-            marching &= ~(~failed & ~crossed & ~out_of_budget & (f > SIGN_MARCH_UNTIL * march_step))
+            hit_m = hit | close
+        crossed = ~failed & marching_m & (f < 0.0)  # the sign march went through a surface
+        bracketed_m = bracketed | crossed
+        t_in_m = ops.select(crossed, t_m, t_in)
+        f_in_m = ops.select(crossed, f, f_in)
+        t_out_m = ops.select(crossed, t_out, t_m)
+        if sign_march:
+            # a ray that started the sign march near a surface and came clear of it (a graze)
+            # goes back to sphere tracing; one out of its sphere-tracing budget marches to the end
+            marching_m = marching_m & ~(~failed & ~crossed & ~out_of_budget & (f > SIGN_MARCH_UNTIL * march_step))
         # before escaping, creep out at least eps per step (the band is 2 eps thick)
-        step = dr.select(escaped, relaxation * f, dr.maximum(f, eps))
-        if march_step is not None:
-            step = dr.select(marching, dr.maximum(step, dr.maximum(march_step, MARCH_MIN_ULPS * ULP * dr.abs(t))), step)
-        # (an uncertified step never leaves the span: near its end take the plain step)
+        step = ops.select(escaped_m, relaxation * f, ops.maximum(f, eps))
+        if sign_march:
+            step = ops.select(marching_m, ops.maximum(step, ops.maximum(march_step, MARCH_MIN_ULPS * ULP * ops.abs(t_m))),
+                              step)
         # the relaxation from the field's slope along the ray since the previous point (the
-        # fixed omega at the first step and after a failure); its cap shrinks with omega's backoff
-        slope = (f - f_prev) / dr.maximum(last_step, 1e-30)
-        w_slope = SLOPE_SAFETY * 2.0 / (1.0 - dr.clip(slope, -1.0, SLOPE_CLAMP))
-        cap = 1.0 + (omega - 1.0) * ((SLOPE_MAX_OMEGA - 1.0) / (OVER_RELAXATION - 1.0))
-        # (not in a footprint band: a ray stops at the first point inside the band, which depends
-        # on the steps taken, and a real-time port matched there takes the fixed omega)
-        w = dr.select((last_step > 0.0) & ~band, dr.clip(w_slope, 1.0, cap), omega)
-        relaxed = ~failed & ~marching & escaped & (w > 1.0) & (t + w * f <= t_end)
-        step = dr.select(relaxed, w * f, step)
-        f_prev = dr.select(failed | crossed, f_prev, f)
-        relaxed_step = dr.select(relaxed, step, 0.0)
-        t_before = t
-        t = dr.select(close | crossed | failed, t, t + step)
-        last_step = t - t_before
-        steps += 1
-        active &= ~close & ~crossed & (t <= t_end)
-        spent = active & ~marching & (steps >= max_steps)
-        if march_step is not None:
-            marching |= spent
-            out_of_budget |= spent
+        # fixed omega at the first step and after a failure); its cap shrinks with omega's
+        # backoff (not in a footprint band: a ray stops at the first point inside the band,
+        # which depends on the steps taken, and a real-time port matched there takes the fixed
+        # omega); an uncertified step never leaves the span: near its end take the plain step
+        slope = (f - f_prev) / ops.maximum(last_step, 1e-30)
+        w_slope = SLOPE_SAFETY * 2.0 / (1.0 - ops.clip(slope, -1.0, SLOPE_CLAMP))
+        cap = 1.0 + (omega_m - 1.0) * ((SLOPE_MAX_OMEGA - 1.0) / (OVER_RELAXATION - 1.0))
+        w = ops.select((last_step > 0.0) & ~band, ops.clip(w_slope, 1.0, cap), omega_m)
+        relaxed = ~failed & ~marching_m & escaped_m & (w > 1.0) & (t_m + w * f <= t_end)
+        step = ops.select(relaxed, w * f, step)
+        f_prev_m = ops.select(failed | crossed, f_prev, f)
+        relaxed_m = ops.select(relaxed, step, 0.0)
+        t_next = ops.select(close | crossed | failed, t_m, t_m + step)
+        last_m = t_next - t_m
+        steps_m = steps + 1
+        active_m = ~close & ~crossed & (t_next <= t_end)
+        spent = active_m & ~marching_m & (steps_m >= max_steps)
+        exhausted_m, budget_m = exhausted, out_of_budget
+        if sign_march:
+            marching_m = marching_m | spent
+            budget_m = out_of_budget | spent
         else:
-            exhausted |= spent
-            active &= ~spent
-        out_of_march = active & (steps >= max_steps + SIGN_MARCH_BUDGET)
-        exhausted |= out_of_march
-        active &= ~out_of_march
-    # locate the bracketed crossings, t_out (origin's side) < root <= t_in, by Illinois regula
-    # falsi: the probe interpolates the field's values at the bracket's ends, the probe's sign
-    # replaces one end, and an end kept twice in a row has its value halved (so both ends converge)
-    it = dr.zeros(dr.uint32_array_t(Float), dr.width(t))
-    tol = 0.0 if march_step is None else march_step * BISECTION_TOLERANCE
-    f_tol = ROOT_TOLERANCE * eps_abs
-    f_out = dr.maximum(f_prev, 0.0)               # (values only place the probe; signs decide)
-    f_in = dr.minimum(f_in, 0.0)
-    kept_in = dr.zeros(Bool, dr.width(t))         # the last probe replaced t_out (t_in was kept)
-    kept_out = dr.zeros(Bool, dr.width(t))
-    located = dr.zeros(Bool, dr.width(t))
-    # (``locate`` False, for every lane or per lane: a yes/no query such as a shadow ray needs the
-    # bracket, not the root)
-    to_locate = bracketed & locate
-    while to_locate & ~located & (it < BISECTION_STEPS) & (t_in - t_out > tol):
-        w = t_in - t_out
-        frac = f_out / dr.maximum(f_out - f_in, 1e-30)
-        # a probe at an end gains nothing: fall back to the midpoint there
-        frac = dr.select((frac > 0.0) & (frac < 1.0), frac, 0.5)
-        mid = dr.maximum(dr.minimum(t_out + w * frac, t_in), t_out)
-        fm = side * distance(o + d * mid)
-        past = fm < 0.0
-        t_in = dr.select(past, mid, t_in)
-        t_out = dr.select(past, t_out, mid)
-        f_out = dr.select(past, dr.select(kept_out, 0.5 * f_out, f_out), fm)
-        f_in = dr.select(past, fm, dr.select(kept_in, 0.5 * f_in, f_in))
-        kept_out = past
-        kept_in = ~past
-        located = ~past & (fm < f_tol)
-        it += 1
-    t = dr.select(bracketed, t_out, t)
-    hit |= bracketed
-    return hit, t, steps, exhausted
+            exhausted_m = exhausted | spent
+            active_m = active_m & ~spent
+        out_of_march = active_m & (steps_m >= max_steps + SIGN_MARCH_BUDGET)
+        exhausted_m = exhausted_m | out_of_march
+        active_m = active_m & ~out_of_march
+        # a lane that bracketed a crossing locates it next (if asked and the bracket is wide)
+        start_loc = crossed & want_root & (t_in_m - t_out_m > tol)
+
+        # ---- each lane keeps the updates of what it was doing
+        m = active
+        return (ops.select(loc, t, ops.select(m, t_next, t)),
+                ops.select(m, steps_m, steps),
+                ops.select(m, hit_m, hit),
+                ops.select(m, exhausted_m, exhausted),
+                side,
+                ops.select(m, escaped_m, escaped),
+                m & active_m,
+                ops.select(m, marching_m, marching),
+                ops.select(m, budget_m, out_of_budget),
+                ops.select(loc, t_out_l, ops.select(m, t_out_m, t_out)),
+                ops.select(loc, t_in_l, ops.select(m, t_in_m, t_in)),
+                ops.select(m, bracketed_m, bracketed),
+                ops.select(m, omega_m, omega),
+                ops.select(m, f_prev_m, f_prev),
+                ops.select(loc, f_in_l, ops.select(m, f_in_m, f_in)),
+                ops.select(m, relaxed_m, relaxed_step),
+                ops.select(m, last_m, last_step),
+                first,
+                (loc & still) | (m & start_loc),
+                ops.select(loc, it_l, it),
+                ops.select(loc, f_out_l, ops.select(m & start_loc, ops.maximum(f_prev_m, 0.0), f_out)),
+                ops.select(loc, ~past, kept_in),
+                ops.select(loc, past, kept_out))
+
+    uzero = ops.full("uint", 0, zero)
+    run = false | active
+    run = run & (t0 <= t_end)
+    state = (t0, uzero, false, false, zero + 1.0, false, run, false, false, t0, t_end + zero, false,
+             zero + omega0, zero, zero, zero, zero, zero < 1.0, false, uzero, zero, false, false)
+    (t, steps, hit, exhausted, side, escaped, active, marching, out_of_budget, t_out, t_in, bracketed,
+     omega, f_prev, f_in, relaxed_step, last_step, first, locating, it, f_out, kept_in,
+     kept_out) = ops.while_loop(state, cond, body, label="sphere_trace")
+    t = ops.select(bracketed, t_out, t)
+    return hit | bracketed, t, steps, exhausted
+
+
+#: The tetrahedron's vertices (Quilez): a gradient from four evaluations of the field.
+TETRAHEDRON = ((1.0, -1.0, -1.0), (-1.0, -1.0, 1.0), (-1.0, 1.0, -1.0), (1.0, 1.0, 1.0))
+
+
+def _vertex(k):
+    """Vertex k of :data:`TETRAHEDRON` (k = 1..4; 0: the centre)."""
+    x = ops.select((k == 1) | (k == 4), 1.0, ops.select(k == 0, 0.0, -1.0))
+    y = ops.select(k >= 3, 1.0, ops.select(k == 0, 0.0, -1.0))
+    z = ops.select((k == 2) | (k == 4), 1.0, ops.select(k == 0, 0.0, -1.0))
+    return Vec3(x, y, z)
+
+
+def project_to_surface(distance, p, h, tol, l2, max_steps, active):
+    """Move a stop point onto the surface by Newton steps ``p -= f grad / |grad|^2`` on the
+    field, with the gradient's magnitude: on a field divided by its Lipschitz factor L a unit
+    step along the normalised gradient under-shoots by up to L. Iterates (at most ``max_steps``)
+    until ``|f|`` is below ``tol``; each step is clamped to ``l2 |f|`` (l2 = L^2: the bound on the
+    true distance), so that a flat gradient cannot throw the point onto another yarn.
+
+    Returns ``(p, g)``: the projected point and the field's gradient there (tetrahedron
+    differences of step ``h``, unnormalised: 4 h times the gradient). One loop evaluates the field
+    once per iteration -- at p, or at one of the tetrahedron's vertices around it -- so the
+    field's code appears once."""
+    p = Vec3(p.x, p.y, p.z)
+    zero = p.x * 0.0
+    uzero = ops.full("uint", 0, zero)
+    false = zero > 1.0
+    # k: 0 evaluates d(p), 1..4 the gradient's vertices; final: the gradient is the last one
+    state = (p.x, p.y, p.z, uzero, uzero, zero, zero, zero, zero, false | active, false, false)
+
+    def cond(px, py, pz, k, it, d, gx, gy, gz, running, final, started):
+        return running
+
+    def body(px, py, pz, k, it, d, gx, gy, gz, running, final, started):
+        e = _vertex(k)
+        f = distance(Vec3(px, py, pz) + e * h)
+        at_p = k == 0
+        # at p: keep projecting, or take the final gradient
+        d = ops.select(at_p, f, d)
+        more = at_p & (ops.abs(f) > tol) & (it < max_steps)
+        final = final | (at_p & ~more)
+        # a vertex: accumulate
+        gx = ops.select(at_p, 0.0, gx + e.x * f)
+        gy = ops.select(at_p, 0.0, gy + e.y * f)
+        gz = ops.select(at_p, 0.0, gz + e.z * f)
+        last = k == 4
+        # after the fourth vertex: a Newton step (then d at the new point), or done
+        step_now = last & ~final
+        g = Vec3(gx, gy, gz) / (4.0 * h)
+        g2 = ops.maximum(ops.dot(g, g), 1e-30)
+        step = g * (d / g2)
+        limit = l2 * ops.abs(d)
+        n = ops.norm(step)
+        step = ops.vselect(n > limit, step * (limit / ops.maximum(n, 1e-30)), step)
+        px = ops.select(step_now, px - step.x, px)
+        py = ops.select(step_now, py - step.y, py)
+        pz = ops.select(step_now, pz - step.z, pz)
+        it = ops.select(step_now, it + 1, it)
+        k = ops.select(last, uzero, k + 1)
+        running = ~(last & final)
+        return px, py, pz, k, it, d, gx, gy, gz, running, final, started
+
+    px, py, pz, _, _, _, gx, gy, gz, _, _, _ = ops.while_loop(state, cond, body, label="project_to_surface")
+    return Vec3(px, py, pz), Vec3(gx, gy, gz)
