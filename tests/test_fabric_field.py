@@ -111,14 +111,14 @@ def test_tangent_lies_in_surface(mi, case):
     p = pts(mi, P)
     # project onto the surface with a few Newton steps along the gradient
     for _ in range(16):
-        g = F.gradient(p, 1e-5)
+        g = mi.Vector3f(*F.gradient(p, 1e-5))
         gn = dr.normalize(g)
         p = p - gn * F.distance(p)
         dr.eval(p)      # one small kernel per step, not one huge one
     f = np.array(F.distance(p))
     _, comp, _, _, tangent = F.surface(p)
-    n = np.array(dr.normalize(F.gradient(p, 1e-5))).T
-    t = np.array(dr.normalize(tangent)).T
+    n = np.array(dr.normalize(mi.Vector3f(*F.gradient(p, 1e-5)))).T
+    t = np.array(dr.normalize(mi.Vector3f(*tangent))).T
     on = (np.abs(f) < 1e-5) & (np.array(comp) > 0)
     on &= np.isfinite(t).all(1)
     assert on.sum() > 500

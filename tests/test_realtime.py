@@ -396,7 +396,7 @@ def _crossing_mean_normals(ff, desc, i, j, rays=16, seed=9):
     import drjit as dr
     import mitsuba as mi
     from mitsuba_fabric.tracing.sphere_trace import sphere_trace
-    from mitsuba_fabric.tracing.scene_tracer import normal_scale
+    from mitsuba_fabric.tracing.segment import normal_scale
     rng = np.random.default_rng(seed)
     n, g = len(i), rays * rays
     u = (np.arange(rays) + rng.random((n, rays, rays))) / rays - 0.5

@@ -82,8 +82,8 @@ def test_twist_lipschitz_factor_bounds_the_stretch(F, rate, radius):
     D = rng.normal(size=(n, 3)).astype(np.float32)
     D /= np.linalg.norm(D, axis=1, keepdims=True)
     h = 1e-3 * radius
-    q1 = op.op_twist(vec3(mi, P), rate)
-    q2 = op.op_twist(vec3(mi, P + h * D), rate)
+    q1 = mi.Vector3f(*op.op_twist(vec3(mi, P), rate))
+    q2 = mi.Vector3f(*op.op_twist(vec3(mi, P + h * D), rate))
     stretch = np.array(dr.norm(q2 - q1)) / h
     L = op.twist_lipschitz(rate, radius * (1 + 1e-3))
     assert stretch.max() <= L * 1.001
@@ -96,18 +96,19 @@ def test_polar_repeat_exact_for_cylinders(F):
     P = rand_points(4000, 1.5, seed=2)[:, :2]
     n, orbit, rc = 7, 0.8, 0.2
     ang = 2 * np.pi * np.arange(n) / n
+    sector = float(2 * np.pi / n)
     for turn in (None, 0.7, -23.0):
-        _, qx, qy, _ = op.op_polar_repeat(mi.Float(P[:, 0]), mi.Float(P[:, 1]), n, turn)
+        _, qx, qy, _ = op.op_polar_repeat(mi.Float(P[:, 0]), mi.Float(P[:, 1]), 1 / sector, sector, turn or 0.0)
         d = np.array(dr.sqrt(dr.square(qx - orbit) + dr.square(qy)) - rc)
         C = orbit * np.stack([np.cos(ang + (turn or 0.0)), np.sin(ang + (turn or 0.0))], 1)
         dist = np.linalg.norm(P[:, None, :] - C[None], axis=2) - rc
         assert np.allclose(d, dist.min(1), atol=1e-5)
         # the neighbour is the second nearest; the rest bound is below every other copy
-        _, _, _, res = op.op_polar_repeat(mi.Float(P[:, 0]), mi.Float(P[:, 1]), n, turn)
-        _, bx, by = op.polar_neighbour(qx, qy, res, n)
+        _, _, _, res = op.op_polar_repeat(mi.Float(P[:, 0]), mi.Float(P[:, 1]), 1 / sector, sector, turn or 0.0)
+        _, bx, by = op.polar_neighbour(qx, qy, res, float(np.cos(sector)), float(np.sin(sector)))
         db = np.array(dr.sqrt(dr.square(bx - orbit) + dr.square(by)) - rc)
         assert np.allclose(db, np.sort(dist, 1)[:, 1], atol=1e-5)
-        rest = np.array(op.polar_rest_bound(mi.Float(np.linalg.norm(P, axis=1)), n, orbit, rc))
+        rest = np.array(op.polar_rest_bound(mi.Float(np.linalg.norm(P, axis=1)), float(np.cos(min(sector, np.pi))), orbit, rc))
         assert np.all(rest <= np.sort(dist, 1)[:, 2] + 1e-5)
 
 

@@ -222,7 +222,8 @@ def _precision_warnings(case, counts):
     ``counts`` is built (no kernel is compiled)."""
     import warnings
     from mitsuba_fabric.tracing.registry import fabrics_in
-    from mitsuba_fabric.tracing.scene_tracer import FabricPrecisionWarning, SceneTracer
+    from mitsuba_fabric.tracing.scene_tracer import SceneTracer
+    from mitsuba_fabric.tracing.segment import FabricPrecisionWarning
     scene = S.load(S.scene_xml(case, S.fabric_xml(case, counts), [S._cam(case.view, (0, 0, 0))]))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FabricPrecisionWarning)

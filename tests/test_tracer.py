@@ -247,7 +247,7 @@ def test_budget_exhausted_rays_are_resolved_by_the_sign_march_never_silent_hits(
     assert ex.sum() > 0.3 * n, ex.sum()
     assert not (hit & ex).any()
     # fallback on: every ray resolved, matching the dense march
-    from mitsuba_fabric.tracing.scene_tracer import MARCH_STEP_FRACTION
+    from mitsuba_fabric.tracing.segment import MARCH_STEP_FRACTION
     march = MARCH_STEP_FRACTION * F.feature_size
     hit, t, steps, ex = (np.array(x) for x in sphere_trace(F.distance, o, d, t0, t1, 1e-5, 0.0, budget, 0.95,
                                                            True, lipschitz=F.lipschitz, march_step=march))

@@ -32,7 +32,7 @@ class DrJitBackend:
     def uparam(self, value: int, name: str = ""):
         return dr.opaque(self.mi.UInt32, int(value) % (1 << 32))
 
-    def table(self, data, kind: str, name: str = "") -> "DrJitTable":
+    def table(self, data, kind: str, name: str = "", shape=None) -> "DrJitTable":
         return DrJitTable(self.mi, data, kind)
 
 
@@ -79,8 +79,9 @@ class GlslBackend:
     def uparam(self, value: int, name: str = ""):
         return self.rec.uparameter(value, name)
 
-    def table(self, data, kind: str, name: str = ""):
-        return self.rec.table(data, kind, name)
+    def table(self, data, kind: str, name: str = "", shape=None):
+        """``name`` and ``shape`` say what the table holds (tools read them, the code does not)."""
+        return self.rec.table(data, kind, name, shape)
 
 
 class Params:

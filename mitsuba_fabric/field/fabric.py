@@ -116,7 +116,7 @@ class _Grid:
     its size is data, its code width (bits) and tiling structure."""
 
     def __init__(self, backend, grid, tile: bool):
-        self.words = backend.table(grid.words, "uint")
+        self.words = backend.table(grid.words, "uint", "grid", (grid.shape[0], grid.shape[1], grid.bits))
         H, W = grid.shape
         self.P = Params(backend, {"H": H, "W": W, "H_last": H - 1, "W_last": W - 1, "inv_H": 1.0 / H,
                                   "inv_W": 1.0 / W}, uints=("H", "W", "H_last", "W_last"))
@@ -145,9 +145,9 @@ class _Grid:
 class _Weave:
     """A weave unit (picks x ends) as a table: ``over(pick, end)`` (integer-valued floats)."""
 
-    def __init__(self, backend, weave: np.ndarray):
+    def __init__(self, backend, weave: np.ndarray, name: str = "weave"):
         p, e = weave.shape
-        self.table = backend.table(np.ascontiguousarray(weave, np.uint32).ravel(), "uint")
+        self.table = backend.table(np.ascontiguousarray(weave, np.uint32).ravel(), "uint", name, (p, e))
         self.P = Params(backend, {"p": p, "e": e, "inv_p": 1.0 / p, "inv_e": 1.0 / e}, uints=("p", "e"))
 
     def __call__(self, pick, end):
@@ -799,7 +799,7 @@ class _BindingLayer(_GroundLayer):
         c_c = (S + 1) * 0.5 * (n_rows - 1)
         half_len = 0.5 * n_rows * desc.weft.spacing + 0.5 * desc.weft.spacing   # as the main ends
         self.seq = np.asarray(bw.yarns, np.int32)
-        self.binding_weave = _Weave(ff.backend, bw.weave)
+        self.binding_weave = _Weave(ff.backend, bw.weave, "binding_weave")
         lv = desc.levels()
         self.weft_paths, self.zone_paths = ff.weft_paths, ff.zone_paths
         lo, hi = desc.binding_heights()
@@ -904,7 +904,7 @@ class FabricField:
         self.weave = _Weave(backend, desc.weave)
         pat = desc.pattern
         self.ground = _Grid(backend, pat.ground, pat.tile) if pat is not None and pat.ground is not None else None
-        self.figure = _Weave(backend, pat.figure) if pat is not None and pat.figure is not None else None
+        self.figure = _Weave(backend, pat.figure, "figure") if pat is not None and pat.figure is not None else None
         self.slot_grids = [_Grid(backend, g, pat.tile) for g in pat.slots] if pat is not None else []
         self.layers = [_GroundLayer(self, is_warp) for is_warp, layer in ((True, desc.warp), (False, desc.weft))
                        if layer.visible]

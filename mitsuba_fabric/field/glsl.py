@@ -249,10 +249,11 @@ def convert(x, kind: str) -> Expr:
 class Table:
     """A texture of one scalar per texel read by index (``float``, ``uint`` or ``int``)."""
 
-    def __init__(self, rec: "Recorder", name: str, data: np.ndarray, kind: str):
+    def __init__(self, rec: "Recorder", name: str, data: np.ndarray, kind: str, hint: str = "", shape=None):
         self.rec, self.name, self.kind = rec, name, kind
         self.data = np.asarray(data).ravel()
         self.size = max(self.data.size, 1)
+        self.name_hint, self.shape_hint = hint, shape      # what the table holds (for tools)
 
     @property
     def sampler(self) -> str:
@@ -337,8 +338,8 @@ class Recorder:
         self.uparam_names.append(name)
         return Expr("uint", f"{self.prefix}_uprm({i}u)", None)
 
-    def table(self, data, kind: str, name: str = "") -> Table:
-        t = Table(self, f"u_{self.prefix}_tab{len(self.tables)}", data, kind)
+    def table(self, data, kind: str, name: str = "", shape=None) -> Table:
+        t = Table(self, f"u_{self.prefix}_tab{len(self.tables)}", data, kind, name, shape)
         self.tables.append(t)
         return t
 

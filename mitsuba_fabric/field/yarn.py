@@ -337,3 +337,29 @@ class YarnKernel:
             comp = ops.select(on_cover, float(COMPONENT_COVER), comp)
             t = ops.vselect(on_cover, tc, t)
         return d, comp, t
+
+
+class YarnField:
+    """The field of one yarn type alone, in its circular frame (tests, previews): the type's
+    values as parameters of a back-end (default: Dr.Jit in the current Mitsuba variant) and the
+    :class:`YarnKernel` of its structure. Phases default to 0 (the yarn's reference at z = 0)."""
+
+    def __init__(self, yarn: YarnType, backend=None):
+        from .backend import DrJitBackend, Params
+        self.yarn = yarn
+        self.backend = DrJitBackend() if backend is None else backend
+        self.Y = Params(self.backend, type_values(yarn))
+        self.kernel = YarnKernel(YarnStructure.of([yarn]))
+
+    def _phases(self, x, phases):
+        return tuple(0.0 * x + p for p in (phases or (0.0, 0.0, 0.0)))
+
+    def distance(self, x, y, z, phases=None):
+        return self.kernel.distance(self.Y, x, y, z, self._phases(x, phases))
+
+    def surface(self, x, y, z, phases=None):
+        return self.kernel.surface(self.Y, x, y, z, self._phases(x, phases))
+
+    @property
+    def lipschitz(self) -> float:
+        return type_lipschitz(self.yarn)

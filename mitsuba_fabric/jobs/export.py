@@ -93,71 +93,66 @@ def bspline_points(control):
 
 def _layer_centre_lines(mi, layer, l):
     """Per yarn j of ``layer`` (a ground layer of a FabricField) at positions ``l`` along it:
-    (height of the centre line per geometry class, section scale), as numpy arrays."""
-    import drjit as dr
-
+    (height of the centre line per yarn type of the layer, section scale), as numpy arrays."""
     from ..field.fabric import _blend
+    from ..field import ops
+    H = layer.host
+    n_a = int(H["n_a"])
     n = len(l)
-    js = np.repeat(np.arange(layer.n_a, dtype=np.float64), n)
-    ls = np.tile(l, layer.n_a)
-    L = mi.Float(ls)
-    i0, i1, y0, _ = layer._bracket(L, layer.n_c, layer.s_c, layer.c_c)
-    t = dr.clip((L - y0) / layer.s_c, 0.0, 1.0)
+    js = np.repeat(np.arange(n_a, dtype=np.float64), n)
+    L = mi.Float(np.tile(l, n_a))
+    P = layer.P
+    i0, i1, y0, _ = layer._bracket(L, P.c_last, P.s_c, P.inv_s_c, P.c_c)
+    t = ops.clip((L - y0) * P.inv_s_c, 0.0, 1.0)
     blend, dblend = _blend(t)
-    c = layer.compression
-    g0 = dg0 = near0 = None
-    if c > 0.0:
-        g0, dg0, near0 = layer._flattening(t)
-    h, _, sfac, _, sigma, g, _ = layer._centre_line(mi.Float(js), i0, i1, blend, dblend, g0, dg0, near0)
-    heights = []
-    for f in layer.fields:
-        hc = h - sigma * (c * g) * f.yarn.half_height if c > 0.0 else h
-        heights.append(np.array(hc + 0.0 * L).reshape(layer.n_a, n))
-    s = np.ones((layer.n_a, n)) if sfac is None else np.array(sfac + 0.0 * L).reshape(layer.n_a, n)
+    h, _, press = layer._centre_line(mi.Float(js), i0, i1, blend, dblend, *layer._flattening(t))
+    heights = {}
+    for t_id, yarn in zip(layer.type_ids, layer.yarns):
+        hc = h if press is None else h - press[2] * yarn.half_height
+        heights[t_id] = np.array(hc + 0.0 * L).reshape(n_a, n)
+    s = np.ones((n_a, n)) if press is None else np.array(press[0] + 0.0 * L).reshape(n_a, n)
     return heights, s
 
 
 def fibre_curves(field, per_mm=CONTROL_POINTS_PER_MM):
     """Yield ``(yarn_index, samples (n, 3), radii (n,))`` for every fibre of ``field`` (a
-    :class:`~mitsuba_fabric.fabric.FabricField`), fabric frame (mm). The samples lie on the fibre
-    axis at ``per_mm`` per mm along the yarn, one extra beyond each end of the yarn."""
-    mi = field.mi
+    :class:`~mitsuba_fabric.field.fabric.FabricField`), fabric frame (mm). The samples lie on the
+    fibre axis at ``per_mm`` per mm along the yarn, one extra beyond each end of the yarn."""
+    import mitsuba as mi
+
+    from ..field.yarn import type_values
     desc = field.desc
     check_exportable(desc, per_mm)
     for layer in field.layers:
         if not hasattr(layer, "is_warp"):
             continue
-        length = 2.0 * layer.half_len
-        m = _samples_per_yarn(length, _density([f.yarn for f in layer.fields], per_mm))
+        H = layer.host
+        length = 2.0 * H["half_len"]
+        m = _samples_per_yarn(length, _density(layer.yarns, per_mm))
         h = length / (m - 1)
-        l = -layer.half_len + h * np.arange(-1, m + 1)
+        l = -H["half_len"] + h * np.arange(-1, m + 1)
         heights, scale = _layer_centre_lines(mi, layer, l)
         zc = layer.z_sign * l                         # circular-frame coordinate along the yarn
-        offset = 0 if layer.is_warp else layer.n_ends
-        for j in range(layer.n_a):
+        for j in range(int(H["n_a"])):
             t = int(layer.seq[j % len(layer.seq)])
-            cls = layer.class_of[t]
-            f = layer.fields[cls]
-            yarn = f.yarn
-            k = yarn.radius_width / yarn.radius_height
-            xj = (j - layer.c_a) * layer.s_a
-            plies = [(0.0, 0.0)] if f.plies is None else \
-                [(f.plies.orbit, i * 2.0 * math.pi / f.plies.count + twist_rate(f.plies.turns) * zc)
-                 for i in range(f.plies.count)]
-            fl = f.fibres
+            yarn = desc.yarn_types[t]
+            v = type_values(yarn)
+            k = v["k"]
+            xj = (j - H["c_a"]) * H["s_a"]
+            plies = [(0.0, 0.0)] if not yarn.has_plies else \
+                [(v["p_orbit"], i * v["p_sector"] + v["p_rate"] * zc) for i in range(yarn.plies)]
             for orbit_p, angle_p in plies:
-                for q in range(fl.count):
-                    angle_f = q * 2.0 * math.pi / fl.count + twist_rate(fl.turns) * zc
+                for q in range(yarn.fibres):
+                    angle_f = q * v["f_sector"] + v["f_rate"] * zc
                     # fibre centre in the ply frame, then the ply frame in the circular frame
-                    fx, fy = fl.orbit * np.cos(angle_f) + orbit_p, fl.orbit * np.sin(angle_f)
+                    fx, fy = v["f_orbit"] * np.cos(angle_f) + orbit_p, v["f_orbit"] * np.sin(angle_f)
                     cx = np.cos(angle_p) * fx - np.sin(angle_p) * fy
                     cy = np.sin(angle_p) * fx + np.cos(angle_p) * fy
                     s = scale[j]
-                    v = cx
-                    z = heights[cls][j] + cy * s / k + layer.z_offset
-                    a = xj + v
+                    z = heights[t][j] + cy * s / k + H["z_offset"]
+                    a = xj + cx
                     pts = np.stack([a, l, z], 1) if layer.is_warp else np.stack([l, a, z], 1)
-                    yield offset + j, pts, fl.child_radius * np.sqrt(s / k)
+                    yield layer.index_offset + j, pts, v["f_child"] * np.sqrt(s / k)
 
 
 def write_curves(field, path, per_mm=CONTROL_POINTS_PER_MM, ply_path=None):

@@ -40,7 +40,7 @@ LOD_SWITCH = 1.0
 #: downward rays per side of a crossing cell measuring a class's mean normal (64 normals per class)
 NORMAL_RAYS = 8
 #: central-difference step of the normals, in units of the finest scale a normal must resolve
-#: (the reference tracer's normal scale; see ``tracing.scene_tracer.normal_scale``)
+#: (the reference tracer's normal scale; see ``tracing.segment.normal_scale``)
 GRADIENT_STEP = 1e-3
 GRADIENT_MIN_ULPS = 64
 #: largest side of the statistics texture (texels)
@@ -180,7 +180,7 @@ def _class_normals(fd, classes, n_p: int, n_e: int) -> dict:
     the class inside the fabric: the field's gradient at the hits, averaged (gaps skipped)."""
     import drjit as dr
     import mitsuba as mi
-    from ..tracing.scene_tracer import normal_scale
+    from ..tracing.segment import normal_scale
     from ..tracing.sphere_trace import sphere_trace
     desc = fd.inst.desc
     ff = fd.inst.field()

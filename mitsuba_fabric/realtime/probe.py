@@ -4,12 +4,30 @@ from __future__ import annotations
 
 import numpy as np
 
-from .glsl_field import FieldGenerator
+from .fabric_code import fabric_code
 from .shader import prelude, VERTEX_BODY
 
 
-def glsl_field_at(ff, points: np.ndarray, defects=(), ctx=None) -> dict:
-    """(distance, component, yarn index, type id, tangent) of the GLSL field at ``points`` (N, 3)."""
+def _upload(ctx, prog, textures, first_unit=0):
+    """Upload the generated code's textures (float, uint, int tables) to units first_unit..."""
+    import moderngl
+    dtypes = {"float": ("f4", np.float32), "uint": ("u4", np.uint32), "int": ("i4", np.int32)}
+    out = []
+    for unit, t in enumerate(textures, first_unit):
+        rows, width = t.data.shape
+        dt, np_dt = dtypes[t.kind]
+        tex = ctx.texture((width, rows), 1, np.ascontiguousarray(t.data, np_dt).tobytes(), dtype=dt)
+        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        tex.use(location=unit)
+        if t.name in prog:
+            prog[t.name].value = unit
+        out.append(tex)
+    return out
+
+
+def glsl_field_at(inst, points: np.ndarray, defects=(), ctx=None, hit_threshold=1e-3) -> dict:
+    """(distance, component, yarn index, type id, tangent) of the GLSL field of fabric instance
+    ``inst`` at fabric-frame ``points`` (N, 3)."""
     import moderngl
     from .renderer import create_context
     pts = np.asarray(points, np.float32).reshape(-1, 3)
@@ -18,17 +36,18 @@ def glsl_field_at(ff, points: np.ndarray, defects=(), ctx=None) -> dict:
     H = -(-n // W)
     buf = np.zeros((H * W, 4), np.float32)
     buf[:n, :3] = pts
-    code = FieldGenerator(ff, "f0", defects=defects).generate()
-    frag = prelude("gl330") + "uniform ivec3 u_hide;\nuniform vec3 u_explode;\n" + code.source + """
+    code = fabric_code(inst, "f0", hit_threshold, 512, 0.95, defects=defects)
+    frag = prelude("gl330") + code.source + """
 uniform sampler2D u_pts;
 layout(location = 0) out vec4 o0;
 layout(location = 1) out vec4 o1;
 void main() {
   vec3 p = texelFetch(u_pts, ivec2(gl_FragCoord.xy), 0).xyz;
-  float best; uint comp; float index; int tid; vec3 tan;
-  f0_surface(p, best, comp, index, tid, tan);
-  o0 = vec4(f0_dist(p), float(comp), index, float(tid));
-  o1 = vec4(tan, best);
+  float d, best, comp, index, tid, tx, ty, tz;
+  f0_dist(p.x, p.y, p.z, d);
+  f0_surface(p.x, p.y, p.z, best, comp, index, tid, tx, ty, tz);
+  o0 = vec4(d, comp, index, tid);
+  o1 = vec4(tx, ty, tz, best);
 }
 """
     own = ctx is None
@@ -39,17 +58,9 @@ void main() {
         vao = ctx.vertex_array(prog, [(ctx.buffer(quad.tobytes()), "2f", "in_pos")])
         ptex = ctx.texture((W, H), 4, buf.tobytes(), dtype="f4")
         ptex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        units = 0
         ptex.use(location=0)
         prog["u_pts"].value = 0
-        for t in code.textures:
-            units += 1
-            rows, width = t.data.shape
-            tex = ctx.texture((width, rows), 1, np.ascontiguousarray(t.data).tobytes(), dtype="u4")
-            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-            tex.use(location=units)
-            if t.name in prog:
-                prog[t.name].value = units
+        _upload(ctx, prog, code.textures, 1)
         outs = [ctx.texture((W, H), 4, dtype="f4") for _ in range(2)]
         fbo = ctx.framebuffer(color_attachments=outs)
         fbo.use()
@@ -64,14 +75,16 @@ void main() {
             "tangent": b[:, :3], "surface_distance": b[:, 3]}
 
 
-def python_field_at(ff, points: np.ndarray) -> dict:
+def python_field_at(inst, points: np.ndarray) -> dict:
+    """The same as :func:`glsl_field_at` from the Dr.Jit field of ``inst``."""
     import drjit as dr
     import mitsuba as mi
+    ff = inst.field()
     pts = np.asarray(points, np.float32).reshape(-1, 3)
     p = mi.Point3f(pts[:, 0], pts[:, 1], pts[:, 2])
     d = ff.distance(p)
     best, comp, index, tid, tan = ff.surface(p)
-    dr.eval(d, best, comp, index, tid, tan)
+    dr.eval(d, best, comp, index, tid, tan.x, tan.y, tan.z)
     return {"distance": np.array(d), "component": np.array(comp, np.float32),
             "yarn_index": np.array(index, np.float32), "type_id": np.array(tid, np.float32),
             "tangent": np.stack([np.array(tan.x), np.array(tan.y), np.array(tan.z)], -1),

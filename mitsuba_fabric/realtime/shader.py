@@ -26,7 +26,7 @@ import numpy as np
 
 from . import shading
 from ..tracing import sphere_trace as ST
-from ..tracing.scene_tracer import MARCH_STEP_FRACTION, PROJECTION_STEPS
+from ..tracing.segment import MARCH_STEP_FRACTION, PROJECTION_STEPS
 from .glsl_field import DEFECTS, FieldGenerator, fl
 
 #: ambient-occlusion rays per shaded point (cosine-distributed, rotated per pixel)

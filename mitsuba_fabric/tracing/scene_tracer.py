@@ -12,70 +12,20 @@ that; on a miss the ray continues just past it. Proxies of different fabrics mus
 """
 from __future__ import annotations
 
-import warnings
-
 import drjit as dr
 import mitsuba as mi
-import numpy as np
 
-from .sphere_trace import project_to_surface, slab_interval, sphere_trace
-from ..model.yarn_type import COMPONENT_COVER, COMPONENT_NONE
+from ..field import ops
+from ..field.ops import Vec3
 from ..model.settings import TracerSettings
+from ..model.yarn_type import COMPONENT_COVER, COMPONENT_NONE
 from ..variant import variant_class
 from .registry import fabrics_in, shape_key
-from ..field import ops
-
-#: Normals are central differences with a step of 1e-3 of the finest normal scale (see
-#: :func:`normal_scale`), taken in coordinates local to the crossing at the hit, so never below 16
-#: float32 ulps of a crossing cell (not of the fabric's extent); beyond a tenth of the normal scale
-#: they average over the fibres' curvature and creases, and the tracer warns (a precision limit of
-#: coarse cells with very fine detail).
-NORMAL_STEP_LIMIT = 0.1
-ULP = 2.0 ** -23
-#: Floors of the hit threshold and of the normal step, in float32 ulps (of the extent; of a cell).
-EPS_ULPS = 8.0
-GRAD_ULPS = 16.0
-
-
-def normal_scale(desc, feature_size):
-    """Finest scale a normal must resolve (mm): the field's finest feature, or, where smaller, the
-    axial distance between neighbouring children of a twisted ring, ``1 / (count |turns|)``. At
-    helix angles near 90 degrees the fibres of a ring wind almost across the axis and the creases
-    between them are that far apart, far closer than a fibre radius: on a 9-fibre ply at 50
-    turns/mm (2.2 um apart against a 51 um fibre radius) a step of 1e-3 fibre radius left S/Z-mirrored
-    normals 2.9 degrees apart at p99, 1e-3 of this scale 0.18 degrees."""
-    scale = float(feature_size)
-    for t in desc.yarn_types:
-        levels = [(t.fibres, t.fibre_twist)] + ([(t.plies, t.ply_twist)] if t.has_plies else [])
-        for count, turns in levels:
-            if count > 1 and turns != 0.0:
-                scale = min(scale, 1.0 / (count * abs(turns)))
-    return scale
-
-
-def _point(v) -> mi.Point3f:
-    return mi.Point3f(v.x, v.y, v.z)
-
-
-def _vector(v) -> mi.Vector3f:
-    return mi.Vector3f(v.x, v.y, v.z)
-
-
-class FabricPrecisionWarning(UserWarning):
-    """Crossing cells too coarse for float32 normals of the finest detail (see NORMAL_STEP_LIMIT)."""
-
+from .segment import Segment, segment_values
+from .sphere_trace import slab_interval
 
 #: ``component`` AOV code of a camera ray that met an unresolved fabric segment (see the tracer).
 COMPONENT_UNRESOLVED = 3
-#: Newton iterations of the projection onto the surface: from inside the hit floor one or two
-#: suffice; from a footprint band of a few pixels at most ~6 on the stiffest fields measured.
-PROJECTION_STEPS = 8
-#: Sign-march step (after the sphere-tracing budget, and to confirm a hit), in units of the finest
-#: feature. Stiff twisted yarns have fins far thinner than a fibre radius: against a 1/1024
-#: brute-force march, on a fibre twist x ply radius = 10 yarn a step of 1/64 went past the first
-#: crossing on 25 % of the pixels, 1/128 on 7.6 %, 1/256 on 1.6 %. The cost is small (+15 % steps
-#: there): such rays spend most of their steps in the sphere-tracing budget first.
-MARCH_STEP_FRACTION = 1.0 / 256.0
 
 
 def _opaque(value):
@@ -87,7 +37,7 @@ class FabricTarget:
     kernel as data: two fabrics of one structure, or one fabric after an edit, trace with the same
     code. ``host`` keeps the numbers."""
 
-    def __init__(self, inst, hit_threshold):
+    def __init__(self, inst, settings: TracerSettings):
         self.inst = inst
         self.field = inst.field()
         self.key = dr.opaque(mi.UInt32, shape_key(inst.proxy))
@@ -95,45 +45,10 @@ class FabricTarget:
         self.to_local = mi.Transform4f(inst.to_world.inverse())
         dr.make_opaque(self.to_world, self.to_local)
         self.half = tuple(_opaque(h) for h in inst.box_half_extents)
-        # geometric hit floor: a fraction of the finest feature, divided by the field's Lipschitz
-        # factor (so the true stopping distance stays ~ hit_threshold * feature), and never below a
-        # few float ulps of the extent. (Rays march in coordinates local to a crossing, which round
-        # far finer on a large fabric; the floor only decides where a ray starts confirming a hit
-        # by the sign march -- hits are sign changes -- and a floor tied to the ray's own reach
-        # took 9 % more steps on a 128-yarn fabric seen close up.)
-        extent = max(inst.box_half_extents)
-        self.eps_hit = hit_threshold * self.field.feature_size / self.field.lipschitz
-        self.eps_abs = max(self.eps_hit, EPS_ULPS * ULP * extent)
-        # a hit is re-anchored at its own crossing: coordinates there reach at most about a cell
-        desc = inst.desc
-        cell = max(desc.warp.spacing, desc.weft.spacing, inst.box_half_extents[2])
-        self.eps_cell = max(self.eps_hit, EPS_ULPS * ULP * cell)
-        # normal by central differences: small against the finest normal scale, large against
-        # float ulps of the cell-local coordinates
-        self.normal_scale = normal_scale(desc, self.field.feature_size)
-        self.grad_h = max(1e-3 * self.normal_scale, GRAD_ULPS * ULP * cell)
-        if self.grad_h > NORMAL_STEP_LIMIT * self.normal_scale:
-            warnings.warn(FabricPrecisionWarning(
-                f"fabric: crossing cells of {cell:.3g} mm: float32 positions within a cell are "
-                f"{float(np.spacing(np.float32(cell))):.1e} mm apart, so normals are finite "
-                f"differences over {self.grad_h / self.normal_scale:.0%} of the finest normal scale "
-                f"({self.normal_scale:.3g} mm: fibre radius, or the axial spacing of twisted fibres) "
-                f"and are unreliable; use a finer yarn spacing, less twist or a coarser finest "
-                f"feature"), stacklevel=2)
-        # secondary rays leave a yarn hit from this far off the surface (local mm), not from
-        # Mitsuba's |p|-relative ray epsilon, which in a metre-scale scene exceeds a fibre; tied to
-        # the finest feature, not to the (possibly much finer) normal scale, so that it stays
-        # well above the hit floor; and above the ulps of the extent, since the secondary ray
-        # starts from the (float32, fabric-frame) world position of the hit
-        self.spawn_offset = 2.0 * max(1e-3 * self.field.feature_size, GRAD_ULPS * ULP * extent)
-        # sign-march step once the sphere-tracing budget is spent: a fraction of the finest feature
-        self.march_step = MARCH_STEP_FRACTION * self.field.feature_size
-        self.host = {k: getattr(self, k) for k in ("eps_hit", "eps_abs", "eps_cell", "normal_scale", "grad_h",
-                                                   "spawn_offset", "march_step")}
-        self.host["lipschitz"] = self.field.lipschitz
-        for k, v in self.host.items():
-            setattr(self, k, _opaque(v))
-        self.lipschitz2 = _opaque(self.field.lipschitz ** 2)
+        self.host = segment_values(self.field, inst.box_half_extents, settings.hit_threshold)
+        self.segment = Segment(self.field, self.host | {"max_steps": settings.max_steps,
+                                                        "relaxation": settings.relaxation})
+        self.spawn_offset = self.segment.P.spawn_offset
         self.fibre_bsdfs = mi.BSDFPtr(inst.fibre_bsdfs)
         self.cover_bsdfs = mi.BSDFPtr([c if c is not None else inst.fibre_bsdfs[i]
                                        for i, c in enumerate(inst.cover_bsdfs)])
@@ -195,7 +110,7 @@ class SceneTracer:
     def __init__(self, fabrics, settings: TracerSettings | None = None):
         settings = TracerSettings() if settings is None else settings
         self.settings = settings
-        self.targets = [FabricTarget(f, settings.hit_threshold) for f in fabrics]
+        self.targets = [FabricTarget(f, settings) for f in fabrics]
         # settings are data too: a sweep over them compiles nothing
         self.footprint = settings.footprint
         self.max_steps = dr.opaque(mi.UInt32, settings.max_steps)
@@ -226,19 +141,17 @@ class SceneTracer:
         # march in coordinates relative to the crossing nearest to the box entry (once per ray):
         # the ray's points then round at the ulps of its reach from there, not of the fabric's
         # extent (2.4e-4 mm at 2048 mm), and the field finds its cells from the integer anchor
-        cell = f.field.cell_of(o + d * t0)
-        o = _point(f.field.to_cell(o, cell))
 
         # one function for every traced segment of this fabric (camera, shadow and bounce rays):
         # its code, the field's included, is compiled once however many rays a kernel traces
-        def trace(ox, oy, oz, dx, dy, dz, t0, t1, cx, cy, cone, run, locate):
-            o, d, cell = mi.Point3f(ox, oy, oz), mi.Vector3f(dx, dy, dz), (cx, cy)
-            return sphere_trace(
-                lambda p: f.field.distance(p, d, cell), o, d, t0, t1, f.eps_abs, cone, self.max_steps,
-                self.relaxation, run, lipschitz=f.lipschitz, march_step=f.march_step, locate=locate)
+        def trace(ox, oy, oz, dx, dy, dz, t0, t1, cone, run, locate):
+            hit, t, steps, exhausted, cell, o_cell = f.segment.trace(Vec3(ox, oy, oz), Vec3(dx, dy, dz), t0, t1,
+                                                                     cone, run, locate)
+            return hit, t, steps, exhausted, cell[0], cell[1], o_cell.x, o_cell.y, o_cell.z
         run = mi.Bool(active) & (t0 <= t1)
-        hit, t, steps, exhausted = ops.call(trace, o.x, o.y, o.z, d.x, d.y, d.z, t0, t1, cell[0], cell[1],
-                                            mi.Float(cone) + 0.0 * t0, run, mi.Bool(locate) | ~run)
+        hit, t, steps, exhausted, cx, cy, ox, oy, oz = ops.call(
+            trace, o.x, o.y, o.z, d.x, d.y, d.z, t0, t1, mi.Float(cone) + 0.0 * t0, run, mi.Bool(locate) | ~run)
+        cell, o = (cx, cy), mi.Point3f(ox, oy, oz)
         return hit, t / scale, steps, (cell, o, o + d * t), exhausted
 
     def _yarn_interaction(self, f, ray, t_world, stop, active):
@@ -248,20 +161,13 @@ class SceneTracer:
         same surface twice. ``stop``: (cell, ray origin, stop point), both points relative to the
         cell (see :meth:`_trace_segment`); the hit is re-anchored at its own crossing, so the
         normal's step is small against the fibres anywhere on the fabric."""
-        field = f.field
         cell, o_cell, p_stop = stop
 
-        # the field's part, one function for every hit a kernel describes: the hit re-anchored at
-        # its own crossing, projected onto the surface, its attributes and the field's gradient
+        # the field's part, one function for every hit a kernel describes (Segment.describe)
         def describe(px, py, pz, cx, cy, run):
-            cell, p_hit = field.cell_step(mi.Point3f(px, py, pz), (cx, cy))
-            # onto the surface, to a tenth of the hit floor
-            p_local, g = project_to_surface(lambda q: field.distance(q, cell=cell), p_hit, f.grad_h,
-                                            0.1 * f.eps_cell, f.lipschitz2, PROJECTION_STEPS, run)
-            _, comp, index, type_id, tangent = field.surface(p_local, cell)
-            q = field.from_cell(p_local, cell)
-            return (p_local.x - p_hit.x, p_local.y - p_hit.y, p_local.z - p_hit.z, q.x, q.y, q.z, comp, index,
-                    type_id, tangent.x, tangent.y, tangent.z, g.x, g.y, g.z)
+            moved, q, comp, index, type_id, tangent, g = f.segment.describe(Vec3(px, py, pz), (cx, cy), run)
+            return (moved.x, moved.y, moved.z, q.x, q.y, q.z, comp, index, type_id, tangent.x, tangent.y,
+                    tangent.z, g.x, g.y, g.z)
         r = ops.call(describe, p_stop.x, p_stop.y, p_stop.z, cell[0], cell[1], mi.Bool(active))
         moved, q = mi.Vector3f(*r[0:3]), mi.Point3f(*r[3:6])
         comp, yarn_index, type_id = mi.UInt32(r[6]), mi.UInt32(r[7]), mi.Int32(r[8])

@@ -218,7 +218,7 @@ def load(xml: str):
 def trace_aovs_warned(scene, sensor_index=0, **tracer):
     """:func:`trace_aovs` and the precision-limit warnings (FabricPrecisionWarning) it raised."""
     import warnings
-    from ...tracing.scene_tracer import FabricPrecisionWarning
+    from ...tracing.segment import FabricPrecisionWarning
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", FabricPrecisionWarning)
         d = trace_aovs(scene, sensor_index, **tracer)

@@ -364,12 +364,14 @@ class SpecularAlbedo:
 
     def __init__(self, eta: float, alpha_u: float, alpha_v: float):
         self.eta = eta
-        self.n_p = 1 if abs(alpha_u - alpha_v) < 1e-7 else self.N_P_ANISO
+        # the azimuth axis always (also for an isotropic lobe, where it is constant): the lookup
+        # is then the same code for any roughness and anisotropy
+        self.n_p = self.N_P_ANISO
         table = _albedo_table(float(eta), float(alpha_u), float(alpha_v), self.n_p)
         self.table_np = table
         self.e_avg = _albedo_average(table)
         self.table = mi.Float(table.ravel().astype(np.float32))
-        self.inv_norm = 1.0 / (math.pi * (1.0 - self.e_avg))
+        self.inv_norm = dr.opaque(mi.Float, 1.0 / (math.pi * (1.0 - self.e_avg)))
 
     def eval(self, w, active=True):
         """E at the local direction(s) ``w`` (assumed normalised; w.z <= 0 -> value at grazing).

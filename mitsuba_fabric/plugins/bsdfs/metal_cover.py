@@ -129,34 +129,32 @@ class _MetalCoverImpl(L.LocalFrameBSDF):
         self.dielectric_eta = p.number("dielectric_eta", DEFAULT_DIELECTRIC_ETA, 1.0, 3.0, lo_open=True)
 
         self.distr = L.ggx(self.alpha_u, self.alpha_v)
+        # every value is data: both metals of a gilt silver strip and the dielectric part are in
+        # the code whatever their weights (a weight of 0 contributes nothing)
         self.conductors = []  # (weight, roughconductor)
-        if self.m > 0.0:
-            if self.material == "gilt_silver":
-                parts = [("Au", self.gold_coverage), ("Ag", 1.0 - self.gold_coverage)]
-            else:
-                parts = [(CONDUCTORS[self.material], 1.0)]
-            for name, w in parts:
-                if w <= 0.0:
-                    continue
-                self.conductors.append((w, create_plugin(
-                    "roughconductor", material=name, distribution="ggx",
-                    alpha_u=self.alpha_u, alpha_v=self.alpha_v, sample_visible=True,
-                    specular_reflectance=self.tint)))
-        self.albedo = (L.SpecularAlbedo(self.dielectric_eta, self.alpha_u, self.alpha_v)
-                       if self.m < 1.0 else None)
+        if self.material == "gilt_silver":
+            parts = [("Au", self.gold_coverage), ("Ag", 1.0 - self.gold_coverage)]
+        else:
+            parts = [(CONDUCTORS[self.material], 1.0)]
+        for name, w in parts:
+            self.conductors.append((dr.opaque(mi.Float, w), create_plugin(
+                "roughconductor", material=name, distribution="ggx",
+                alpha_u=self.alpha_u, alpha_v=self.alpha_v, sample_visible=True,
+                specular_reflectance=self.tint)))
+        self.albedo = L.SpecularAlbedo(self.dielectric_eta, self.alpha_u, self.alpha_v)
 
         aniso = mi.BSDFFlags.Anisotropic if self.alpha_u != self.alpha_v else mi.BSDFFlags.Empty
         glossy = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide | aniso
         diffuse = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
         self.m_components = [glossy, diffuse]
-        self.m_flags = (glossy | diffuse) if self.m < 1.0 else glossy
+        self.m_flags = glossy | diffuse
 
     def _glossy_prob(self, rho_d, e_wi, en_g, en_d):
         if not en_g:
             return mi.Float(0.0)
         if not en_d:
             return mi.Float(1.0)
-        m = self.m
+        m = self.m_op
         w_g = m + (1.0 - m) * e_wi
         w_d = (1.0 - m) * dr.maximum(L.channel_mean(rho_d), 0.0) * (1.0 - e_wi)
         tot = w_g + w_d
@@ -165,7 +163,7 @@ class _MetalCoverImpl(L.LocalFrameBSDF):
 
     def _flags(self, ctx):
         en_g = ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 0)
-        en_d = ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1) and self.m < 1.0
+        en_d = ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1)
         return en_g, en_d
 
     def _eval_pdf_local(self, ctx, si, wi, wo, active):
@@ -173,8 +171,8 @@ class _MetalCoverImpl(L.LocalFrameBSDF):
         active = active & (wi.z > 0) & (wo.z > 0)
         value = dr.zeros(mi.Spectrum)
         pdf = mi.Float(0.0)
-        rho_d = mi.Spectrum(self.dielectric_reflectance.eval(si, active)) if self.m < 1.0 else None
-        e_wi = self.albedo.eval(wi, active) if self.albedo is not None else mi.Float(0.0)
+        rho_d = mi.Spectrum(self.dielectric_reflectance.eval(si, active))
+        e_wi = self.albedo.eval(wi, active)
         if en_g:
             if self.conductors:
                 si_c = mi.SurfaceInteraction3f(si)
@@ -182,9 +180,8 @@ class _MetalCoverImpl(L.LocalFrameBSDF):
                 cctx = mi.BSDFContext(ctx.mode)
                 for w, c in self.conductors:
                     value += (self.m_op * w) * c.eval(cctx, si_c, wo, active)
-            if self.m < 1.0:
-                base, _, wih, _ = L.microfacet_base(self.distr, wi, wo)
-                value += (1.0 - self.m_op) * L.fresnel_dielectric(wih, self.dielectric_eta) * base
+            base, _, wih, _ = L.microfacet_base(self.distr, wi, wo)
+            value += (1.0 - self.m_op) * L.fresnel_dielectric(wih, self.dielectric_eta) * base
         if en_d:
             value += rho_d * ((1.0 - self.m_op) * self.albedo.coupled_diffuse(wi, wo, e_wi, active))
         p_g = self._glossy_prob(rho_d, e_wi, en_g, en_d)
@@ -199,8 +196,8 @@ class _MetalCoverImpl(L.LocalFrameBSDF):
     def _sample_local(self, ctx, si, wi, s1, s2, active):
         active = active & (wi.z > 0)
         en_g, en_d = self._flags(ctx)
-        rho_d = mi.Spectrum(self.dielectric_reflectance.eval(si, active)) if self.m < 1.0 else None
-        e_wi = self.albedo.eval(wi, active) if self.albedo is not None else mi.Float(0.0)
+        rho_d = mi.Spectrum(self.dielectric_reflectance.eval(si, active))
+        e_wi = self.albedo.eval(wi, active)
         p_g = self._glossy_prob(rho_d, e_wi, en_g, en_d)
         choose_g = s1 < p_g
         wo = dr.zeros(mi.Vector3f)

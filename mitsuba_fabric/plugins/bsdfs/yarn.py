@@ -206,11 +206,13 @@ class _YarnImpl(L.LocalFrameBSDF):
         self.alpha_u, self.alpha_v = L.anisotropic_alphas(self.roughness, self.anisotropy)
         self.distr = L.ggx(self.alpha_u, self.alpha_v)
         self.m = self.metallicity
+        # every value is data (a scene that differs in values only renders with the same code);
+        # the models' structure (mode, lobes) does not depend on them
         self.m_op = dr.opaque(mi.Float, self.m)
         aniso_flag = mi.BSDFFlags.Anisotropic if self.alpha_u != self.alpha_v else mi.BSDFFlags.Empty
 
         if self.mode == "surface":
-            self.albedo = L.SpecularAlbedo(self.eta, self.alpha_u, self.alpha_v) if self.m < 1 else None
+            self.albedo = L.SpecularAlbedo(self.eta, self.alpha_u, self.alpha_v)
             glossy = mi.BSDFFlags.GlossyReflection | mi.BSDFFlags.FrontSide | aniso_flag
             diffuse = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
             self.m_components = [glossy, diffuse]
@@ -230,7 +232,9 @@ class _YarnImpl(L.LocalFrameBSDF):
             self.hair_roughness = max(self.roughness, HAIR_MIN_LONGITUDINAL_ROUGHNESS)
             # hair.cpp's longitudinal variance of the residual lobe, m_v[P_MAX] = 4 v0
             b = self.hair_roughness
-            self._v_residual = 4.0 * (0.726 * b + 0.812 * b ** 2 + 3.7 * b ** 20) ** 2
+            v = 4.0 * (0.726 * b + 0.812 * b ** 2 + 3.7 * b ** 20) ** 2
+            self._v_residual = dr.opaque(mi.Float, v)
+            self._exp_residual = dr.opaque(mi.Float, math.exp(-2.0 / v))
             self.hair = create_plugin(
                 "hair", sigma_a=sigma_a, longitudinal_roughness=self.hair_roughness,
                 azimuthal_roughness=self.azimuthal_roughness, scale_tilt=self.scale_tilt,
@@ -297,9 +301,9 @@ class _YarnImpl(L.LocalFrameBSDF):
     def _glossy_prob(self, rho, e_wi, en_g, en_d):
         if not en_g:
             return mi.Float(0.0)
-        if not en_d or self.m >= 1.0:
+        if not en_d:
             return mi.Float(1.0)
-        m = self.m
+        m = self.m_op
         w_g = m * dr.maximum(L.channel_mean(rho), 0.05) + (1.0 - m) * e_wi
         w_d = (1.0 - m) * dr.maximum(L.channel_mean(rho), 0.0) * (1.0 - e_wi)
         tot = w_g + w_d
@@ -308,16 +312,15 @@ class _YarnImpl(L.LocalFrameBSDF):
 
     def _surface_eval_pdf(self, ctx, si, wi, wo, active):
         en_g = ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 0)
-        en_d = ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1) and self.m < 1.0
+        en_d = ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1)
         rho = self._reflectance(si, active)
         active = active & (wi.z > 0) & (wo.z > 0)
-        e_wi = self.albedo.eval(wi, active) if self.albedo is not None else mi.Float(0.0)
+        e_wi = self.albedo.eval(wi, active)
         value = dr.zeros(mi.Spectrum)
         base, _, wih, _ = L.microfacet_base(self.distr, wi, wo)
         if en_g:
             spec = L.fresnel_schlick(rho, wih) * (self.m_op * base)
-            if self.m < 1.0:
-                spec += (1.0 - self.m_op) * L.fresnel_dielectric(wih, self.eta) * base
+            spec += (1.0 - self.m_op) * L.fresnel_dielectric(wih, self.eta) * base
             value += spec
         if en_d:
             value += rho * ((1.0 - self.m_op) * self.albedo.coupled_diffuse(wi, wo, e_wi, active))
@@ -333,10 +336,10 @@ class _YarnImpl(L.LocalFrameBSDF):
 
     def _surface_sample(self, ctx, si, wi, s1, s2, active):
         en_g = ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 0)
-        en_d = ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1) and self.m < 1.0
+        en_d = ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 1)
         active = active & (wi.z > 0)
         rho = self._reflectance(si, active)
-        e_wi = self.albedo.eval(wi, active) if self.albedo is not None else mi.Float(0.0)
+        e_wi = self.albedo.eval(wi, active)
         p_g = self._glossy_prob(rho, e_wi, en_g, en_d)
         choose_g = s1 < p_g
         wo = dr.zeros(mi.Vector3f)
@@ -362,8 +365,8 @@ class _YarnImpl(L.LocalFrameBSDF):
         return si_h
 
     def _fibre_eval_pdf(self, ctx, si, wi, wo, active):
-        en_h = ctx.is_enabled(mi.BSDFFlags.Glossy, 0) and self.m < 1.0
-        en_m = ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 1) and self.m > 0.0
+        en_h = ctx.is_enabled(mi.BSDFFlags.Glossy, 0)
+        en_m = ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 1)
         value = dr.zeros(mi.Spectrum)
         pdf = mi.Float(0.0)
         p_h = self._hair_prob(en_h, en_m)
@@ -397,7 +400,7 @@ class _YarnImpl(L.LocalFrameBSDF):
         wo = bs.wo
         resid = wo.y == 0.0
         v = self._v_residual
-        cos_t = 1.0 + v * dr.log(s2.x + (1.0 - s2.x) * math.exp(-2.0 / v))
+        cos_t = 1.0 + v * dr.log(s2.x + (1.0 - s2.x) * self._exp_residual)
         cos_t = dr.clip(dr.select(dr.isfinite(cos_t), cos_t, -1.0), -1.0, 1.0)
         sin_t = dr.safe_sqrt(1.0 - cos_t * cos_t)
         cos_p = dr.cos(2.0 * math.pi * s2.y)
@@ -413,17 +416,17 @@ class _YarnImpl(L.LocalFrameBSDF):
 
     def _hair_prob(self, en_h, en_m):
         if en_h and en_m:
-            return 1.0 - self.m
-        return 1.0 if en_h else 0.0
+            return 1.0 - self.m_op
+        return mi.Float(1.0 if en_h else 0.0)
 
     def _fibre_sample(self, ctx, si, wi, s1, s2, active):
-        en_h = ctx.is_enabled(mi.BSDFFlags.Glossy, 0) and self.m < 1.0
-        en_m = ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 1) and self.m > 0.0
+        en_h = ctx.is_enabled(mi.BSDFFlags.Glossy, 0)
+        en_m = ctx.is_enabled(mi.BSDFFlags.GlossyReflection, 1)
         p_h = self._hair_prob(en_h, en_m)
         choose_h = s1 < p_h
         wo = dr.zeros(mi.Vector3f)
         if en_h:
-            s1h = dr.clip(s1 / max(p_h, 1e-12), 0.0, 1.0 - 1e-7) if en_m else s1
+            s1h = dr.clip(s1 / dr.maximum(p_h, 1e-12), 0.0, 1.0 - 1e-7) if en_m else s1
             wo = from_hair(self._hair_sample(ctx, si, wi, s1h, s2, active))
         if en_m:
             wo_m = L.microfacet_sample(self.distr, wi, s2)
