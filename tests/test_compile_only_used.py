@@ -1,4 +1,5 @@
 """Only what a scene uses is compiled: kernel op counts prove absent features generate no code,
+values (twists, counts, a cover's bandwidth, compression amounts) generate none of their own,
 and a feature declared with its neutral value renders bit-identically to leaving it out."""
 import numpy as np
 import pytest
@@ -35,16 +36,16 @@ def test_cover_code_only_with_a_cover(mi):
     full = op_count(mi, YarnType(**BASE, cover_bandwidth=1.0, cover_twist=5.0))
     assert zero == base
     assert cover > base + 40           # twisted wedge + onion
-    assert base < full < cover         # a full cover is a plain onion: no wedge, no twist
+    assert full == cover               # the bandwidth is a value: a closed tube is the same code
 
 
-def test_twist_code_only_with_twist(mi):
+def test_twists_and_counts_are_values_not_code(mi):
     base = op_count(mi, YarnType(**BASE))
-    twisted = op_count(mi, YarnType(**BASE, fibre_twist=2.0))
-    assert twisted > base + 10
+    assert op_count(mi, YarnType(**BASE, fibre_twist=2.0)) == base
+    assert op_count(mi, YarnType(**{**BASE, "fibres": 11}, fibre_twist=-3.0)) == base
     plied = op_count(mi, YarnType(**BASE, plies=2))
-    plied_twisted = op_count(mi, YarnType(**BASE, plies=2, ply_twist=1.0))
-    assert plied_twisted > plied
+    assert op_count(mi, YarnType(**BASE, plies=2, ply_twist=1.0)) == plied
+    assert op_count(mi, YarnType(**BASE, plies=3, ply_twist=-0.5)) == plied
 
 
 def test_one_nesting_level_without_plies(mi):

@@ -36,14 +36,19 @@ def _field(mi, tmp_path, compression=0.0, r2=0.38):
     return fabrics_in(R.load_scene(str(path)))[0].field(), str(path)
 
 
-def _divisors(layer, f):
+def _divisors(layer, yarn):
     """(largest, smallest) factor the field may divide the exact fibre distance by at a fibre
     axis: the layer's own factor times the twist factors of the levels (at most their values at
     the bounding radius, at least 1: the field may use local factors in between)."""
-    div = f.fibres.lipschitz if f.fibres.rate != 0.0 else 1.0
-    if f.plies is not None and f.plies.rate != 0.0:
-        div *= f.plies.lipschitz
-    own = max(1.0, f.yarn.radius_width / f.yarn.radius_height / layer._min_scale) * layer.slope_l
+    from mitsuba_fabric.field import sdf
+    from mitsuba_fabric.field.yarn import BOUND_MARGIN, twist_rate
+    div = 1.0
+    if yarn.fibre_twist != 0.0:
+        div *= sdf.twist_lipschitz(twist_rate(yarn.fibre_twist), yarn.ply_r * (1.0 + BOUND_MARGIN))
+    if yarn.has_plies and yarn.ply_twist != 0.0:
+        div *= sdf.twist_lipschitz(twist_rate(yarn.ply_twist), yarn.radius_width * (1.0 + BOUND_MARGIN))
+    own = max(1.0, yarn.radius_width / yarn.radius_height / layer.host["min_scale"]) * sdf.shear_lipschitz(
+        layer.host["slope_iso"])
     return div * own, own
 
 
@@ -51,17 +56,17 @@ def _axis_values(mi, field):
     """Field value at the exported curves' points (B-spline at its knots) over the fibre radius,
     times the largest and the smallest divisor: on a fibre axis (exact distance -r_f) the first
     is <= -1 and the second >= -1."""
-    layers = [lay for lay in field.layers if hasattr(lay, "is_warp")]
+    layers = [lay for lay in field.layers if lay.kind in ("warp", "weft")]
     out = []
     for yarn_index, pts, radii in E.fibre_curves(field):
         layer = layers[0] if yarn_index < field.desc.warp.count else layers[1]
         j = yarn_index if yarn_index < field.desc.warp.count else yarn_index - field.desc.warp.count
-        f = layer.fields[layer.class_of[int(layer.seq[j % len(layer.seq)])]]
+        yarn = field.desc.yarn_types[int(layer.seq[j % len(layer.seq)])]
         c = E.bspline_points(E._prefilter(pts))[2:-2]          # away from the cut yarn ends
         p = mi.Point3f(*[mi.Float(c[:, k]) for k in range(3)])
         d = np.array(field.distance(p))
-        hi, lo = _divisors(layer, f)
-        out.append(d[None, :] * np.array([[hi], [lo]]) / f.fibres.child_radius)
+        hi, lo = _divisors(layer, yarn)
+        out.append(d[None, :] * np.array([[hi], [lo]]) / yarn.fibre_r)
     return np.concatenate(out, axis=1)
 
 

@@ -218,7 +218,8 @@ def test_section_check_trips_on_planted_defects(mi, defect, monkeypatch):
     layer = field.layers[-1]
     assert isinstance(layer, _BindingLayer)
     if defect == "binding_weave_inverted":
-        layer.weave_tex = mi.UInt32(1 - np.ascontiguousarray(desc.binding.weave, np.uint32).ravel())
+        layer.binding_weave.table = field.backend.table(1 - np.ascontiguousarray(desc.binding.weave, np.uint32).ravel(),
+                                                        "uint")
     else:
         orig = _BindingLayer._ground_knot
 

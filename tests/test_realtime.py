@@ -188,11 +188,12 @@ def _field_cases(ctx, defects=()):
     rng = np.random.default_rng(3)
     for path in FIELD_SCENES:
         scene, _ = _load(os.path.join(ROOT, path), (8, 8))
-        ff = fabrics_in(scene)[0].field()
+        inst = fabrics_in(scene)[0]
+        ff = inst.field()
         h = np.array(ff.desc.half_extents())
         pts = ((rng.random((8192, 3)) * 2 - 1) * h).astype(np.float32)
-        yield path, ff, pts, glsl_field_at(ff, pts, defects=defects, ctx=ctx), python_field_at(ff, pts), \
-            (lambda q, ff=ff: python_field_at(ff, q))
+        yield path, ff, pts, glsl_field_at(inst, pts, defects=defects, ctx=ctx), python_field_at(inst, pts), \
+            (lambda q, inst=inst: python_field_at(inst, q))
 
 
 def test_glsl_field_equals_python_field(ctx):
@@ -350,7 +351,7 @@ def test_far_field_statistics_name_the_yarn_on_top():
     hit, t = sphere_trace(ff.distance, o, d, mi.Float(1.0), mi.Float(2.0 * z0), 1e-6, 0.0, 4096, 0.95, mi.Bool(True))[:2]
     _, _, _, type_id, _ = ff.surface(o + d * t)
     assert np.all(np.array(hit))
-    types = np.array(type_id)
+    types = np.array(type_id).astype(np.int64)
     alb = np.array([lod._albedo0(data.bsdfs[fd.fibre_bsdf[t]]) for t in range(len(desc.yarn_types))])
     for t_id, t in enumerate(desc.yarn_types):
         if t.has_cover:
@@ -408,7 +409,7 @@ def _crossing_mean_normals(ff, desc, i, j, rays=16, seed=9):
     d = mi.Vector3f(0.0, 0.0, -1.0)
     hit, t = sphere_trace(ff.distance, o, d, mi.Float(1.0), mi.Float(2.0 * z0), 1e-6, 0.0, 4096, 0.95,
                           mi.Bool(True))[:2]
-    nn = dr.normalize(ff.gradient(o + d * t, 1e-3 * normal_scale(desc, ff.feature_size)))
+    nn = dr.normalize(mi.Vector3f(*ff.gradient(o + d * t, 1e-3 * normal_scale(desc, ff.feature_size))))
     N = np.stack([np.array(nn.x), np.array(nn.y), np.array(nn.z)], -1).reshape(n, g, 3)
     h = np.array(hit).reshape(n, g)
     return np.array([N[k][h[k]].mean(axis=0) for k in range(n)])

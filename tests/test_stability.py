@@ -101,14 +101,14 @@ def _nonfinite(aovs):
 def test_missed_gate_catches_a_tracer_without_the_inside_predicate(stiff, monkeypatch):
     """An unsigned distance (|f|) loses inside/outside: over-relaxed steps that land inside a yarn
     go on through it, and the sign march never sees a crossing."""
-    import drjit as dr
-    from mitsuba_fabric.tracing import scene_tracer
-    real = scene_tracer.sphere_trace
+    from mitsuba_fabric.field import ops
+    from mitsuba_fabric.tracing import segment
+    real = segment.sphere_trace
 
-    def unsigned(distance, o, d, t0, t1, eps, cone, max_steps, relaxation, active, lipschitz=1.0, march_step=0.0, **kw):
-        return real(lambda p: dr.abs(distance(p)), o, d, t0, t1, eps, cone, max_steps, 1.5, active,
+    def unsigned(distance, o, d, t0, t1, eps, cone, max_steps, relaxation, active, lipschitz=1.0, march_step=None, **kw):
+        return real(lambda p: ops.abs(distance(p)), o, d, t0, t1, eps, cone, max_steps, 1.5, active,
                     lipschitz=lipschitz, march_step=march_step, **kw)
-    monkeypatch.setattr(scene_tracer, "sphere_trace", unsigned)
+    monkeypatch.setattr(segment, "sphere_trace", unsigned)
     scene, _, truth = stiff
     bad = S.trace_aovs(scene)
     r = S.compare_to_truth(bad, truth, int(bad["exhausted"].sum()), _nonfinite(bad))
@@ -124,14 +124,14 @@ def test_overshooting_steps_are_caught_by_the_depth_gate(stiff):
 
 def _budget_as_hit(monkeypatch, budget):
     """The former rule: a ray that spends ``max_steps`` is a hit where it stands (no sign march)."""
-    from mitsuba_fabric.tracing import scene_tracer
-    real = scene_tracer.sphere_trace
+    from mitsuba_fabric.tracing import segment
+    real = segment.sphere_trace
 
-    def legacy(distance, o, d, t0, t1, eps, cone, max_steps, relaxation, active, lipschitz=1.0, march_step=0.0, **kw):
+    def legacy(distance, o, d, t0, t1, eps, cone, max_steps, relaxation, active, lipschitz=1.0, march_step=None, **kw):
         hit, t, steps, exhausted = real(distance, o, d, t0, t1, eps, cone, budget, relaxation, active,
-                                        lipschitz=lipschitz, march_step=0.0, **kw)
+                                        lipschitz=lipschitz, march_step=None, **kw)
         return hit | exhausted, t, steps, exhausted & False
-    monkeypatch.setattr(scene_tracer, "sphere_trace", legacy)
+    monkeypatch.setattr(segment, "sphere_trace", legacy)
 
 
 def test_phantom_gate_catches_budget_as_hit(stiff, monkeypatch):
@@ -144,13 +144,13 @@ def test_phantom_gate_catches_budget_as_hit(stiff, monkeypatch):
 
 def test_exhausted_gate_catches_unresolved_rays(stiff, monkeypatch):
     """Sign march disabled and a small budget: rays are reported exhausted (not hits) and gated."""
-    from mitsuba_fabric.tracing import scene_tracer
-    real = scene_tracer.sphere_trace
+    from mitsuba_fabric.tracing import segment
+    real = segment.sphere_trace
 
-    def no_march(distance, o, d, t0, t1, eps, cone, max_steps, relaxation, active, lipschitz=1.0, march_step=0.0, **kw):
-        return real(distance, o, d, t0, t1, eps, cone, 24, relaxation, active, lipschitz=lipschitz, march_step=0.0,
+    def no_march(distance, o, d, t0, t1, eps, cone, max_steps, relaxation, active, lipschitz=1.0, march_step=None, **kw):
+        return real(distance, o, d, t0, t1, eps, cone, 24, relaxation, active, lipschitz=lipschitz, march_step=None,
                     **kw)
-    monkeypatch.setattr(scene_tracer, "sphere_trace", no_march)
+    monkeypatch.setattr(segment, "sphere_trace", no_march)
     scene, _, truth = stiff
     bad = S.trace_aovs(scene)
     assert bad["exhausted"].sum() > 0
@@ -177,9 +177,15 @@ def test_normal_gate_catches_a_rotated_truth(stiff):
 
 
 def test_nonfinite_gate_catches_a_degenerate_gradient(stiff, monkeypatch):
-    from mitsuba_fabric.field.fabric import FabricField
+    from mitsuba_fabric.field.ops import Vec3
+    from mitsuba_fabric.tracing import segment
     scene, _, truth = stiff
-    monkeypatch.setattr(FabricField, "gradient", lambda self, p, h, cell=None: self.mi.Vector3f(0.0))
+    real = segment.project_to_surface
+
+    def zero_gradient(*args):
+        p, g = real(*args)
+        return p, Vec3(0.0 * g.x, 0.0 * g.y, 0.0 * g.z)
+    monkeypatch.setattr(segment, "project_to_surface", zero_gradient)
     bad = S.trace_aovs(scene)
     r = S.compare_to_truth(bad, truth, int(bad["exhausted"].sum()), _nonfinite(bad))
     assert "nonfinite" in r["failed_gates"], r
@@ -260,8 +266,9 @@ def test_translation_check_fails_with_absolute_coordinates(mi, monkeypatch):
     from mitsuba_fabric.field.fabric import FabricField
 
     def centre_cell(self, p):
-        zero = 0 * self.mi.Int32(p.x)
-        return self.mi.Point2i(zero + self.desc.warp.count // 2, zero + self.desc.weft.count // 2)
+        import mitsuba as mi
+        zero = 0 * mi.Int32(p.x)
+        return (zero + self.desc.warp.count // 2, zero + self.desc.weft.count // 2)
     monkeypatch.setattr(FabricField, "cell_of", centre_cell)
     monkeypatch.setattr(FabricField, "cell_step", lambda self, p, cell: (cell, p))
     r = S.check_translation(small("fibre_twist_radius_10", res=(12, 9)))

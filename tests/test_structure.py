@@ -163,7 +163,7 @@ def test_section_order_check_trips_on_swapped_sides(mi):
     desc = brocade()
     field = FabricField(desc)
     for layer in field.layers[2:4]:
-        layer.clearance = -layer.clearance
+        layer.P.clearance = -layer.P.clearance
     assert order_problems(mi, desc, field) != []
 
 

@@ -268,7 +268,6 @@ def test_normals_at_footprint_hits_are_those_of_the_true_surface(mi):
     surface): the interaction point lies on the ellipse and its normal is the analytic one.
     Planted defect: the former projection (two unit steps along the normalised gradient, which
     under-shoot by up to L = 3) leaves points off the surface and normals off by degrees."""
-    from mitsuba_fabric.tracing.scene_tracer import SceneTracer
     from mitsuba_fabric.jobs.reference import stability as S
 
     a, b = 0.3, 0.1
@@ -289,18 +288,33 @@ def test_normals_at_footprint_hits_are_those_of_the_true_surface(mi):
     assert n_px > 200
     assert off < 1e-4 and ang < 0.2, (off, ang)
 
-    def old_projection(self, f, p, active, cell):
-        g = f.field.gradient(p, f.grad_h, cell)
+    from mitsuba_fabric.field.ops import Vec3
+    from mitsuba_fabric.tracing import segment, sphere_trace
+
+    def old_projection(distance, p, h, tol, l2, max_steps, active):
+        # two unit steps along the normalised gradient (then the gradient at the result)
+        def grad(p):
+            g = None
+            for e in sphere_trace.TETRAHEDRON:
+                e = Vec3(*e)
+                t = e * distance(p + e * h)
+                g = t if g is None else g + t
+            return g
+        p = Vec3(p.x, p.y, p.z)
+        g = grad(p)
         for _ in range(2):
-            p = p - dr.normalize(g) * f.field.distance(p, cell=cell)
-        return p
-    import drjit as dr
-    orig = SceneTracer._project
-    SceneTracer._project = old_projection
+            p = p - g * (distance(p) / ops_norm(g))
+        return p, grad(p)
+
+    def ops_norm(v):
+        from mitsuba_fabric.field import ops
+        return ops.norm(v)
+    orig = segment.project_to_surface
+    segment.project_to_surface = old_projection
     try:
         _, off_bad, ang_bad = errors()
     finally:
-        SceneTracer._project = orig
+        segment.project_to_surface = orig
     assert off_bad > 1e-3 or ang_bad > 1.0, (off_bad, ang_bad)
 
 

@@ -88,10 +88,11 @@ class Params:
     """Named scalar parameters: ``p.name`` is the back-end's value (a float, or a uint for the
     names in ``uints``). ``values`` keeps the host numbers (for metadata and bounds)."""
 
-    def __init__(self, backend, values: Mapping[str, float], uints: Sequence[str] = ()):
+    def __init__(self, backend, values: Mapping[str, float], uints: Sequence[str] = (), scope: str = ""):
         self.values = dict(values)
         for name, v in self.values.items():
-            setattr(self, name, backend.uparam(v, name) if name in uints else backend.param(v, name))
+            tag = f"{scope}.{name}" if scope else name       # the name tools see (the viewer's controls)
+            setattr(self, name, backend.uparam(v, tag) if name in uints else backend.param(v, tag))
 
 
 #: Up to this many yarn types a layer selects among its types' parameters (plain parameters, a

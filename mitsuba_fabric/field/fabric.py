@@ -218,7 +218,10 @@ class _LayerBase:
             if k in host:
                 host["inv_" + k] = 1.0 / host[k]
         self.host = host
-        self.P = Params(self.backend, host, uints)
+        self.P = Params(self.backend, host, uints, scope=self.kind)
+        # the real-time port can hide a layer without new code (a viewer's toggle): a parameter
+        self.shown = Params(self.backend, {"shown": 1.0}, scope=self.kind).shown \
+            if self.backend.kind == "glsl" else None
         rows = []
         for t, y in zip(self.type_ids, self.yarns):
             row = {"lipk": max(1.0, (y.radius_width / y.radius_height) / host["min_scale"])}
@@ -1043,6 +1046,8 @@ class FabricField:
         d = None
         for layer in self.layers:
             dl = self._layer_call(layer, False, p, direction, cell)
+            if layer.shown is not None:
+                dl = ops.select(layer.shown > 0.5, dl, BIG)
             d = dl if d is None else ops.minimum(d, dl)
         if d is None:
             d = p.x * 0.0 + BIG
@@ -1068,9 +1073,13 @@ class FabricField:
         p = Vec3(p.x, p.y, p.z)
         best = None
         for layer in self.layers:
-            best = _nearer(best, *self._layer_call(layer, True, p, None, cell))
+            d, comp, index, type_id, t = self._layer_call(layer, True, p, None, cell)
+            if layer.shown is not None:
+                d = ops.select(layer.shown > 0.5, d, BIG)
+            best = _nearer(best, d, comp, index, type_id, t)
         if best is None:
-            best = (p.x * 0.0 + BIG, float(COMPONENT_NONE), -1.0, -1.0, Vec3(0.0, 0.0, 0.0))
+            zero = p.x * 0.0
+            best = (zero + BIG, zero + float(COMPONENT_NONE), zero - 1.0, zero - 1.0, Vec3(zero, zero, zero))
         d, comp, index, type_id, tangent = best
         return self._clipped(p, d, cell), comp, index, type_id, tangent
 

@@ -1,6 +1,7 @@
 """The restricted form in which the fields and the tracer are written, once, for two back-ends.
 
-Model code (:mod:`.sdf`, :mod:`.yarn`, :mod:`.fabric`, :mod:`mitsuba_fabric.tracing.march`) is
+Model code (:mod:`.sdf`, :mod:`.yarn`, :mod:`.fabric`, :mod:`mitsuba_fabric.tracing.sphere_trace`,
+:mod:`mitsuba_fabric.tracing.segment`) is
 written against this module only: scalar values (``Float``, ``UInt``, ``Int``, ``Bool``) combined
 by Python's operators and the functions below, small vectors as :class:`Vec3` of scalars, tables
 read by :func:`gather`, data-dependent control flow by :func:`if_stmt` and :func:`while_loop`,
@@ -227,7 +228,12 @@ def while_loop(state, cond, body, labels=None, label=None):
     if _recorded(*state):
         return _g.while_loop(tuple(state), cond, body)
     kw = {} if labels is None else {"labels": labels}
-    return dr.while_loop(tuple(state), cond, body, label=label, **kw)
+    # Dr.Jit's loop optimisation treats state that stays a literal while the body is recorded as
+    # loop invariant and re-records once; state that starts as literals (flags, counters) and
+    # depends on other such state for more than one recording makes it fail ("presumed to be
+    # constant"). The model's loops carry real state only (invariants are read, not carried).
+    with dr.scoped_set_flag(dr.JitFlag.OptimizeLoops, False):
+        return dr.while_loop(tuple(state), cond, body, label=label, **kw)
 
 
 # ------------------------------------------------------------------------------------------------

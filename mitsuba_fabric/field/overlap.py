@@ -56,16 +56,7 @@ def envelope_description(desc: FabricDescription, scale: float = 1.0) -> FabricD
 
 
 def layer_names(field: FabricField) -> list[str]:
-    names = []
-    for layer in field.layers:
-        kind = getattr(layer, "kind", None) or type(layer).__name__
-        if hasattr(layer, "is_warp"):
-            names.append("warp" if layer.is_warp else "weft")
-        elif hasattr(layer, "slot"):
-            names.append(f"zone slot {layer.slot}")
-        else:
-            names.append(kind.strip("_").lower())
-    return names
+    return [f"zone slot {layer.slot}" if layer.kind == "zones" else layer.kind for layer in field.layers]
 
 
 @dataclass
@@ -159,7 +150,7 @@ def measure(desc: FabricDescription, window_cells: int | None = 24, step: float 
     all_cells = set().union(*core_cells.values()) if core_cells else set()
     side = {}
     for name, layer in zip(names, env.layers):
-        side[name] = 2.0 * layer.max_half_width > layer.s_a
+        side[name] = 2.0 * layer.max_half_width > layer.host["s_a"]
     return OverlapResult(
         layers=names, step=step, window=(x0, x1, y0, y1), yarn_volume=float(vol_in.sum()),
         overlap_volume=float(overlap),

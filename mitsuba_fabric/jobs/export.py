@@ -140,10 +140,10 @@ def fibre_curves(field, per_mm=CONTROL_POINTS_PER_MM):
             k = v["k"]
             xj = (j - H["c_a"]) * H["s_a"]
             plies = [(0.0, 0.0)] if not yarn.has_plies else \
-                [(v["p_orbit"], i * v["p_sector"] + v["p_rate"] * zc) for i in range(yarn.plies)]
+                [(v["p_orbit"], i * v["p_sector"] + twist_rate(yarn.ply_twist) * zc) for i in range(yarn.plies)]
             for orbit_p, angle_p in plies:
                 for q in range(yarn.fibres):
-                    angle_f = q * v["f_sector"] + v["f_rate"] * zc
+                    angle_f = q * v["f_sector"] + twist_rate(yarn.fibre_twist) * zc
                     # fibre centre in the ply frame, then the ply frame in the circular frame
                     fx, fy = v["f_orbit"] * np.cos(angle_f) + orbit_p, v["f_orbit"] * np.sin(angle_f)
                     cx = np.cos(angle_p) * fx - np.sin(angle_p) * fy

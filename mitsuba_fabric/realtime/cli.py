@@ -7,7 +7,7 @@ import sys
 
 from ..jobs.arguments import float_in, int_in, resolution
 from ..model.settings import SETTINGS
-from .glsl_field import DEFECTS
+from .fabric_code import DEFECTS
 
 
 #: Frames one ``realtime`` call may time (a median of more says nothing new; bounds a typo's run time).

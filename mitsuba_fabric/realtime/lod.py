@@ -209,7 +209,7 @@ def _class_normals(fd, classes, n_p: int, n_e: int) -> dict:
     # fabric a finer one rounds to nothing
     ulp = float(np.spacing(np.float32(max(desc.half_extents()))))
     step = max(GRADIENT_STEP * normal_scale(desc, ff.feature_size), GRADIENT_MIN_ULPS * ulp)
-    n = dr.normalize(ff.gradient(o + d * t, step))
+    n = dr.normalize(mi.Vector3f(*ff.gradient(o + d * t, step)))
     N = np.stack([np.array(n.x), np.array(n.y), np.array(n.z)], -1).reshape(len(keys), g * g, 3)
     h = np.array(hit).reshape(len(keys), g * g)
     for k, c in enumerate(keys):
@@ -225,7 +225,7 @@ def glsl(k: int, fd, tex_shape, scale: int, tiled: bool) -> str:
     s_w, s_f = desc.warp.spacing, desc.weft.spacing
     X, Y = desc.size
     z_face = desc.levels().top
-    from .glsl_field import fl
+    from .shader import fl
     per = max(s_w, s_f)
     # texture coordinate of crossing (end j, pick i): ((j + 1/2) / scale / W, (i + 1/2) / scale / H)
     return f"""

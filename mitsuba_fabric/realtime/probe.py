@@ -8,28 +8,11 @@ from .fabric_code import fabric_code
 from .shader import prelude, VERTEX_BODY
 
 
-def _upload(ctx, prog, textures, first_unit=0):
-    """Upload the generated code's textures (float, uint, int tables) to units first_unit..."""
-    import moderngl
-    dtypes = {"float": ("f4", np.float32), "uint": ("u4", np.uint32), "int": ("i4", np.int32)}
-    out = []
-    for unit, t in enumerate(textures, first_unit):
-        rows, width = t.data.shape
-        dt, np_dt = dtypes[t.kind]
-        tex = ctx.texture((width, rows), 1, np.ascontiguousarray(t.data, np_dt).tobytes(), dtype=dt)
-        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        tex.use(location=unit)
-        if t.name in prog:
-            prog[t.name].value = unit
-        out.append(tex)
-    return out
-
-
 def glsl_field_at(inst, points: np.ndarray, defects=(), ctx=None, hit_threshold=1e-3) -> dict:
     """(distance, component, yarn index, type id, tangent) of the GLSL field of fabric instance
     ``inst`` at fabric-frame ``points`` (N, 3)."""
     import moderngl
-    from .renderer import create_context
+    from .renderer import create_context, upload_textures
     pts = np.asarray(points, np.float32).reshape(-1, 3)
     n = pts.shape[0]
     W = min(n, 1024)
@@ -60,7 +43,7 @@ void main() {
         ptex.filter = (moderngl.NEAREST, moderngl.NEAREST)
         ptex.use(location=0)
         prog["u_pts"].value = 0
-        _upload(ctx, prog, code.textures, 1)
+        upload_textures(ctx, prog, code.textures, 1)
         outs = [ctx.texture((W, H), 4, dtype="f4") for _ in range(2)]
         fbo = ctx.framebuffer(color_attachments=outs)
         fbo.use()

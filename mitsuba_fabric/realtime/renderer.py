@@ -73,15 +73,9 @@ def _draw(ctx, src, data, frames):
     vao = ctx.vertex_array(prog, [(vbo, "2f", "in_pos")])
     targets = [ctx.texture((W, H), 4, dtype="f4") for _ in range(3)]
     fbo = ctx.framebuffer(color_attachments=targets)
-    texs = []
-    for unit, t in enumerate(src.textures):
-        rows, width = t.data.shape
-        tex = ctx.texture((width, rows), 1, np.ascontiguousarray(t.data, np.uint32).tobytes(), dtype="u4")
-        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
-        tex.use(location=unit)
-        texs.append(tex)
-        if t.name in prog:
-            prog[t.name].value = unit
+    texs = upload_textures(ctx, prog, src.textures)
+    for k, code in enumerate(src.fields):
+        _set(prog, f"u_f{k}_box", tuple(float(h) for h in code.half_extents))
     for name, img, tiled in getattr(src, "lod_textures", []):
         unit = len(texs)
         tex = ctx.texture((img.shape[1], img.shape[0]), img.shape[2], np.ascontiguousarray(img, np.float32).tobytes(),
@@ -122,6 +116,24 @@ def _draw(ctx, src, data, frames):
     prog.release()
     return Frame(rgb[..., :3].copy(), aux[..., 0].copy(), aux[..., 1].copy(), aux[..., 2].copy(),
                  nrm[..., :3].copy(), aux[..., 3].copy(), ms, renderer)
+
+
+def upload_textures(ctx, prog, textures, first_unit=0):
+    """Upload the generated code's tables (float, uint or int texels) to texture units
+    ``first_unit``...; returns the textures (to release)."""
+    import moderngl
+    dtypes = {"float": ("f4", np.float32), "uint": ("u4", np.uint32), "int": ("i4", np.int32)}
+    out = []
+    for unit, t in enumerate(textures, first_unit):
+        rows, width = t.data.shape
+        dt, np_dt = dtypes[t.kind]
+        tex = ctx.texture((width, rows), 1, np.ascontiguousarray(t.data, np_dt).tobytes(), dtype=dt)
+        tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        tex.use(location=unit)
+        if t.name in prog:
+            prog[t.name].value = unit
+        out.append(tex)
+    return out
 
 
 def _set(prog, name, value):

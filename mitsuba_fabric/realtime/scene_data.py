@@ -31,6 +31,11 @@ def _mat(t) -> np.ndarray:
     return m.reshape(4, 4)
 
 
+def _scalar(v) -> float:
+    """A Python float of a number or of a one-element (opaque) Dr.Jit value."""
+    return float(np.array(v, dtype=np.float64).ravel()[0])
+
+
 def _rgb(v) -> list[float]:
     a = np.array(v, dtype=np.float64).ravel()
     if a.size == 1:
@@ -114,7 +119,7 @@ def _bsdf_params(b) -> BSDFParams:
         conds = []
         for w, c in b.conductors:
             p = mi.traverse(c)
-            conds.append((float(w), _rgb(p["eta.value"]), _rgb(p["k.value"]),
+            conds.append((_scalar(w), _rgb(p["eta.value"]), _rgb(p["k.value"]),
                           _rgb(p["specular_reflectance.value"])))
         alb = b.albedo
         return BSDFParams(1, _rgb(mi.traverse(b.dielectric_reflectance)["value"])

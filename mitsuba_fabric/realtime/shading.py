@@ -38,8 +38,13 @@ from __future__ import annotations
 
 import math
 
-from .glsl_field import fl
+from ..field.glsl import literal
 from .scene_data import FIBRE_ALBEDO_NODES
+
+
+def fl(x: float) -> str:
+    """A GLSL float literal."""
+    return literal(x, "float")
 
 
 def _vec3(v):

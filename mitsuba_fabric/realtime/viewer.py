@@ -69,19 +69,37 @@ gl.bindBuffer(gl.ARRAY_BUFFER, vbo);
 gl.bufferData(gl.ARRAY_BUFFER, new Float32Array([-1,-1, 1,-1, -1,1, -1,1, 1,-1, 1,1]), gl.STATIC_DRAW);
 gl.enableVertexAttribArray(0);
 gl.vertexAttribPointer(0, 2, gl.FLOAT, false, 0, 0);
+// textures: the generated code's tables (float, uint, int texels); the parameter textures stay
+// editable (a control writes its slots and uploads the row again: no shader is compiled)
+const FORMATS = {float: [gl.R32F, gl.RED, gl.FLOAT, Float32Array], uint: [gl.R32UI, gl.RED_INTEGER, gl.UNSIGNED_INT, Uint32Array],
+                 int: [gl.R32I, gl.RED_INTEGER, gl.INT, Int32Array]};
+const TEX = {};
 D.textures.forEach((t, unit) => {
   const bin = atob(t.data); const bytes = new Uint8Array(bin.length);
   for (let i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
+  const [ifmt, fmt, type, Arr] = FORMATS[t.kind];
   const tex = gl.createTexture();
   gl.activeTexture(gl.TEXTURE0 + unit);
   gl.bindTexture(gl.TEXTURE_2D, tex);
   gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
   gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
   gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
-  gl.texImage2D(gl.TEXTURE_2D, 0, gl.R32UI, t.width, t.rows, 0, gl.RED_INTEGER, gl.UNSIGNED_INT, new Uint32Array(bytes.buffer));
+  const values = new Arr(bytes.buffer);
+  gl.texImage2D(gl.TEXTURE_2D, 0, ifmt, t.width, t.rows, 0, fmt, type, values);
   const loc = gl.getUniformLocation(prog, t.name);
   if (loc) gl.uniform1i(loc, unit);
+  TEX[t.name] = {tex, unit, values, t, fmt, type};
 });
+function setParams(fabric, name, value) {
+  // every slot of parameter `name` of fabric `fabric` (float parameter texture)
+  const slots = D.fabrics[fabric].slots[name] || [];
+  if (!slots.length) return;
+  const e = TEX["u_" + D.fabrics[fabric].prefix + "_params"];
+  slots.forEach(i => { e.values[i] = value; });
+  gl.activeTexture(gl.TEXTURE0 + e.unit);
+  gl.bindTexture(gl.TEXTURE_2D, e.tex);
+  gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, e.t.width, e.t.rows, e.fmt, e.type, e.values);
+}
 const U = n => gl.getUniformLocation(prog, n);
 // camera: Mitsuba to_world columns = (left, up, forward, origin); orbit about a target
 const M = D.to_world;   // row-major 4x4
@@ -132,10 +150,15 @@ function frame() {
     gl.uniform2f(U("u_offset"), 0, 0);
     gl.uniform1i(U("u_view"), 0);
     gl.uniform1i(U("u_display"), 1);
-    gl.uniform3i(U("u_hide"), document.getElementById("warp").checked ? 0 : 1,
-                 document.getElementById("weft").checked ? 0 : 1, document.getElementById("zones").checked ? 0 : 1);
     const ex = document.getElementById("explode").value / 100 * D.explode_max;
-    gl.uniform3f(U("u_explode"), ex, 0, -ex);
+    D.fabrics.forEach((f, k) => {
+      // layers shown or hidden, and exploded as scenes/exploded.xml: the zones up, the weft down
+      const show = {"warp": "warp", "weft": "weft", "zones": "zones", "binding warp": "warp"};
+      Object.entries(show).forEach(([kind, box]) => setParams(k, kind + ".shown", document.getElementById(box).checked ? 1 : 0));
+      setParams(k, "zones.z_offset", f.z_offsets["zones"] + ex);
+      setParams(k, "weft.z_offset", f.z_offsets["weft"] - ex);
+      gl.uniform3f(U("u_" + f.prefix + "_box"), f.box[0], f.box[1], f.box[2] + ex);
+    });
     gl.drawArrays(gl.TRIANGLES, 0, 6);
     const px = new Uint8Array(4); gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);   // wait for the frame
     times.push(performance.now() - t0); if (times.length > 30) times.shift();
@@ -157,11 +180,21 @@ def write_viewer(data, out_dir: str, title: str = "") -> list[str]:
     m = np.asarray(cam.to_world, np.float64)
     centres = [np.asarray(f.to_world, np.float64)[:3, 3] for f in data.fabrics] or [np.zeros(3)]
     ext = max((max(c.half_extents) for c in src.fields), default=1.0)
-    texs = [{"name": t.name, "width": int(t.data.shape[1]), "rows": int(t.data.shape[0]),
-             "data": base64.b64encode(np.ascontiguousarray(t.data, "<u4").tobytes()).decode()} for t in src.textures]
+    dtypes = {"float": "<f4", "uint": "<u4", "int": "<i4"}
+    texs = [{"name": t.name, "kind": t.kind, "width": int(t.data.shape[1]), "rows": int(t.data.shape[0]),
+             "data": base64.b64encode(np.ascontiguousarray(t.data, dtypes[t.kind]).tobytes()).decode()}
+            for t in src.textures]
+    fabrics = []
+    for fd, code in zip(data.fabrics, src.fields):
+        desc = fd.inst.desc
+        z = {"warp": desc.warp.z_offset, "weft": desc.weft.z_offset,
+             "zones": desc.pattern.z_offset if desc.pattern is not None else 0.0}
+        fabrics.append({"prefix": code.prefix, "slots": code.parameter_slots, "box": list(code.half_extents),
+                        "z_offsets": z})
     payload = {"width": cam.width, "height": cam.height, "to_world": m.tolist(),
                "tan_x": math.tan(math.radians(cam.fov_x) * 0.5), "centre": np.mean(centres, 0).tolist(),
-               "min_dist": 1e-3 * ext, "explode_max": 0.5 * ext / 10.0 if ext > 0 else 1.0, "textures": texs}
+               "min_dist": 1e-3 * ext, "explode_max": 0.5 * ext / 10.0 if ext > 0 else 1.0, "textures": texs,
+               "fabrics": fabrics}
     vert, frag = src.vertex("webgl2"), src.fragment("webgl2")
     files = {"data.js": "window.FABRIC_DATA = " + json.dumps(payload) + ";\n",
              "shader.vert": vert, "shader.frag": frag,

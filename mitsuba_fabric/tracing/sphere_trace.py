@@ -139,20 +139,22 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
         return ops.select(locating, mid, t)
 
     def cond(t, steps, hit, exhausted, side, escaped, active, marching, out_of_budget, t_out, t_in,
-             bracketed, omega, f_prev, f_in, relaxed_step, last_step, first, locating, it, f_out,
+             bracketed, omega, f_prev, f_in, relaxed_step, last_step, locating, it, f_out,
              kept_in, kept_out):
         return active | locating
 
     def body(t, steps, hit, exhausted, side, escaped, active, marching, out_of_budget, t_out, t_in,
-             bracketed, omega, f_prev, f_in, relaxed_step, last_step, first, locating, it, f_out,
+             bracketed, omega, f_prev, f_in, relaxed_step, last_step, locating, it, f_out,
              kept_in, kept_out):
         q = probe_point(t, t_in, t_out, f_out, f_in, locating)
         raw = distance(o + d * q)                 # the field, once per iteration
-        # ---- the first iteration: the sign at the start (its point is the first step's own)
+        # ---- the first iteration (no step yet): the sign at the start (its point is the first
+        # step's own); only a ray that starts inside the box (t_start = 0) can start on a surface
+        # (``first`` comes from the step count: kept as a loop-state flag set to a constant it
+        # went wrong under Dr.Jit's loop optimisation, OptimizeLoops, on width-1 inputs)
+        first = steps == 0
         side = ops.select(first, ops.select(raw < 0.0, -1.0, 1.0), side)
-        # only a ray that starts inside the box (t_start = 0) can start on a surface
         escaped = ops.select(first, (t0 > 0.0) | (ops.abs(raw) > 2.0 * (eps_abs + cone_l * t0)), escaped)
-        first = false
         f = side * raw
 
         # ---- locating lanes: one probe of the bracket t_out (origin's side) < root <= t_in; the
@@ -253,7 +255,6 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
                 ops.select(loc, f_in_l, ops.select(m, f_in_m, f_in)),
                 ops.select(m, relaxed_m, relaxed_step),
                 ops.select(m, last_m, last_step),
-                first,
                 (loc & still) | (m & start_loc),
                 ops.select(loc, it_l, it),
                 ops.select(loc, f_out_l, ops.select(m & start_loc, ops.maximum(f_prev_m, 0.0), f_out)),
@@ -264,9 +265,9 @@ def sphere_trace(distance, o, d, t_start, t_end, eps_abs, cone, max_steps, relax
     run = false | active
     run = run & (t0 <= t_end)
     state = (t0, uzero, false, false, zero + 1.0, false, run, false, false, t0, t_end + zero, false,
-             zero + omega0, zero, zero, zero, zero, zero < 1.0, false, uzero, zero, false, false)
+             zero + omega0, zero, zero, zero, zero, false, uzero, zero, false, false)
     (t, steps, hit, exhausted, side, escaped, active, marching, out_of_budget, t_out, t_in, bracketed,
-     omega, f_prev, f_in, relaxed_step, last_step, first, locating, it, f_out, kept_in,
+     omega, f_prev, f_in, relaxed_step, last_step, locating, it, f_out, kept_in,
      kept_out) = ops.while_loop(state, cond, body, label="sphere_trace")
     t = ops.select(bracketed, t_out, t)
     return hit | bracketed, t, steps, exhausted
@@ -300,12 +301,12 @@ def project_to_surface(distance, p, h, tol, l2, max_steps, active):
     uzero = ops.full("uint", 0, zero)
     false = zero > 1.0
     # k: 0 evaluates d(p), 1..4 the gradient's vertices; final: the gradient is the last one
-    state = (p.x, p.y, p.z, uzero, uzero, zero, zero, zero, zero, false | active, false, false)
+    state = (p.x, p.y, p.z, uzero, uzero, zero, zero, zero, zero, false | active, false)
 
-    def cond(px, py, pz, k, it, d, gx, gy, gz, running, final, started):
+    def cond(px, py, pz, k, it, d, gx, gy, gz, running, final):
         return running
 
-    def body(px, py, pz, k, it, d, gx, gy, gz, running, final, started):
+    def body(px, py, pz, k, it, d, gx, gy, gz, running, final):
         e = _vertex(k)
         f = distance(Vec3(px, py, pz) + e * h)
         at_p = k == 0
@@ -332,7 +333,7 @@ def project_to_surface(distance, p, h, tol, l2, max_steps, active):
         it = ops.select(step_now, it + 1, it)
         k = ops.select(last, uzero, k + 1)
         running = ~(last & final)
-        return px, py, pz, k, it, d, gx, gy, gz, running, final, started
+        return px, py, pz, k, it, d, gx, gy, gz, running, final
 
-    px, py, pz, _, _, _, gx, gy, gz, _, _, _ = ops.while_loop(state, cond, body, label="project_to_surface")
+    px, py, pz, _, _, _, gx, gy, gz, _, _ = ops.while_loop(state, cond, body, label="project_to_surface")
     return Vec3(px, py, pz), Vec3(gx, gy, gz)
