@@ -54,6 +54,11 @@ def literal(x, kind: str) -> str:
     return s if "." in s else s + ".0"
 
 
+def fl(x: float) -> str:
+    """A GLSL float literal (for hand-written GLSL around the recorded code)."""
+    return literal(x, "float")
+
+
 class Expr:
     """A recorded scalar: its GLSL type, the code that names it, and the function it belongs to
     (None: valid anywhere -- literals, parameters, uniforms)."""

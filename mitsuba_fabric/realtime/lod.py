@@ -225,7 +225,7 @@ def glsl(k: int, fd, tex_shape, scale: int, tiled: bool) -> str:
     s_w, s_f = desc.warp.spacing, desc.weft.spacing
     X, Y = desc.size
     z_face = desc.levels().top
-    from .shader import fl
+    from ..field.glsl import fl
     per = max(s_w, s_f)
     # texture coordinate of crossing (end j, pick i): ((j + 1/2) / scale / W, (i + 1/2) / scale / H)
     return f"""

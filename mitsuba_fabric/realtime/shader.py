@@ -24,13 +24,8 @@ import math
 import numpy as np
 
 from . import shading
-from ..field.glsl import literal
+from ..field.glsl import fl
 from .fabric_code import check_defects, fabric_code
-
-
-def fl(x: float) -> str:
-    """A GLSL float literal."""
-    return literal(x, "float")
 
 #: ambient-occlusion rays per shaded point (cosine-distributed, rotated per pixel)
 AO_RAYS = 8

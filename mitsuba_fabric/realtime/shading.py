@@ -38,13 +38,8 @@ from __future__ import annotations
 
 import math
 
-from ..field.glsl import literal
+from ..field.glsl import fl
 from .scene_data import FIBRE_ALBEDO_NODES
-
-
-def fl(x: float) -> str:
-    """A GLSL float literal."""
-    return literal(x, "float")
 
 
 def _vec3(v):
@@ -297,48 +292,63 @@ vec3 shade(Hit h, vec3 ow, vec3 dw, vec2 px) {
   float off = h.yarn ? h.offset : 1e-4 * max(1.0, h.dist);
   vec3 L = vec3(0.0);
   vec3 wo, f; float dist;""")
-    for li, lt in enumerate(data.lights):
-        o("  {")
-        if lt.kind == "directional":
-            o(f"    vec3 dir = -{_vec3(lt.direction)}; dist = BIG; vec3 E = {_vec3(lt.value)};")
-        else:
-            o(f"    vec3 lp = {_vec3(lt.position)}; vec3 dv = lp - h.p; dist = length(dv); vec3 dir = dv / dist;")
-            o(f"    vec3 E = {_vec3(lt.value)} / (dist * dist);")
-            if lt.kind == "spot":
-                o(f"    float ct = dot(-dir, {_vec3(lt.direction)});")
-                cut, beam = math.acos(max(-1.0, min(1.0, lt.cos_cutoff))), math.acos(max(-1.0, min(1.0, lt.cos_beam)))
-                o(f"    float fall = ct >= {fl(lt.cos_beam)} ? 1.0 : (ct <= {fl(lt.cos_cutoff)} ? 0.0 : "
-                  f"({fl(cut)} - acos(ct)) / {fl(max(cut - beam, 1e-6))});")
-                o("    E *= fall;")
-            if lt.kind == "area":
-                o(f"    E *= max(dot(-dir, {_vec3(lt.direction)}), 0.0);")
-        o("    vec3 wl = vec3(dot(dir, s), dot(dir, t), dot(dir, n));")
-        o("    if (wl.z > 0.0 && dot(E, E) > 0.0) {")
-        o("      vec3 fo = h.yarn ? bsdf_eval(b, wi, wl) : rho * (wl.z / PI);")
-        o("      if (dot(fo, fo) > 0.0) {")
-        o("        vec3 so = h.p + n * off;")
-        o("        float maxt = dist < BIG ? length(h.p + (dist * dir) - so) * (1.0 - 1e-4) : BIG;")
-        o("        vec3 sd = dist < BIG ? normalize(h.p + dist * dir - so) : dir;")
-        o("        if (!scene_occluded(so, sd, maxt)) L += fo * E;")
-        o("      }")
-        o("    }")
-        o("  }")
+    # every occlusion query (one per light, then the ambient rays) goes through one call of
+    # scene_occluded in one loop: the traced segment's code appears once (a software rasteriser
+    # such as SwiftShader inlines every call site)
+    n_lights = len(data.lights)
     amb = any(a > 0.0 for a in data.ambient)
-    if amb and ao_rays > 0:
-        o(f"""  {{
-    float vis = 0.0;
-    float rot = 2.0 * PI * hash12(px);
-    for (int k = 0; k < {ao_rays}; k++) {{
-      float u = (float(k) + 0.5) / {fl(ao_rays)};
-      float phi = rot + 2.0 * PI * fract(float(k) * 0.6180339887);
-      float r = sqrt(u);
-      vec3 dl = vec3(r * cos(phi), r * sin(phi), sqrt(max(1.0 - u, 0.0)));
-      vec3 d = normalize(s * dl.x + t * dl.y + n * dl.z);
-      if (!scene_occluded(h.p + n * off, d, BIG)) vis += 1.0;
-    }}
-    vec3 alb = h.yarn ? bsdf_albedo(b, wi) : rho;
-    L += AMBIENT * alb * (vis / {fl(ao_rays)});
-  }}""")
+    n_ao = ao_rays if amb and ao_rays > 0 else 0
+    if n_lights:
+        kinds = {"point": 0, "spot": 1, "area": 2, "directional": 3}
+        o(f"  const int LK[{n_lights}] = int[{n_lights}]({', '.join(str(kinds[lt.kind]) for lt in data.lights)});")
+        for name, vals in (("LP", [lt.position for lt in data.lights]), ("LD", [lt.direction for lt in data.lights]),
+                           ("LE", [lt.value for lt in data.lights])):
+            o(f"  const vec3 {name}[{n_lights}] = vec3[{n_lights}]({', '.join(_vec3(v) for v in vals)});")
+        for name, vals in (("LCUT", [lt.cos_cutoff for lt in data.lights]), ("LBEAM", [lt.cos_beam for lt in data.lights]),
+                           ("LACUT", [math.acos(max(-1.0, min(1.0, lt.cos_cutoff))) for lt in data.lights]),
+                           ("LWID", [max(math.acos(max(-1.0, min(1.0, lt.cos_cutoff)))
+                                         - math.acos(max(-1.0, min(1.0, lt.cos_beam))), 1e-6) for lt in data.lights])):
+            o(f"  const float {name}[{n_lights}] = float[{n_lights}]({', '.join(fl(v) for v in vals)});")
+    if n_ao:
+        o("  float vis = 0.0;")
+        o("  float rot = 2.0 * PI * hash12(px);")
+    o(f"  for (int q = 0; q < {n_lights + n_ao}; q++) {{")
+    o("    vec3 so = h.p + n * off, sd; float maxt; vec3 fo = vec3(0.0), E = vec3(0.0);")
+    if n_lights:
+        o(f"    if (q < {n_lights}) {{")
+        o("      int kind = LK[q];")
+        o("      vec3 dir; if (kind == 3) { dir = -LD[q]; dist = BIG; E = LE[q]; }")
+        o("      else { vec3 dv = LP[q] - h.p; dist = length(dv); dir = dv / dist; E = LE[q] / (dist * dist); }")
+        o("      if (kind == 1) { float ct = dot(-dir, LD[q]);")
+        o("        E *= ct >= LBEAM[q] ? 1.0 : (ct <= LCUT[q] ? 0.0 : (LACUT[q] - acos(ct)) / LWID[q]); }")
+        o("      if (kind == 2) E *= max(dot(-dir, LD[q]), 0.0);")
+        o("      vec3 wl = vec3(dot(dir, s), dot(dir, t), dot(dir, n));")
+        o("      if (wl.z > 0.0 && dot(E, E) > 0.0) fo = h.yarn ? bsdf_eval(b, wi, wl) : rho * (wl.z / PI);")
+        o("      if (dot(fo, fo) <= 0.0) continue;")
+        o("      maxt = dist < BIG ? length(h.p + (dist * dir) - so) * (1.0 - 1e-4) : BIG;")
+        o("      sd = dist < BIG ? normalize(h.p + dist * dir - so) : dir;")
+        o("    } else {")
+    else:
+        o("    {")
+    if n_ao:
+        o(f"      int k = q - {n_lights};")
+        o(f"      float u = (float(k) + 0.5) / {fl(n_ao)};")
+        o("      float phi = rot + 2.0 * PI * fract(float(k) * 0.6180339887);")
+        o("      float r = sqrt(u);")
+        o("      vec3 dl = vec3(r * cos(phi), r * sin(phi), sqrt(max(1.0 - u, 0.0)));")
+        o("      sd = normalize(s * dl.x + t * dl.y + n * dl.z); maxt = BIG;")
+    else:
+        o("      continue;")
+    o("    }")
+    o("    bool blocked = scene_occluded(so, sd, maxt);")
+    if n_lights:
+        o(f"    if (q < {n_lights}) {{ if (!blocked) L += fo * E; }}")
+    if n_ao:
+        o("    else if (!blocked) vis += 1.0;" if n_lights else "    if (!blocked) vis += 1.0;")
+    o("  }")
+    if n_ao:
+        o("  vec3 alb = h.yarn ? bsdf_albedo(b, wi) : rho;")
+        o(f"  L += AMBIENT * alb * (vis / {fl(n_ao)});")
     elif amb:
         o("  L += AMBIENT * (h.yarn ? bsdf_albedo(b, wi) : rho);   // no occlusion rays: unoccluded ambient")
     o("  return L;")
