@@ -174,14 +174,26 @@ def _phases(Y, index):
                  for a, b in ((Y.ph_pA, Y.ph_pB), (Y.ph_fA, Y.ph_fB), (Y.ph_cA, Y.ph_cB)))
 
 
-def _nearer(best, d, comp, index, type_id, tangent):
+def _nearer(best, d=None, comp=None, index=None, type_id=None, tangent=None):
     """Fold a candidate (distance, component, yarn index, type, tangent) into ``best``: the nearer
-    wins; the first is compared with nothing (BIG, no component, index and type -1)."""
+    wins; the first is compared with nothing (BIG, no component, index and type -1), which is
+    ``_nearer(None)``."""
     if best is None:
         best = (BIG, float(COMPONENT_NONE), -1.0, -1.0, Vec3(0.0, 0.0, 0.0))
+        if d is None:
+            return best
     closer = d < best[0]
     return (ops.select(closer, d, best[0]), ops.select(closer, comp, best[1]), ops.select(closer, index, best[2]),
             ops.select(closer, type_id, best[3]), ops.vselect(closer, tangent, best[4]))
+
+
+def _flat(best):
+    """A candidate tuple (with its tangent Vec3) as flat scalars (loop state), and back."""
+    return best[:4] + tuple(best[4])
+
+
+def _unflat(state):
+    return tuple(state[:4]) + (Vec3(*state[4:7]),)
 
 
 class _LayerBase:
@@ -560,20 +572,22 @@ class _GroundLayer(_LayerBase):
         cut = self._end_cut(l, kc)
         blend, dblend = self._blend_along(t)
         flattening = self._flattening(t)
-        nearest = None
-        for j, xj in ((j0, x0), (j1, x1)):
+
+        def candidate(k, *state):
+            # the yarn at the nearer (k = 0) or the farther (k = 1) of the two bracketing positions
+            j, xj = ops.pick(k, j0, j1), ops.pick(k, x0, x1)
             h, dh, press = self._centre_line(j, i0, i1, blend, dblend, *flattening)
             args = (a - xj, z, zloc, h, dh, press, cut, i0, self._type_of(j))
             if not want_surface:
-                best = ops.minimum(best, self._distance_of(dirs, press is not None, *args))
-                continue
+                return (ops.minimum(state[0], self._distance_of(dirs, press is not None, *args)),)
             # attributes of the nearest *evaluated* yarn (not gated by the rest bound, so that a
             # coarse hit far from every surface -- a big footprint -- still names a sensible yarn)
             d, c, tan, tid = self._candidate(True, None, *args)
-            nearest = _nearer(nearest, d, c, j + P.index_offset, tid, tan)
+            return _flat(_nearer(_unflat(state), d, c, j + P.index_offset, tid, tan))
+
         if not want_surface:
-            return best
-        return nearest
+            return ops.repeat(2, (best,), candidate, like=a)[0]
+        return _unflat(ops.repeat(2, _flat(_nearer(None)), candidate, like=a))
 
     def _blend_along(self, t):
         return _blend(t)
@@ -734,8 +748,10 @@ class _ZoneLayer(_LayerBase):
         zloc = l - x0
         end_cut = self._end_cut(l, kc)
         lmask = (1 << self.label_bits) - 1
-        nearest = None
-        for i, yi in ((i0, y0), (i1, y1)):
+
+        def row(k, *state):
+            # the pick row below (k = 0) or above (k = 1) a
+            i, yi = ops.pick(k, i0, i1), ops.pick(k, y0, y1)
             v = a - yi
             c0, c1 = self.grid(i, j0), self.grid(i, j1)
             k0, k1 = c0 & lmask, c1 & lmask
@@ -752,18 +768,21 @@ class _ZoneLayer(_LayerBase):
                      ((k1 != 0) & ~same, k1, h1, h1 * 0.0,
                       ops.maximum(end_cut, (x1 - half) - l))]
             press = self._pressing(i, j0, j1, c0, c1, t) if self.compressed else None
-            for valid, label, h, dh, cut in cands:
+
+            def candidate(m, *state):
+                valid, label, h, dh, cut = (ops.pick(m, *values) for values in zip(*cands))
                 args = (v, z, zloc, h, dh, press, cut, j0, self._type_of(label))
                 if not want_surface:
                     d = self._distance_of(dirs, self.compressed, *args)
-                    best = ops.minimum(best, ops.select(valid, d, BIG))
-                    continue
+                    return (ops.minimum(state[0], ops.select(valid, d, BIG)),)
                 d, c, tan, tid = self._candidate(True, None, *args)
                 yarn = ops.to_float(label) * P.n_picks + i + P.index_offset
-                nearest = _nearer(nearest, ops.select(valid, d, BIG), c, yarn, tid, tan)
+                return _flat(_nearer(_unflat(state), ops.select(valid, d, BIG), c, yarn, tid, tan))
+            return ops.repeat(2, state, candidate, like=a)
+
         if not want_surface:
-            return best
-        return nearest
+            return ops.repeat(2, (best,), row, like=a)[0]
+        return _unflat(ops.repeat(2, _flat(_nearer(None)), row, like=a))
 
 
 

@@ -459,6 +459,36 @@ def if_stmt(args, cond, true_fn, false_fn):
 
 def while_loop(state, cond, body):
     rec = current()
+    vars_ = _state_vars(rec, state)
+    rec.emit("while (true) {")
+    rec._indent += 1
+    try:
+        c = as_expr(cond(*vars_), "bool")
+        rec.emit(f"if (!{c.code}) break;")
+        _assign(rec, vars_, body(*vars_))
+    finally:
+        rec._indent -= 1
+    rec.emit("}")
+    return tuple(vars_)
+
+
+def repeat(count: int, state, body):
+    """``for (int k = 0; k < count; ++k)`` over loop variables initialised from ``state``."""
+    rec = current()
+    vars_ = _state_vars(rec, state)
+    rec.n += 1
+    k = Expr("int", f"{rec.prefix}k{rec.n}", rec.scope)
+    rec.emit(f"for (int {k.code} = 0; {k.code} < {int(count)}; ++{k.code}) {{")
+    rec._indent += 1
+    try:
+        _assign(rec, vars_, body(k, *vars_))
+    finally:
+        rec._indent -= 1
+    rec.emit("}")
+    return tuple(vars_)
+
+
+def _state_vars(rec, state):
     vars_ = []
     for s in state:
         e = as_expr(s)
@@ -466,18 +496,19 @@ def while_loop(state, cond, body):
         v = Expr(e.kind, f"{rec.prefix}s{rec.n}", rec.scope)
         rec.emit(f"{e.kind} {v.code} = {e.code};")
         vars_.append(v)
-    rec.emit("while (true) {")
-    rec._indent += 1
-    try:
-        c = as_expr(cond(*vars_), "bool")
-        rec.emit(f"if (!{c.code}) break;")
-        new = body(*vars_)
-        new = new if isinstance(new, tuple) else (new,)
-        new = [as_expr(x, v.kind) for x, v in zip(new, vars_)]
-        for v, x in zip(vars_, new):
-            if x.code != v.code:
-                rec.emit(f"{v.code} = {x.code};")
-    finally:
-        rec._indent -= 1
-    rec.emit("}")
-    return tuple(vars_)
+    return vars_
+
+
+def _assign(rec, vars_, new):
+    """Loop variables := new values, as one parallel assignment (a new value may be another
+    loop variable, read before it is overwritten)."""
+    new = new if isinstance(new, tuple) else (new,)
+    if len(new) != len(vars_):
+        raise ValueError(f"GLSL: a loop body returns {len(new)} values for {len(vars_)} loop variables")
+    new = [as_expr(x, v.kind) for x, v in zip(new, vars_)]
+    names = {v.code for v in vars_}
+    changed = [(v, x) for v, x in zip(vars_, new) if x.code != v.code]
+    if any(x.code in names for _, x in changed):
+        changed = [(v, rec.temp(x.kind, x.code, (x,))) for v, x in changed]
+    for v, x in changed:
+        rec.emit(f"{v.code} = {x.code};")

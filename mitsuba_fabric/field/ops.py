@@ -190,9 +190,6 @@ def call(fn, *args):
     if _recorded(*args):
         return _g.function_call(fn, args)
     import mitsuba as mi
-    import os
-    if os.environ.get("FINLINE"):
-        return fn(*args)
     if args and dr.is_mask_v(args[-1]):
         # dr.switch takes a trailing mask argument as the call's active mask (lanes where it is
         # False are skipped and get zeros): a mask argument is an ordinary one here
@@ -234,6 +231,30 @@ def while_loop(state, cond, body, labels=None, label=None):
     # constant"). The model's loops carry real state only (invariants are read, not carried).
     with dr.scoped_set_flag(dr.JitFlag.OptimizeLoops, False):
         return dr.while_loop(tuple(state), cond, body, label=label, **kw)
+
+
+def repeat(count: int, state, body, like=None):
+    """``for k in range(count): state = body(k, *state)`` for a structural ``count``; returns the
+    final state tuple (``like``: a value of the back-end, where ``state`` may be Python numbers). Dr.Jit unrolls it (``k`` a Python int: no loop, the iterations' code
+    interleaves); GLSL writes a ``for`` loop (``k`` an int): shader compilers inline every
+    function, so only a loop keeps a single copy of code that runs more than once. Pick
+    per-iteration values with :func:`pick`."""
+    state = tuple(state)
+    if _recorded(like, *state):
+        return _g.repeat(count, state, body)
+    for k in range(count):
+        state = tuple(body(k, *state))
+    return state
+
+
+def pick(k, *options):
+    """``options[k]`` for the iteration index ``k`` of :func:`repeat`."""
+    if isinstance(k, int):
+        return options[k]
+    out = options[-1]
+    for i in range(len(options) - 2, -1, -1):
+        out = select(k == i, options[i], out)
+    return out
 
 
 # ------------------------------------------------------------------------------------------------
