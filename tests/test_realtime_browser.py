@@ -1,5 +1,5 @@
-"""The WebGL2 viewer in a real browser (Debian chromium, headless, SwiftShader software WebGL,
-driven by Playwright; no browser download): its canvas for the scene's camera matches the headless
+"""The WebGL2 viewer in a real browser (Debian chromium, headless, WebGL2 through ANGLE's GLES
+back-end on Mesa llvmpipe, driven by Playwright; no browser download): its canvas for the scene's camera matches the headless
 renderer's image. Skipped with a reason where chromium or playwright is absent outside CI; in CI
 (CI=true) their absence is a failure."""
 from __future__ import annotations
@@ -12,12 +12,14 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-ARGS = ["--headless=new", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox",
-        "--disable-gpu", "--disable-background-networking", "--disable-component-update", "--no-first-run"]
+# ANGLE on Mesa's EGL (llvmpipe), not SwiftShader: SwiftShader's Subzero back-end needs minutes
+# for the parameterised field (docs/realtime.md, "Browsers without a GPU").
+ARGS = ["--headless=new", "--use-gl=angle", "--use-angle=gl-egl", "--ignore-gpu-blocklist", "--no-sandbox",
+        "--disable-background-networking", "--disable-component-update", "--no-first-run"]
 SIZE = (32, 24)
 
-# Gate (fixed before measuring): two different float implementations (SwiftShader in the
-# browser, llvmpipe headless) may move a sphere-tracing stop by a few ulps, which flips a pixel
+# Gate (fixed before measuring): two different float implementations (ANGLE's translation in
+# the browser, the GLSL 330 program headless) may move a sphere-tracing stop by a few ulps, which flips a pixel
 # only at silhouettes; everywhere else the two images agree to 8-bit rounding.
 MEAN_ABS_MAX = 3.0            # 8-bit codes, mean over pixels and channels
 FAR_FRACTION_MAX = 0.03       # pixels whose largest channel difference exceeds FAR_CODES
