@@ -214,6 +214,8 @@ class _FabricPath:
         """The tracer for ``scene``'s fabrics, rebuilt when they change. It holds the fabric
         instances, never the scene (the scene holds this integrator: no reference cycle)."""
         fabrics = fabrics_in(scene)
+        for f in fabrics:
+            f.check_proxy()
         if self._tracer is None or not self._tracer.uses(fabrics):
             self._tracer = SceneTracer(fabrics, self.settings)
         return self._tracer

@@ -12,11 +12,7 @@ from ..model.errors import FabricError
 from ..model.params import parse_fabric
 from ..tracing.registry import FabricInstance, register
 from .create import create_plugin
-
-# The proxy box is the fabric's bounding box grown by this fraction of its largest half extent, so
-# that cut yarn ends lie strictly inside it and hit points accepted up to the hit threshold above a
-# yarn top stay inside too (a thinner box changes the secondary rays leaving there).
-PROXY_MARGIN = 1e-3
+from .fabric_params import FabricEdit, proxy_bsdf_class
 
 
 def canonical_values(props) -> dict:
@@ -360,19 +356,40 @@ def create_fabric(props):
     """
     import mitsuba as mi
 
+    # files are resolved against the scene's folder while it loads; an edit re-parses later
+    resolved: dict = {}
+
+    def resolve(name):
+        if name not in resolved:
+            resolved[name] = str(mi.file_resolver().resolve(name))
+        return resolved[name]
+
+    defaults: dict = {}
+
+    def default_bsdf(type_name, part):
+        if (type_name, part) not in defaults:
+            defaults[type_name, part] = _default_fibre_bsdf() if part == "fibre" else _default_cover_bsdf()
+        return defaults[type_name, part]
+
+    values = canonical_values(props)
     desc, fibre_bsdfs, cover_bsdfs, matrix = parse_fabric(
-        canonical_values(props), resolve=lambda name: str(mi.file_resolver().resolve(name)),
-        is_bsdf=lambda obj: isinstance(obj, mi.BSDF))
+        values, resolve=resolve, is_bsdf=lambda obj: isinstance(obj, mi.BSDF))
     to_world = mi.ScalarTransform4f(mi.ScalarMatrix4f(matrix))
-    fb = [fibre_bsdfs.get(t.name) or _default_fibre_bsdf() for t in desc.yarn_types]
-    cb = [(cover_bsdfs.get(t.name) or _default_cover_bsdf()) if t.has_cover else None for t in desc.yarn_types]
+    fb = [fibre_bsdfs.get(t.name) or default_bsdf(t.name, "fibre") for t in desc.yarn_types]
+    cb = [(cover_bsdfs.get(t.name) or default_bsdf(t.name, "cover")) if t.has_cover else None
+          for t in desc.yarn_types]
     inst = FabricInstance(desc, fb, cb, to_world)
-    inst.margin = PROXY_MARGIN * max(desc.half_extents())
+    inst.edited()
     hx, hy, hz = inst.box_half_extents
+    parameters = proxy_bsdf_class()(mi.Properties("fabric_parameters"))
     cube = create_plugin("cube", to_world=to_world @ mi.ScalarTransform4f().scale([hx, hy, hz]),
-                         bsdf={"type": "diffuse"})
+                         bsdf=parameters)
     if props.id():
         cube.set_id(props.id())
     inst.proxy = cube
+    inst.remember_proxy_box()
+    # the proxy's BSDF owns the edit state, the instance holds the proxy: the state refers to the
+    # instance weakly (a strong reference would be a cycle through C++ that nothing collects)
+    parameters.attach(FabricEdit(inst, values, resolve, default_bsdf))
     register(inst)
     return cube

@@ -12,6 +12,12 @@ import sys
 from dataclasses import dataclass, field
 
 from ..model.description import FabricDescription
+from ..model.errors import FabricError
+
+# The proxy box is the fabric's bounding box grown by this fraction of its largest half extent, so
+# that cut yarn ends lie strictly inside it and hit points accepted up to the hit threshold above a
+# yarn top stay inside too (a thinner box changes the secondary rays leaving there).
+PROXY_MARGIN = 1e-3
 
 _REGISTRY: dict[int, "FabricInstance"] = {}
 
@@ -30,12 +36,39 @@ class FabricInstance:
     to_world: object           # mi.ScalarTransform4f, fabric frame (mm) -> world
     proxy: object = None
     margin: float = 0.0
+    version: int = 0           # bumped by every edit (tracers built for an older one are stale)
     _fields: dict = field(default_factory=dict)
+    _proxy_box: tuple = ()
 
     @property
     def box_half_extents(self):
         hx, hy, hz = self.desc.half_extents()
         return hx + self.margin, hy + self.margin, hz + self.margin
+
+    def edited(self) -> None:
+        """The description, BSDFs or placement changed: drop the fields built for the old ones."""
+        self.margin = PROXY_MARGIN * max(self.desc.half_extents())
+        self._fields.clear()
+        self.version += 1
+
+    def remember_proxy_box(self) -> None:
+        """Record the proxy's bounding box as the fabric placed it."""
+        b = self.proxy.bbox()
+        self._proxy_box = (tuple(b.min), tuple(b.max))
+
+    def check_proxy(self) -> None:
+        """Refuse a proxy box that was moved or resized behind the fabric's back (its cube's own
+        ``vertex_positions``): the yarns would be traced in one place and the box in another."""
+        if not self._proxy_box:
+            return
+        b = self.proxy.bbox()
+        now = (tuple(b.min), tuple(b.max))
+        scale = max(1.0, max(abs(x) for corner in self._proxy_box for x in corner))
+        if any(abs(a - c) > 1e-5 * scale for n, m in zip(now, self._proxy_box) for a, c in zip(n, m)):
+            name = self.proxy.id() or "fabric"
+            raise FabricError(f"fabric '{name}': its proxy box was moved or resized through the cube's "
+                              f"'vertex_positions'; place or size a fabric through its own parameters "
+                              f"('{name}.bsdf.to_world', '{name}.bsdf.warp.spacing', ...)")
 
     def field(self):
         """The distance field for the current variant (built on first use)."""

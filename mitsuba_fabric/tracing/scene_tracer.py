@@ -39,6 +39,7 @@ class FabricTarget:
 
     def __init__(self, inst, settings: TracerSettings):
         self.inst = inst
+        self.version = inst.version
         self.field = inst.field()
         self.key = dr.opaque(mi.UInt32, shape_key(inst.proxy))
         self.to_world = mi.Transform4f(inst.to_world)
@@ -123,8 +124,9 @@ class SceneTracer:
         return cls(fabrics_in(scene), settings)
 
     def uses(self, fabrics) -> bool:
-        """Whether this tracer was built for exactly these fabric instances."""
-        return len(fabrics) == len(self.targets) and all(t.inst is f for t, f in zip(self.targets, fabrics))
+        """Whether this tracer was built for exactly these fabric instances, as they are now."""
+        return len(fabrics) == len(self.targets) and all(t.inst is f and t.version == f.version
+                                                          for t, f in zip(self.targets, fabrics))
 
     # ---- one fabric, one segment -----------------------------------------------------------
     def _trace_segment(self, f, ray, t_limit, cone, active, locate=True):
