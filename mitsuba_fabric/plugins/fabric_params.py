@@ -108,7 +108,7 @@ def proxy_bsdf_class():
 
 class FabricEdit:
     """The editable state of one loaded fabric: the XML values it was parsed from, the values
-    exposed to ``mi.traverse`` (one-element Dr.Jit arrays), and the instance and proxy to update.
+    exposed to ``mi.traverse`` (one-element Dr.Jit arrays; doubles, as the XML parser reads them), and the instance and proxy to update.
     It refers to the instance weakly: the proxy's BSDF owns this state and the instance holds the
     proxy, so a strong reference would be a cycle through C++ that nothing collects."""
 
@@ -132,7 +132,7 @@ class FabricEdit:
     def _expose(self):
         """(Re)state the fabric's values in the exposed arrays, in place (``mi.traverse`` holds them)."""
         self.numbers = numbers_of(self.inst.desc)
-        fresh = {k: (mi.UInt32(int(v)) if p.kind is int else mi.Float(float(v)))
+        fresh = {k: (mi.UInt32(int(v)) if p.kind is int else mi.Float64(float(v)))
                  for k, (p, v) in self.numbers.items()}
         fresh["to_world"] = mi.Transform4f(self.inst.to_world)
         for k, v in fresh.items():

@@ -1,0 +1,151 @@
+"""Parameters are data: a scene that differs from an earlier one only in values renders with the
+kernels already compiled, and ``mi.traverse`` edits a loaded fabric (its numbers, placement and
+yarn BSDFs) with the same effect as loading the edited scene."""
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import pytest
+
+from scene_helpers import fabric_xml, scene_xml
+
+DIFFUSE = '<bsdf type="diffuse" name="a.bsdf"><rgb name="reflectance" value="0.6, 0.4, 0.2"/></bsdf>'
+YARN = {"radius_width": 0.2, "radius_height": 0.14, "plies": 2, "ply_twist": 0.8, "fibres": 3,
+        "fibre_twist": -1.5, "fibre_radius": 0.04, "cover_bandwidth": 0.5, "cover_twist": 1.2,
+        "cover_thickness": 0.02, "bsdf": DIFFUSE}
+FABRIC = {"warp.count": 4, "warp.spacing": 0.5, "weft.count": 4, "weft.spacing": 0.5,
+          "crimp": 0.12, "warp.compression": 0.1, "gap": 0.01, "warp.z_offset": 0.0, "section": "x<=0.6"}
+
+#: one edit of each kind of value: (what, XML parameter, new value)
+EDITS = [
+    ("twist", "a.ply_twist", 1.1), ("fibre twist", "a.fibre_twist", -2.0),
+    ("section radius", "a.radius_width", 0.22), ("section ratio", "a.radius_height", 0.1),
+    ("fibre count", "a.fibres", 5), ("fibre radius", "a.fibre_radius", 0.035),
+    ("cover bandwidth", "a.cover_bandwidth", 0.7), ("cover twist", "a.cover_twist", -0.9),
+    ("cover thickness", "a.cover_thickness", 0.03), ("yarn count", "warp.count", 6),
+    ("spacing", "weft.spacing", 0.55), ("crimp", "crimp", 0.1), ("compression", "warp.compression", 0.2),
+    ("gap", "gap", 0.03), ("layer offset", "warp.z_offset", 0.02), ("clip plane", "section", "x<=0.3"),
+    ("colour", "a.bsdf", DIFFUSE.replace("0.6, 0.4, 0.2", "0.2, 0.5, 0.3")),
+]
+
+
+def _scene_text(edit=None):
+    fabric, yarn = dict(FABRIC), dict(YARN)
+    if edit is not None:
+        key, value = edit
+        if key.startswith("a."):
+            yarn[key[2:]] = value
+        else:
+            fabric[key] = value
+    return scene_xml(fabric_xml(fabric, {"a": yarn}), res=(16, 12), spp=2)
+
+
+def _compiled(mi, text):
+    """Render the scene ``text``; the kernels that Dr.Jit had to compile for it (no cache hit)."""
+    import drjit as dr
+    scene = mi.load_string(text)
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()
+        np.array(mi.render(scene, seed=3))
+        return [k for k in dr.kernel_history()
+                if "hash" in k and not k.get("cache_hit") and not k.get("cache_disk")]
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+
+
+def test_an_edit_of_any_value_compiles_nothing(mi, monkeypatch):
+    for _ in range(2):      # the scene's kernels (a second render adds the pending counters' sum)
+        _compiled(mi, _scene_text())
+    compiled = {what: len(_compiled(mi, _scene_text((key, value)))) for what, key, value in EDITS}
+    assert compiled == {what: 0 for what, _, _ in EDITS}
+    # the check trips on the planted defect: the field's scalars as literals of the kernel
+    from mitsuba_fabric.field.backend import DrJitBackend
+    monkeypatch.setattr(DrJitBackend, "param", lambda self, value, name="": self.mi.Float(float(value)))
+    # (values never rendered before: Dr.Jit's disk cache keeps the literal kernels of earlier runs)
+    _compiled(mi, _scene_text(("weft.spacing", 0.5 + 0.01 * random.random())))
+    assert _compiled(mi, _scene_text(("weft.spacing", 0.5 + 0.01 * random.random())))
+
+
+def _render(mi, scene):
+    return np.array(mi.render(scene, seed=5))
+
+
+def test_traverse_edits_the_fabric_like_a_fresh_load(mi):
+    import drjit as dr
+    scene = mi.load_string(_scene_text())
+    params = mi.traverse(scene)
+    for key in ("fab.bsdf.warp.count", "fab.bsdf.weft.spacing", "fab.bsdf.crimp", "fab.bsdf.a.ply_twist",
+                "fab.bsdf.a.fibres", "fab.bsdf.a.cover_bandwidth", "fab.bsdf.to_world",
+                "fab.bsdf.a.bsdf.reflectance.value"):
+        assert key in params, key
+    before = _render(mi, scene)
+    params["fab.bsdf.a.ply_twist"] = 1.1
+    params["fab.bsdf.weft.count"] = 6
+    params["fab.bsdf.a.bsdf.reflectance.value"] = mi.Color3f(0.2, 0.5, 0.3)
+    params.update()
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    dr.kernel_history()
+    edited = _render(mi, scene)
+    compiled = [k for k in dr.kernel_history() if "hash" in k and not k.get("cache_hit") and not k.get("cache_disk")]
+    dr.set_flag(dr.JitFlag.KernelHistory, False)
+    assert compiled == []
+    assert not np.allclose(edited, before)
+    fresh = mi.load_string(_scene_text(("a.ply_twist", 1.1)).replace(
+        '<integer name="weft.count" value="4"/>', '<integer name="weft.count" value="6"/>').replace(
+        "0.6, 0.4, 0.2", "0.2, 0.5, 0.3"))
+    np.testing.assert_array_equal(edited, _render(mi, fresh))
+
+
+def test_traverse_fits_the_proxy_to_the_fabric(mi):
+    scene = mi.load_string(_scene_text())
+    params = mi.traverse(scene)
+    box = scene.bbox()
+    params["fab.bsdf.warp.count"] = 6
+    params.update()
+    grown = scene.bbox()
+    fresh = mi.load_string(_scene_text(("warp.count", 6))).bbox()
+    assert grown.max.x == pytest.approx(box.max.x + 0.5, abs=1e-3)      # two more ends, 0.5 mm apart
+    np.testing.assert_array_equal(np.array([grown.min, grown.max]), np.array([fresh.min, fresh.max]))
+
+
+def test_traverse_moves_the_proxy_with_to_world(mi):
+    scene = mi.load_string(_scene_text())
+    params = mi.traverse(scene)
+    box = scene.bbox()
+    params["fab.bsdf.to_world"] = mi.Transform4f().translate([0.0, 0.0, 0.3])
+    params.update()
+    assert abs(scene.bbox().min.z - (box.min.z + 0.3)) < 1e-4
+    lifted = _render(mi, scene)
+    fresh = mi.load_string(_scene_text().replace(
+        "\n    \n</shape>", '\n    <transform name="to_world"><translate z="0.3"/></transform>\n</shape>'))
+    np.testing.assert_array_equal(lifted, _render(mi, fresh))
+
+
+def test_traverse_refuses_a_bad_value_and_keeps_the_fabric(mi):
+    from mitsuba_fabric.model.errors import FabricError
+    scene = mi.load_string(_scene_text())
+    params = mi.traverse(scene)
+    before = _render(mi, scene)
+    params["fab.bsdf.a.radius_width"] = -0.1
+    with pytest.raises(FabricError, match=r"'a.radius_width' = -0.1 is out of range; allowed \(0, inf\]"):
+        params.update()
+    assert float(params["fab.bsdf.a.radius_width"][0]) == pytest.approx(0.2)
+    np.testing.assert_array_equal(_render(mi, scene), before)
+
+
+def test_a_proxy_moved_behind_the_fabric_is_an_error(mi):
+    from mitsuba_fabric.model.errors import FabricError
+    scene = mi.load_string(_scene_text())
+    params = mi.traverse(scene)
+    v = np.array(params["fab.vertex_positions"])
+    params["fab.vertex_positions"] = mi.Float(v + 0.5)
+    params.update()
+    with pytest.raises(Exception) as raised:
+        mi.render(scene)
+    cause = raised.value                      # mi.render wraps a plugin's error in its own
+    while not isinstance(cause, FabricError) and cause.__cause__ is not None:
+        cause = cause.__cause__
+    assert isinstance(cause, FabricError)
+    assert "proxy box was moved or resized" in str(cause) and "'fab.bsdf.to_world'" in str(cause)
