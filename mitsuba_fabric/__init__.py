@@ -80,6 +80,27 @@ def register() -> None:
     _registered.add(variant)
 
 
+def _on_variant_change(old, new) -> None:
+    """Mitsuba's variant callback: register the plugins for every variant ``mi.set_variant`` selects."""
+    if new is None or new in _registered:
+        return
+    try:
+        _check_llvm_backend(new)
+    except RuntimeError:
+        return                  # no usable LLVM: set_variant / register say what to install
+    register()
+
+
+def _hook_variants() -> None:
+    try:
+        import mitsuba as mi
+    except ImportError:         # the plain-data layers work without Mitsuba
+        return
+    mi.detail.add_variant_callback(_on_variant_change)
+    if mi.variant() is not None:
+        _on_variant_change(None, mi.variant())
+
+
 def default_variant() -> str:
     """cuda_ad_rgb when a CUDA device is usable, else llvm_ad_rgb."""
     import drjit as dr
@@ -89,3 +110,6 @@ def default_variant() -> str:
     except Exception:
         pass
     return "llvm_ad_rgb"
+
+
+_hook_variants()

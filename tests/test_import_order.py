@@ -70,3 +70,21 @@ def test_a_wheel_install_carries_the_hook(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     out = r.stdout.split()
     assert out[0] != "None" and int(out[-2]) >= _llvm.MIN_LLVM_MAJOR, r.stdout
+
+
+def test_mitsubas_own_set_variant_registers_the_plugins():
+    """``mi.set_variant`` alone (Mitsuba's variant callbacks) registers the plugins, whatever the
+    import order; without the callback the scene fails with "Plugin "fabric" not found"."""
+    load = (f"s = mi.load_file({str(ROOT / 'scenes' / 'default.xml')!r}, resx=8, resy=6); "
+            "print(type(s.integrator()).__name__)")
+    for code in ("import mitsuba as mi; mi.set_variant('llvm_ad_rgb'); import mitsuba_fabric; " + load,
+                 "import mitsuba_fabric; import mitsuba as mi; mi.set_variant('llvm_ad_rgb'); " + load,
+                 "import mitsuba as mi, mitsuba_fabric; mi.set_variant('scalar_rgb'); mi.set_variant('llvm_ad_rgb'); "
+                 + load):
+        r = _run(["-c", code])
+        assert r.returncode == 0, r.stderr[-2000:]
+        assert r.stdout.split()[-1] == "FabricPathIntegrator"
+    # the check trips without the callback
+    r = _run(["-c", "import mitsuba as mi; import mitsuba_fabric as mf; mi.detail.remove_variant_callback("
+                    "mf._on_variant_change); mi.set_variant('llvm_ad_rgb'); " + load])
+    assert r.returncode != 0 and "fabric" in r.stderr
