@@ -11,6 +11,8 @@ resolution and spp with ``fabric_path`` through :func:`mitsuba_fabric.jobs.rende
   LLVM spent on them, and the process's peak RSS;
 * **warm**: the same folder again (every kernel on disk): wall time of load + render.
 
+The compile time is cold minus warm wall time (what a user waits for compilation).
+
 ``--code PATH`` runs the children on the package found in PATH (an older checkout, for a
 before/after row on one machine); the default is this checkout. ``--markdown`` prints the table
 for docs/performance.md, naming the commit and CPU.
@@ -54,7 +56,7 @@ def run_child(code_root: str, home: str, scene: str, res, spp: int) -> dict:
     env = dict(os.environ, HOME=home, PYTHONPATH=code_root)
     env.pop("MITSUBA_FABRIC_KERNEL_LOG", None)
     out = subprocess.run([sys.executable, "-c", CHILD, scene, str(res[0]), str(res[1]), str(spp)],
-                         env=env, capture_output=True, text=True, cwd=ROOT)
+                         env=env, capture_output=True, text=True, cwd=code_root)
     if out.returncode != 0:
         raise SystemExit(f"compile_time: {os.path.basename(scene)} failed: {out.stderr.strip().splitlines()[-1]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -108,17 +110,17 @@ def main(argv=None):
         if not a.markdown:
             print(f"{rows[-1][0]:18s} cold {cold['wall_s']:7.1f} s  {cold['kernels']:4d} kernels  "
                   f"{cold['ir_ops']:8d} IR ops  LLVM {cold['llvm_s']:6.1f} s  peak {cold['peak_rss_mb']:6.0f} MB  "
-                  f"| warm {warm['wall_s']:6.1f} s", flush=True)
+                  f"| warm {warm['wall_s']:6.1f} s | compile {cold['wall_s'] - warm['wall_s']:6.1f} s", flush=True)
     head = (f"code {commit}{dirty}, {cpu_name()}, {os.cpu_count()} cores; {a.resolution[0]}x{a.resolution[1]}, "
             f"{a.spp} spp, llvm_ad_rgb; `python benchmarks/compile_time.py"
             f"{' --code ' + a.code if code != ROOT else ''}`")
     if a.markdown:
         print(head + "\n")
-        print("| scene | cold s | kernels | IR ops | LLVM s | peak RSS MB | warm s |")
-        print("|---|---:|---:|---:|---:|---:|---:|")
+        print("| scene | cold s | warm s | compile s | kernels | IR ops | LLVM s | cold peak RSS MB |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|")
         for name, c, w in rows:
-            print(f"| {name} | {c['wall_s']:.1f} | {c['kernels']} | {c['ir_ops']} | {c['llvm_s']:.1f} | "
-                  f"{c['peak_rss_mb']:.0f} | {w['wall_s']:.1f} |")
+            print(f"| {name} | {c['wall_s']:.1f} | {w['wall_s']:.1f} | {c['wall_s'] - w['wall_s']:.1f} | "
+                  f"{c['kernels']} | {c['ir_ops']} | {c['llvm_s']:.1f} | {c['peak_rss_mb']:.0f} |")
     else:
         print(head)
 
