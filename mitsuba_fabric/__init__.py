@@ -32,6 +32,9 @@ Layout, in data-flow order; each layer imports only from the layers above it in 
 """
 from __future__ import annotations
 
+import importlib.util
+import sys
+
 from . import _llvm
 from .model.errors import FabricError
 
@@ -92,13 +95,29 @@ def _on_variant_change(old, new) -> None:
 
 
 def _hook_variants() -> None:
-    try:
-        import mitsuba as mi
-    except ImportError:         # the plain-data layers work without Mitsuba
-        return
+    import mitsuba as mi
     mi.detail.add_variant_callback(_on_variant_change)
     if mi.variant() is not None:
         _on_variant_change(None, mi.variant())
+
+
+class _AfterMitsubaImport:
+    """Import hook: once ``mitsuba`` is imported (now or later), install the variant callback.
+    Importing this package does not import Mitsuba itself (the plain-data layers need none)."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "mitsuba":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.loader is not None:
+            exec_module = spec.loader.exec_module
+
+            def exec_then_hook(module):
+                exec_module(module)
+                _hook_variants()
+            spec.loader.exec_module = exec_then_hook
+        return spec
 
 
 def default_variant() -> str:
@@ -112,4 +131,7 @@ def default_variant() -> str:
     return "llvm_ad_rgb"
 
 
-_hook_variants()
+if "mitsuba" in sys.modules:
+    _hook_variants()
+else:
+    sys.meta_path.insert(0, _AfterMitsubaImport())

@@ -1,7 +1,7 @@
 """Summarise a kernel log written by the test suite (MITSUBA_FABRIC_KERNEL_LOG=FILE pytest ...):
 where the suite's time and its kernel compilations go, by test file and by test.
 
-    python scripts/kernel_report.py FILE [--top 30]
+    python scripts/kernel_report.py FILE [--top 30] [--summary]
 """
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("log")
     ap.add_argument("--top", type=int, default=30)
+    ap.add_argument("--summary", action="store_true", help="the totals line only")
     a = ap.parse_args(argv)
     rows = [json.loads(line) for line in open(a.log) if line.strip()]
     by_file = collections.defaultdict(lambda: [0.0, 0, 0.0, 0])
@@ -26,6 +27,8 @@ def main(argv=None):
     tot = [sum(v[i] for v in by_file.values()) for i in range(4)]
     print(f"{tot[3]} test records, {tot[0]:.0f} s in tests, {tot[1]} kernels compiled, "
           f"{tot[2]:.0f} s compiling")
+    if a.summary:
+        return
     print(f"\n{'file':48s} {'tests':>5s} {'wall s':>8s} {'kernels':>8s} {'compile s':>9s}")
     for name, v in sorted(by_file.items(), key=lambda kv: -kv[1][0]):
         print(f"{name:48s} {v[3]:5d} {v[0]:8.1f} {v[1]:8d} {v[2]:9.1f}")
