@@ -149,3 +149,31 @@ def test_a_proxy_moved_behind_the_fabric_is_an_error(mi):
         cause = cause.__cause__
     assert isinstance(cause, FabricError)
     assert "proxy box was moved or resized" in str(cause) and "'fab.bsdf.to_world'" in str(cause)
+
+
+def test_traverse_reaches_the_fabric_bsdfs_colours(mi):
+    """The ``yarn`` and ``metal_cover`` colours are textures in the parameter tree: an edit shows
+    in the next render, which compiles nothing."""
+    import drjit as dr
+    yarn = dict(YARN, bsdf='<bsdf type="yarn" name="a.bsdf"><string name="reflectance" value="#9b0c2b"/></bsdf>',
+                cover_bsdf='<bsdf type="metal_cover" name="a.cover_bsdf"><string name="material" value="gilt_silver"/></bsdf>')
+    scene = mi.load_string(scene_xml(fabric_xml(dict(FABRIC), {"a": yarn}), res=(16, 12), spp=2))
+    params = mi.traverse(scene)
+    for key in ("fab.bsdf.a.bsdf.reflectance.value", "fab.bsdf.a.cover_bsdf.tint.value",
+                "fab.bsdf.a.cover_bsdf.dielectric_reflectance.value"):
+        assert key in params, key
+    before = _render(mi, scene)
+    _render(mi, scene)
+    params["fab.bsdf.a.bsdf.reflectance.value"] = mi.Color3f(0.1, 0.6, 0.2)
+    tint = "fab.bsdf.a.cover_bsdf.tint.value"
+    params[tint] = type(params[tint])(0.5)             # a uniform or an RGB texture: either halves it
+    params.update()
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    dr.kernel_history()
+    after = _render(mi, scene)
+    compiled = [k for k in dr.kernel_history() if "hash" in k and not k.get("cache_hit") and not k.get("cache_disk")]
+    dr.set_flag(dr.JitFlag.KernelHistory, False)
+    assert compiled == []
+    rgb = slice(0, 3)
+    assert np.abs(after[..., rgb] - before[..., rgb]).max() > 0.05
+    np.testing.assert_array_equal(after[..., 3:], before[..., 3:])      # the geometry AOVs are untouched

@@ -209,6 +209,11 @@ class _MetalCoverImpl(L.LocalFrameBSDF):
         return L.select_sample(active & (en_g or en_d), choose_g, wo, value, pdf,
                                mi.BSDFFlags.GlossyReflection, mi.BSDFFlags.DiffuseReflection)
 
+    def traverse(self, callback):
+        # textures read at every evaluation (the tint also by the conductor lobes): editable in place
+        callback.put("tint", self.tint, mi.ParamFlags.Differentiable)
+        callback.put("dielectric_reflectance", self.dielectric_reflectance, mi.ParamFlags.Differentiable)
+
     def to_string(self):
         g = f", gold_coverage={self.gold_coverage:g}" if self.gold_coverage is not None else ""
         return (f"MetalCoverBSDF[material={self.material}{g}, roughness_along={self.alpha_u:g}, "

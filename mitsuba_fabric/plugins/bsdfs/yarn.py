@@ -449,6 +449,11 @@ class _YarnImpl(L.LocalFrameBSDF):
             return self._surface_sample(ctx, si, wi, s1, s2, active)
         return self._fibre_sample(ctx, si, wi, s1, s2, active)
 
+    def traverse(self, callback):
+        # the colour is a texture read at every evaluation (also by the fibre mode's absorption):
+        # editing it through mi.traverse needs no rebuild; the numbers shape the lobes' tables
+        callback.put("reflectance", self.reflectance, mi.ParamFlags.Differentiable)
+
     def to_string(self):
         extra = ""
         if self.mode == "fibre":
