@@ -177,3 +177,39 @@ def test_traverse_reaches_the_fabric_bsdfs_colours(mi):
     rgb = slice(0, 3)
     assert np.abs(after[..., rgb] - before[..., rgb]).max() > 0.05
     np.testing.assert_array_equal(after[..., 3:], before[..., 3:])      # the geometry AOVs are untouched
+
+
+#: yarn keys whose upper bound depends on other values (R1, the ply radius): the table gives none
+_DEPENDENT_UPPER = {"ply_radius", "fibre_radius", "cover_thickness"}
+
+
+def test_the_parameter_table_and_the_parser_agree_on_ranges():
+    """Every bounded number of ``model/parameters.py`` (the table behind ``mi.traverse``) is
+    refused by the XML parser just outside its range, with the table's range in the message.
+    The binding warp's numbers need a lampas scene and are checked by its parser tests."""
+    from mitsuba_fabric.model.errors import FabricError
+    from mitsuba_fabric.model.parameters import FABRIC, YARN
+    from mitsuba_fabric.model.params import parse_fabric, range_text
+    base = {"warp.count": 8, "warp.spacing": 1.0, "warp.yarns": "a", "weft.count": 8, "weft.spacing": 1.0,
+            "weft.yarns": "a", "a.radius_width": 0.3, "a.radius_height": 0.2, "a.plies": 2, "a.ply_twist": 0.5,
+            "a.fibres": 3, "a.fibre_twist": 1.0, "a.cover_bandwidth": 0.5, "a.cover_twist": 1.0}
+    parse_fabric(base)
+    checked = 0
+    for p in YARN + FABRIC:
+        key = f"a.{p.key}" if p in YARN else p.key
+        if key.startswith("binding.") or key == "zones.z_offset":
+            continue
+        outside = []
+        if p.lo is not None:
+            outside.append(p.lo if p.lo_open else p.lo - (1 if p.kind is int else 1e-3))
+        if p.hi is not None:
+            outside.append(p.hi if p.hi_open else p.hi + (1 if p.kind is int else 1e-3))
+        for v in outside:
+            with pytest.raises(FabricError) as e:
+                parse_fabric(dict(base, **{key: v}))
+            text = range_text(p.lo, p.hi, p.lo_open, p.hi_open)
+            if p.key in _DEPENDENT_UPPER:
+                text = text.split(",")[0] + ","
+            assert f"'{key}'" in str(e.value) and text in str(e.value), (key, v, str(e.value))
+            checked += 1
+    assert checked >= 25

@@ -70,13 +70,16 @@ YARN = (
     _p("radius_height", float, 0.0, None, "mm", "R2: half-height perpendicular to the cloth", "yarn", lo_open=True),
     _p("plies", int, 1, 64, "", "plies twisted into the yarn", "yarn"),
     _p("ply_twist", float, -1e4, 1e4, "turns/mm", "ply twist (S > 0); needs plies >= 2", "yarn"),
-    _p("ply_radius", float, 0.0, None, "mm", "radius of each ply (0: touching ring)", "yarn"),
+    _p("ply_radius", float, 0.0, None, "mm", "radius of each ply, <= R1 (0 in a description: the touching ring)",
+       "yarn", lo_open=True),
     _p("fibres", int, 1, 1024, "", "fibres per ply", "yarn"),
     _p("fibre_twist", float, -1e4, 1e4, "turns/mm", "fibre twist (S > 0)", "yarn"),
-    _p("fibre_radius", float, 0.0, None, "mm", "radius of each fibre (0: touching ring)", "yarn"),
+    _p("fibre_radius", float, 0.0, None, "mm", "radius of each fibre, <= the ply's (0 in a description: the "
+       "touching ring)", "yarn", lo_open=True),
     _p("cover_bandwidth", float, 0.0, 1.0, "", "share of the surface the metal strip covers", "yarn"),
     _p("cover_twist", float, -1e4, 1e4, "turns/mm", "winding of the strip (S > 0)", "yarn"),
-    _p("cover_thickness", float, 0.0, None, "mm", "strip thickness (0: R1 / 8)", "yarn"),
+    _p("cover_thickness", float, 0.0, None, "mm", "strip thickness, <= R1 (0 in a description: R1 / 8)", "yarn",
+       lo_open=True),
 )
 
 #: YarnType field of each yarn key (the description's names).
