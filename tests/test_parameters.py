@@ -98,16 +98,30 @@ def test_traverse_edits_the_fabric_like_a_fresh_load(mi):
     np.testing.assert_array_equal(edited, _render(mi, fresh))
 
 
-def test_traverse_fits_the_proxy_to_the_fabric(mi):
+def test_traverse_fits_the_proxy_to_the_fabric(mi, monkeypatch):
+    """A fabric that grows takes its proxy box and the scene's bounds with it: the render equals a
+    fresh load (the environment emitter's bounding sphere included; without refreshing it, the
+    check fails)."""
     scene = mi.load_string(_scene_text())
+    _render(mi, scene)
     params = mi.traverse(scene)
     box = scene.bbox()
     params["fab.bsdf.warp.count"] = 6
     params.update()
     grown = scene.bbox()
-    fresh = mi.load_string(_scene_text(("warp.count", 6))).bbox()
+    fresh = mi.load_string(_scene_text(("warp.count", 6)))
     assert grown.max.x == pytest.approx(box.max.x + 0.5, abs=1e-3)      # two more ends, 0.5 mm apart
-    np.testing.assert_array_equal(np.array([grown.min, grown.max]), np.array([fresh.min, fresh.max]))
+    np.testing.assert_array_equal(np.array([grown.min, grown.max]), np.array([fresh.bbox().min, fresh.bbox().max]))
+    expected = _render(mi, fresh)
+    np.testing.assert_array_equal(_render(mi, scene), expected)
+    # the planted defect: the emitters keep the bounding sphere of the scene as loaded
+    stale = mi.load_string(_scene_text())
+    _render(mi, stale)
+    monkeypatch.setattr(type(stale.emitters()[0]), "set_scene", lambda self, scene: None, raising=False)
+    p = mi.traverse(stale)
+    p["fab.bsdf.warp.count"] = 6
+    p.update()
+    assert not np.array_equal(_render(mi, stale), expected)
 
 
 def test_traverse_moves_the_proxy_with_to_world(mi):

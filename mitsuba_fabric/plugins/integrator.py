@@ -217,6 +217,10 @@ class _FabricPath:
         for f in fabrics:
             f.check_proxy()
         if self._tracer is None or not self._tracer.uses(fabrics):
+            # a fabric edited through mi.traverse has a refitted proxy: Mitsuba's scene update
+            # rebuilds the BVH but leaves the environment emitters' bounding sphere as it was
+            for emitter in scene.emitters():
+                emitter.set_scene(scene)
             self._tracer = SceneTracer(fabrics, self.settings)
         return self._tracer
 
