@@ -3,6 +3,7 @@ kernels already compiled, and ``mi.traverse`` edits a loaded fabric (its numbers
 yarn BSDFs) with the same effect as loading the edited scene."""
 from __future__ import annotations
 
+import gc
 import random
 
 import numpy as np
@@ -41,6 +42,17 @@ def _scene_text(edit=None):
     return scene_xml(fabric_xml(fabric, {"a": yarn}), res=(16, 12), spp=2)
 
 
+@pytest.fixture
+def quiet_registry():
+    """Earlier tests' garbage collected first, and no collection during the test: a BSDF
+    collected between two renders changes the set of instances a symbolic call records, so the
+    second render would be a new kernel for that reason alone."""
+    gc.collect()
+    gc.disable()
+    yield
+    gc.enable()
+
+
 def _compiled(mi, text):
     """Render the scene ``text``; the kernels that Dr.Jit had to compile for it (no cache hit)."""
     import drjit as dr
@@ -55,7 +67,7 @@ def _compiled(mi, text):
         dr.set_flag(dr.JitFlag.KernelHistory, False)
 
 
-def test_an_edit_of_any_value_compiles_nothing(mi, monkeypatch):
+def test_an_edit_of_any_value_compiles_nothing(mi, monkeypatch, quiet_registry):
     for _ in range(2):      # the scene's kernels (a second render adds the pending counters' sum)
         _compiled(mi, _scene_text())
     compiled = {what: len(_compiled(mi, _scene_text((key, value)))) for what, key, value in EDITS}
@@ -72,7 +84,7 @@ def _render(mi, scene):
     return np.array(mi.render(scene, seed=5))
 
 
-def test_traverse_edits_the_fabric_like_a_fresh_load(mi):
+def test_traverse_edits_the_fabric_like_a_fresh_load(mi, quiet_registry):
     import drjit as dr
     scene = mi.load_string(_scene_text())
     params = mi.traverse(scene)
@@ -165,7 +177,7 @@ def test_a_proxy_moved_behind_the_fabric_is_an_error(mi):
     assert "proxy box was moved or resized" in str(cause) and "'fab.bsdf.to_world'" in str(cause)
 
 
-def test_traverse_reaches_the_fabric_bsdfs_colours(mi):
+def test_traverse_reaches_the_fabric_bsdfs_colours(mi, quiet_registry):
     """The ``yarn`` and ``metal_cover`` colours are textures in the parameter tree: an edit shows
     in the next render, which compiles nothing."""
     import drjit as dr
