@@ -53,18 +53,22 @@ def quiet_registry():
     gc.enable()
 
 
-def _compiled(mi, text):
-    """Render the scene ``text``; the kernels that Dr.Jit had to compile for it (no cache hit)."""
+def _counted_render(mi, scene, seed):
+    """Render ``scene``: (image, the kernels Dr.Jit had to compile for it: no cache hit)."""
     import drjit as dr
-    scene = mi.load_string(text)
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     try:
         dr.kernel_history()
-        np.array(mi.render(scene, seed=3))
-        return [k for k in dr.kernel_history()
-                if "hash" in k and not k.get("cache_hit") and not k.get("cache_disk")]
+        image = np.array(mi.render(scene, seed=seed))
+        return image, [k for k in dr.kernel_history()
+                       if "hash" in k and not k.get("cache_hit") and not k.get("cache_disk")]
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, False)
+
+
+def _compiled(mi, text):
+    """The kernels compiled to render the scene ``text``."""
+    return _counted_render(mi, mi.load_string(text), seed=3)[1]
 
 
 def test_an_edit_of_any_value_compiles_nothing(mi, monkeypatch, quiet_registry):
@@ -81,11 +85,10 @@ def test_an_edit_of_any_value_compiles_nothing(mi, monkeypatch, quiet_registry):
 
 
 def _render(mi, scene):
-    return np.array(mi.render(scene, seed=5))
+    return _counted_render(mi, scene, seed=5)[0]
 
 
 def test_traverse_edits_the_fabric_like_a_fresh_load(mi, quiet_registry):
-    import drjit as dr
     scene = mi.load_string(_scene_text())
     params = mi.traverse(scene)
     for key in ("fab.bsdf.warp.count", "fab.bsdf.weft.spacing", "fab.bsdf.crimp", "fab.bsdf.a.ply_twist",
@@ -97,11 +100,7 @@ def test_traverse_edits_the_fabric_like_a_fresh_load(mi, quiet_registry):
     params["fab.bsdf.weft.count"] = 6
     params["fab.bsdf.a.bsdf.reflectance.value"] = mi.Color3f(0.2, 0.5, 0.3)
     params.update()
-    dr.set_flag(dr.JitFlag.KernelHistory, True)
-    dr.kernel_history()
-    edited = _render(mi, scene)
-    compiled = [k for k in dr.kernel_history() if "hash" in k and not k.get("cache_hit") and not k.get("cache_disk")]
-    dr.set_flag(dr.JitFlag.KernelHistory, False)
+    edited, compiled = _counted_render(mi, scene, seed=5)
     assert compiled == []
     assert not np.allclose(edited, before)
     fresh = mi.load_string(_scene_text(("a.ply_twist", 1.1)).replace(
@@ -180,7 +179,6 @@ def test_a_proxy_moved_behind_the_fabric_is_an_error(mi):
 def test_traverse_reaches_the_fabric_bsdfs_colours(mi, quiet_registry):
     """The ``yarn`` and ``metal_cover`` colours are textures in the parameter tree: an edit shows
     in the next render, which compiles nothing."""
-    import drjit as dr
     yarn = dict(YARN, bsdf='<bsdf type="yarn" name="a.bsdf"><string name="reflectance" value="#9b0c2b"/></bsdf>',
                 cover_bsdf='<bsdf type="metal_cover" name="a.cover_bsdf"><string name="material" value="gilt_silver"/></bsdf>')
     scene = mi.load_string(scene_xml(fabric_xml(dict(FABRIC), {"a": yarn}), res=(16, 12), spp=2))
@@ -194,11 +192,7 @@ def test_traverse_reaches_the_fabric_bsdfs_colours(mi, quiet_registry):
     tint = "fab.bsdf.a.cover_bsdf.tint.value"
     params[tint] = type(params[tint])(0.5)             # a uniform or an RGB texture: either halves it
     params.update()
-    dr.set_flag(dr.JitFlag.KernelHistory, True)
-    dr.kernel_history()
-    after = _render(mi, scene)
-    compiled = [k for k in dr.kernel_history() if "hash" in k and not k.get("cache_hit") and not k.get("cache_disk")]
-    dr.set_flag(dr.JitFlag.KernelHistory, False)
+    after, compiled = _counted_render(mi, scene, seed=5)
     assert compiled == []
     rgb = slice(0, 3)
     assert np.abs(after[..., rgb] - before[..., rgb]).max() > 0.05
