@@ -346,18 +346,29 @@ def stratified(n, seed=0):
     return rng.next_float32(), mi.Point2f(rng.next_float32(), rng.next_float32())
 
 
+def opaque_direction(wi):
+    """``wi`` as data: every direction of a test shares one kernel."""
+    return mi.Vector3f(*[dr.opaque(mi.Float, float(c)) for c in wi])
+
+
+def channel_means(v):
+    """Mean of each channel of ``v``, all channels computed by one kernel."""
+    v = mi.Spectrum(v)
+    dr.eval(v)
+    return np.array([np.mean(v[i].numpy(), dtype=np.float64) for i in range(len(v))])
+
+
 def albedo_sampled(bsdf, wi, n=1 << 18, frame=None):
     """sum over wo of f cos / pdf with the BSDF's own sampler (per channel, mean)."""
-    si = make_si(n, mi.Vector3f(*wi), frame)
+    si = make_si(n, opaque_direction(wi), frame)
     s1, s2 = stratified(n)
     _, w = bsdf.sample(mi.BSDFContext(), si, s1, s2)
-    w = mi.Spectrum(w)
-    return np.array([dr.mean(w[i])[0] for i in range(len(w))])
+    return channel_means(w)
 
 
 def albedo_uniform(bsdf, wi, n=1 << 21, sphere=False):
     """Independent estimate of int eval dwo (no use of the BSDF's sampler or pdf)."""
-    si = make_si(n, mi.Vector3f(*wi))
+    si = make_si(n, opaque_direction(wi))
     _, s2 = stratified(n, seed=11)
     if sphere:
         wo = mi.warp.square_to_uniform_sphere(s2)
@@ -366,8 +377,7 @@ def albedo_uniform(bsdf, wi, n=1 << 21, sphere=False):
     else:
         wo = mi.warp.square_to_uniform_hemisphere(s2)
         v = bsdf.eval(mi.BSDFContext(), si, wo) * (2 * math.pi)
-    v = mi.Spectrum(v)
-    return np.array([dr.mean(v[i])[0] for i in range(len(v))])
+    return channel_means(v)
 
 
 # ----------------------------------------------------------------------------- energy
@@ -506,6 +516,7 @@ def test_reciprocity(variant, d):
     ctx = mi.BSDFContext()
     fab = mi.Spectrum(b.eval(ctx, make_si(n, wa), wb)) / wb.z
     fba = mi.Spectrum(b.eval(ctx, make_si(n, wb), wa)) / wa.z
+    dr.eval(fab, fba)
     for i in range(len(fab)):
         x, y = fab[i].numpy(), fba[i].numpy()
         assert np.all(np.isfinite(x)) and np.any(x > 0)
@@ -590,11 +601,14 @@ def test_no_nan_or_inf(variant, d):
         outs = [mi.Spectrum(v), mi.Spectrum(b.eval(ctx, si, wo)), mi.Spectrum(p), mi.Spectrum(b.pdf(ctx, si, wo))]
         bs, w = b.sample(ctx, si, s1, s2)
         outs += [mi.Spectrum(w), mi.Spectrum(bs.pdf)]
+        wos = []
         for s in (0.0, 1.0):  # boundary sample values
             bs2, w2 = b.sample(ctx, si, mi.Float(np.full(n, s, np.float32)),
                                mi.Point2f(mi.Float(np.full(n, s, np.float32)), mi.Float(u)))
             outs += [mi.Spectrum(w2), mi.Spectrum(bs2.pdf)]
-            wo2 = bs2.wo
+            wos.append(bs2.wo)
+        dr.eval(outs, wos, bs.wo)        # every output of a frame from one kernel
+        for wo2 in wos:
             assert np.all(np.isfinite(np.stack([wo2.x.numpy(), wo2.y.numpy(), wo2.z.numpy()])))
         for o in outs:
             arr = np.stack([o[i].numpy() for i in range(len(o))])

@@ -4,6 +4,7 @@ layers (supplementary wefts, ties) as valid distance bounds, precision at the fa
 plain-data export."""
 import json
 
+import drjit as dr
 import numpy as np
 import pytest
 
@@ -101,8 +102,9 @@ def test_sampled_gradient_within_bound(mi, case):
 
 
 def top_z(mi, F, x, y, z0=2.0):
-    """Height of the first surface under (x, y) (vertical sphere trace)."""
-    o = mi.Point3f(mi.Float(np.float32(x)), mi.Float(np.float32(y)), z0)
+    """Height of the first surface under (x, y) (vertical sphere trace; the point is data, so every
+    point shares one kernel)."""
+    o = mi.Point3f(dr.opaque(mi.Float, float(np.float32(x))), dr.opaque(mi.Float, float(np.float32(y))), z0)
     d = mi.Vector3f(0.0, 0.0, -1.0)
     hit, t, _, _ = sphere_trace(F.distance, o, d, mi.Float(0.0), mi.Float(2 * z0), 1e-6, 0.0, 4096, 0.95, True)
     assert bool(np.array(hit).all())

@@ -410,6 +410,7 @@ def _crossing_mean_normals(ff, desc, i, j, rays=16, seed=9):
     hit, t = sphere_trace(ff.distance, o, d, mi.Float(1.0), mi.Float(2.0 * z0), 1e-6, 0.0, 4096, 0.95,
                           mi.Bool(True))[:2]
     nn = dr.normalize(mi.Vector3f(*ff.gradient(o + d * t, 1e-3 * normal_scale(desc, ff.feature_size))))
+    dr.eval(nn, hit)
     N = np.stack([np.array(nn.x), np.array(nn.y), np.array(nn.z)], -1).reshape(n, g, 3)
     h = np.array(hit).reshape(n, g)
     return np.array([N[k][h[k]].mean(axis=0) for k in range(n)])

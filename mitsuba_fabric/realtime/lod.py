@@ -210,6 +210,7 @@ def _class_normals(fd, classes, n_p: int, n_e: int) -> dict:
     ulp = float(np.spacing(np.float32(max(desc.half_extents()))))
     step = max(GRADIENT_STEP * normal_scale(desc, ff.feature_size), GRADIENT_MIN_ULPS * ulp)
     n = dr.normalize(mi.Vector3f(*ff.gradient(o + d * t, step)))
+    dr.eval(n, hit)                 # one kernel for the trace and its normals
     N = np.stack([np.array(n.x), np.array(n.y), np.array(n.z)], -1).reshape(len(keys), g * g, 3)
     h = np.array(hit).reshape(len(keys), g * g)
     for k, c in enumerate(keys):

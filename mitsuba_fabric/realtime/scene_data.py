@@ -203,6 +203,7 @@ def _fibre_albedo(b) -> list:
     si.n = mi.Normal3f(0, 0, 1)
     si.wi = wi
     v = b.eval(mi.BSDFContext(), si, wo)
+    dr.eval(v)                      # one kernel for the three channels
     rgb = np.stack([np.array(v.x), np.array(v.y), np.array(v.z)], -1).reshape(ni, no, 3)
     alb = rgb.sum(1) * (1.0 / gc) * (2 * math.pi / gp)
     return [float(x) for x in alb.ravel()]
