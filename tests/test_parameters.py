@@ -71,11 +71,23 @@ def _compiled(mi, text):
     return _counted_render(mi, mi.load_string(text), seed=3)[1]
 
 
+def _warm_up(mi, text, renders=4):
+    """Load and render ``text`` until a render compiles nothing (the scene's kernels; a second
+    render adds the pending counters' sum); at most ``renders`` renders."""
+    for _ in range(renders):
+        if not _compiled(mi, text):
+            return
+    raise AssertionError(f"the unedited scene still compiles kernels after {renders} renders")
+
+
+def _described(kernels):
+    return [(k.get("operation_count"), str(k.get("hash"))) for k in kernels]
+
+
 def test_an_edit_of_any_value_compiles_nothing(mi, monkeypatch, quiet_registry):
-    for _ in range(2):      # the scene's kernels (a second render adds the pending counters' sum)
-        _compiled(mi, _scene_text())
-    compiled = {what: len(_compiled(mi, _scene_text((key, value)))) for what, key, value in EDITS}
-    assert compiled == {what: 0 for what, _, _ in EDITS}
+    _warm_up(mi, _scene_text())
+    compiled = {what: _described(_compiled(mi, _scene_text((key, value)))) for what, key, value in EDITS}
+    assert compiled == {what: [] for what, _, _ in EDITS}
     # the check trips on the planted defect: the field's scalars as literals of the kernel
     from mitsuba_fabric.field.backend import DrJitBackend
     monkeypatch.setattr(DrJitBackend, "param", lambda self, value, name="": self.mi.Float(float(value)))
