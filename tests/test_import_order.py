@@ -4,6 +4,7 @@ editable install (this checkout, as the README installs it) and in a normal whee
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import sysconfig
@@ -87,4 +88,7 @@ def test_mitsubas_own_set_variant_registers_the_plugins():
     # the check trips without the callback
     r = _run(["-c", "import mitsuba as mi; import mitsuba_fabric as mf; mi.detail.remove_variant_callback("
                     "mf._on_variant_change); mi.set_variant('llvm_ad_rgb'); " + load])
-    assert r.returncode != 0 and "fabric" in r.stderr
+    # (Mitsuba instantiates a scene's objects in parallel: whichever of the plugins is reached
+    # first is the one named)
+    assert r.returncode != 0 and re.search(r'Plugin "(fabric|fabric_path|yarn|metal_cover)" not found', r.stderr), \
+        r.stderr[-2000:]
