@@ -275,7 +275,10 @@ class _FabricPath:
         # the packet's slowest lane is done); the last few live paths finish in a symbolic loop.
         state = (sampler, L, beta, eta, depth, active, valid_ray, prev_si, prev_bsdf_pdf,
                  prev_bsdf_delta, si, hit, ray)
-        live = dr.width(ray.d) if self.max_depth > 1 else 0
+        # (the loop state holds the only references: a bounce's inputs are freed after it)
+        L = beta = eta = depth = active = valid_ray = prev_si = prev_bsdf_pdf = None
+        prev_bsdf_delta = si = hit = ray = cone = None
+        live = n if self.max_depth > 1 else 0
         if dr.hint(live >= EVALUATED_MIN_PATHS, mode="scalar"):
             # the camera hits, once (the AOVs and every bounce read them)
             dr.eval(state, aov_depth, aov_normal, aov_yarn, aov_comp, aov_steps)
