@@ -1,6 +1,7 @@
 """Benchmark: the SDF fabric against the same fibres as native Mitsuba curves (prints figures).
 
     python benchmarks/vs_native_curves.py [--yarns 128] [--resolution 192] [--spp 16] [--repeats 3]
+                                          [--samples-per-pass N] [--only fabric|curves]
 
 A plain weave of N x N yarns (3 plies x 6 fibres, ply orbit 0.22 mm, fibre orbit 0.09 mm, fibre
 radius 0.07 mm, ply twist 0.5 turn/mm S, fibre twist 1.25 turn/mm Z, crimp 0.38 mm, spacing 1 mm),
@@ -71,8 +72,11 @@ CURVES_SHAPE = """<shape type="bsplinecurve">
 
 def scene_text(kind, args, curves_path=None):
     if kind == "fabric":
+        passes = (f'<integer name="samples_per_pass" value="{args.samples_per_pass}"/>'
+                  if args.samples_per_pass else "")
         return FABRIC.format(integrator="fabric_path",
-                             integrator_params='<float name="footprint" value="0"/><boolean name="aovs" value="false"/>',
+                             integrator_params='<float name="footprint" value="0"/><boolean name="aovs" value="false"/>'
+                             + passes,
                              spp=args.spp, res=args.resolution, shape=FABRIC_SHAPE.format(n=args.yarns))
     return FABRIC.format(integrator="path", integrator_params="", spp=args.spp, res=args.resolution,
                          shape=CURVES_SHAPE.format(path=curves_path))
@@ -110,7 +114,9 @@ def run_worker(kind, path, args):
            "--spp", str(args.spp), "--resolution", str(args.resolution), "--repeats", str(args.repeats),
            "--variant", args.variant]
     out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
-    return json.loads(out.strip().splitlines()[-1])
+    # (the last JSON object: with samples_per_pass Mitsuba also logs warnings on stdout)
+    line = [line for line in out.splitlines() if "{" in line][-1]
+    return json.loads(line[line.index("{"):])
 
 
 def main():
@@ -120,6 +126,9 @@ def main():
     ap.add_argument("--spp", type=int, default=16)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--variant", default="llvm_ad_rgb")
+    ap.add_argument("--samples-per-pass", type=int, default=0,
+                    help="the fabric side's integrator renders in passes of this many spp (Mitsuba's "
+                         "samples_per_pass; its state is bounded by one pass); 0: one pass")
     ap.add_argument("--only", choices=["fabric", "curves"], help="run one side only")
     ap.add_argument("--worker", choices=["fabric", "curves"], help=argparse.SUPPRESS)
     ap.add_argument("--worker-scene", help=argparse.SUPPRESS)
@@ -145,7 +154,8 @@ def main():
                 f.write(scene_text("curves", args, curves))
             results["curves"] = run_worker("curves", curves_xml, args)
     print(f"{args.yarns}x{args.yarns} plain weave, 3 plies x 6 fibres, {args.resolution}x{args.resolution} px, "
-          f"{args.spp} spp, max_depth 4, {args.variant}, median of {args.repeats} warm renders "
+          f"{args.spp} spp" + (f" (fabric: passes of {args.samples_per_pass} spp)" if args.samples_per_pass else "")
+          + f", max_depth 4, {args.variant}, median of {args.repeats} warm renders "
           f"(mitsuba-fabric {getattr(mf, '__version__', '?')})")
     names = {"fabric": "fabric + fabric_path (footprint 0, aovs off)",
              "curves": "native bsplinecurve (exported fibres) + path"}
