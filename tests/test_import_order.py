@@ -11,6 +11,8 @@ import sysconfig
 import zipfile
 from pathlib import Path
 
+import pytest
+
 from mitsuba_fabric import _llvm
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,23 +56,66 @@ def test_the_hook_sets_the_path_only_when_unset(tmp_path):
     assert r.stdout.strip() == "/user/choice/libLLVM.so"
 
 
-def test_a_wheel_install_carries_the_hook(tmp_path):
-    r = _run(["-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path / "dist"), str(ROOT)])
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory):
+    """The wheel built from this checkout: (its path, the folder it is extracted into)."""
+    tmp = tmp_path_factory.mktemp("wheel")
+    r = _run(["-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp / "dist"), str(ROOT)])
     assert r.returncode == 0, r.stderr[-2000:]
-    wheel = next((tmp_path / "dist").glob("mitsuba_fabric-*.whl"))
-    with zipfile.ZipFile(wheel) as z:
-        assert PTH in z.namelist()
-        z.extractall(tmp_path / "target")
-    # a fresh interpreter without this venv's start-up files: this venv's packages on the path (for
-    # mitsuba and the LLVM wheel, which an install puts in the same site-packages), then the wheel's
-    # files as a site dir (its .pth runs)
+    path = next((tmp / "dist").glob("mitsuba_fabric-*.whl"))
+    with zipfile.ZipFile(path) as z:
+        z.extractall(tmp / "target")
+    return path, tmp / "target"
+
+
+def _from_wheel(target, code, cwd):
+    """Run ``code`` in a fresh interpreter without this venv's start-up files: this venv's packages
+    on the path (for mitsuba and the LLVM wheel, which an install puts in the same site-packages),
+    then the wheel's files as a site dir (its .pth runs)."""
     venv_site = sysconfig.get_paths()["purelib"]
-    code = (f"import site, sys; sys.path.append({venv_site!r}); site.addsitedir({str(tmp_path / 'target')!r}); "
-            "import os; print(os.environ.get('DRJIT_LIBLLVM_PATH')); " + CHECK)
-    r = _run(["-S", "-c", code], cwd=tmp_path)
+    prelude = f"import site, sys; sys.path.append({venv_site!r}); site.addsitedir({str(target)!r}); "
+    return _run(["-S", "-c", prelude + code], cwd=cwd)
+
+
+def test_a_wheel_install_carries_the_hook(wheel, tmp_path):
+    path, target = wheel
+    with zipfile.ZipFile(path) as z:
+        assert PTH in z.namelist()
+    r = _from_wheel(target, "import os; print(os.environ.get('DRJIT_LIBLLVM_PATH')); " + CHECK, tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     out = r.stdout.split()
     assert out[0] != "None" and int(out[-2]) >= _llvm.MIN_LLVM_MAJOR, r.stdout
+
+
+def test_the_wheel_carries_licence_types_and_dependency_ranges(wheel):
+    with zipfile.ZipFile(wheel[0]) as z:
+        names = z.namelist()
+        meta = z.read(next(n for n in names if n.endswith(".dist-info/METADATA"))).decode()
+        licence = [n for n in names if n.endswith(".dist-info/licenses/LICENSE")]
+        assert licence and "Apache License" in z.read(licence[0]).decode()
+    assert "mitsuba_fabric/py.typed" in names
+    assert "License-Expression: Apache-2.0" in meta
+    requires = [line.split(":", 1)[1].strip() for line in meta.splitlines() if line.startswith("Requires-Dist:")]
+    assert "mitsuba<3.10,>=3.9.1" in requires and "OpenEXR>=3.3" in requires, requires
+    assert not any(r.startswith("drjit") for r in requires), "drjit comes with mitsuba"
+    assert any(r.startswith("moderngl") and "extra == \"realtime\"" in r for r in requires), requires
+
+
+def test_the_wheel_renders_and_finds_the_catalogue_from_another_directory(wheel, tmp_path):
+    """Installed as a wheel, run outside the checkout: a bundled scene renders, and ``references``
+    names --catalog when no catalogue is below the working directory, and works with it."""
+    target = wheel[1]
+    cli = ("import mitsuba_fabric, sys; from mitsuba_fabric.cli import main; "
+           f"assert mitsuba_fabric.__file__.startswith({str(target)!r}), mitsuba_fabric.__file__; sys.exit(main(%r))")
+    r = _from_wheel(target, cli % ["render", str(ROOT / "scenes" / "default.xml"), "-o", "out", "--resolution", "16x12",
+                                   "--spp", "1", "--no-progress"], tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (tmp_path / "out.exr").is_file() and (tmp_path / "out.png").is_file()
+    r = _from_wheel(target, cli % ["references", "--list"], tmp_path)
+    assert r.returncode != 0 and "--catalog" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    r = _from_wheel(target, cli % ["references", "--list", "--catalog",
+                                   str(ROOT / "scenes" / "reference" / "catalog.json")], tmp_path)
+    assert r.returncode == 0 and "plain_swatch_direct" in r.stdout, r.stderr[-2000:]
 
 
 def test_mitsubas_own_set_variant_registers_the_plugins():

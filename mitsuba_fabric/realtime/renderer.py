@@ -38,7 +38,8 @@ def create_context():
     try:
         import moderngl
     except ImportError as e:
-        raise FabricError("realtime: the Python package 'moderngl' is missing (pip install moderngl)") from e
+        raise FabricError("realtime: the Python package 'moderngl' is missing "
+                          "(pip install 'mitsuba-fabric[realtime]')") from e
     try:
         return moderngl.create_context(standalone=True, backend="egl", require=330)
     except Exception as e:  # no EGL / no driver: one line naming what is needed

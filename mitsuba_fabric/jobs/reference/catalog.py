@@ -10,15 +10,18 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ...model.errors import FabricError
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
-DEFAULT_CATALOG = REPO_ROOT / "scenes" / "reference" / "catalog.json"
-DEFAULT_OUT = REPO_ROOT / "reference_images"
+_CATALOG_IN_REPO = Path("scenes") / "reference" / "catalog.json"
+# run from a checkout (editable install): its catalogue and references; installed as a wheel:
+# the ones below the working directory (a checkout's root), or --catalog / --out
+_IN_CHECKOUT = (REPO_ROOT / _CATALOG_IN_REPO).is_file()
+DEFAULT_CATALOG = REPO_ROOT / _CATALOG_IN_REPO if _IN_CHECKOUT else _CATALOG_IN_REPO
+DEFAULT_OUT = REPO_ROOT / "reference_images" if _IN_CHECKOUT else Path("reference_images")
 #: Candidate renders must use seeds below this value; reference seeds are >= it, so a candidate
 #: never reuses a reference's seed (pass k of seed s uses the hash ``render.pass_seed(s, k)``, so
 #: distinct seeds give unrelated pass seeds).
@@ -90,7 +93,8 @@ def _pos_int(entry, key, value):
 def load_catalog(path=DEFAULT_CATALOG) -> list[SceneEntry]:
     path = Path(path)
     if not path.is_file():
-        raise FabricError(f"reference catalogue not found: {path}")
+        raise FabricError(f"reference catalogue not found: {path}; give it with --catalog "
+                          f"(a checkout's {_CATALOG_IN_REPO})")
     try:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as e:
@@ -175,8 +179,3 @@ def stale_reasons(entry: SceneEntry, meta: dict) -> list[str]:
     if tuple(meta.get("resolution", ())) != entry.resolution:
         why.append(f"catalogue resolution {entry.resolution} but the reference has {meta.get('resolution')}")
     return why
-
-
-def env_path(name: str, default):
-    v = os.environ.get(name)
-    return Path(v) if v else Path(default)
