@@ -1,8 +1,11 @@
 """fabric_path against Mitsuba's path on scenes without yarns (per-pixel Z-test, as Mitsuba's
 test_renders does), proxies invisible to camera and shadow rays, yarns casting shadows, AOVs."""
+import warnings
+
 import numpy as np
 import pytest
 
+from mitsuba_fabric.model.errors import FabricWarning
 from mitsuba_fabric.oracle import ztest
 from mitsuba_fabric.jobs.render import render_passes
 from scene_helpers import fabric_xml, scene_xml
@@ -131,3 +134,16 @@ def test_aov_channels(mi):
     assert np.all(yarn[~(comp > 0)] <= -0.99)
     # normals are film-filtered (averaged over a pixel's samples): unit length away from edges
     assert np.median(np.abs(np.linalg.norm(n[yarn_px], axis=-1) - 1)) < 0.01
+
+
+def test_another_integrator_is_warned_about_the_proxy(mi):
+    """Rendered by Mitsuba's ``path`` a fabric would show as its proxy box: a FabricWarning names
+    the fabric and ``fabric_path``. Rendered by ``fabric_path``, nothing is said."""
+    text = scene_xml(fabric_xml({}, fid="swatch"), res=(8, 6), spp=1)
+    own = mi.load_string(text)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FabricWarning)
+        np.array(mi.render(own))
+    foreign = mi.load_string(text.replace('<integrator type="fabric_path"/>', '<integrator type="path"/>'))
+    with pytest.warns(FabricWarning, match=r'swatch: .*other than .fabric_path.*<integrator type="fabric_path">'):
+        np.array(mi.render(foreign))

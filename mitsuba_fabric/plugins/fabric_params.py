@@ -16,15 +16,17 @@ it was and the parameter at its previous value.
 """
 from __future__ import annotations
 
+import warnings
 import weakref
 
 import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from ..model.errors import FabricError
+from ..model.errors import FabricError, FabricWarning
 from ..model.parameters import FABRIC, YARN, YARN_FIELDS
 from ..model.params import parse_fabric
+from ..tracing.registry import in_own_trace
 from ..variant import subclass, variant_class
 from .create import create_plugin
 
@@ -74,20 +76,40 @@ class _FabricParametersImpl:
         self.m_flags = mi.BSDFFlags.Empty
         self.m_components = [self.m_flags]
         self._edit = None
+        self._name = "fabric"
+        self._warned = False
 
-    def attach(self, edit: "FabricEdit"):
+    def attach(self, edit: "FabricEdit", name: str):
         self._edit = edit
+        self._name = name
+
+    def _traced(self):
+        """Dr.Jit traces every loaded BSDF for each BSDF call of a render. Traced outside a
+        ``fabric_path`` render, this proxy may be in the scene another integrator renders, which
+        would show the proxy box instead of the yarns: say so, once per fabric (it cannot be told
+        here which scene that render is of, so a warning rather than an error)."""
+        if self._warned or in_own_trace():
+            return
+        self._warned = True
+        warnings.warn(FabricWarning(
+            f"{self._name}: a BSDF call of an integrator other than 'fabric_path' was traced while this fabric "
+            f"is loaded; if that integrator renders this fabric's scene, it draws the fabric's proxy box, "
+            f"not its yarns: use <integrator type=\"fabric_path\">"), stacklevel=2)
 
     def sample(self, ctx, si, sample1, sample2, active=True):
+        self._traced()
         return dr.zeros(mi.BSDFSample3f), mi.Spectrum(0.0)
 
     def eval(self, ctx, si, wo, active=True):
+        self._traced()
         return mi.Spectrum(0.0)
 
     def pdf(self, ctx, si, wo, active=True):
+        self._traced()
         return mi.Float(0.0)
 
     def eval_pdf(self, ctx, si, wo, active=True):
+        self._traced()
         return mi.Spectrum(0.0), mi.Float(0.0)
 
     def traverse(self, callback):

@@ -42,7 +42,7 @@ import mitsuba as mi
 from ..model.errors import FabricError
 from ..model.params import boolean, number, unknown_keys
 from ..model.settings import SETTINGS, TracerSettings
-from ..tracing.registry import fabrics_in
+from ..tracing.registry import fabrics_in, own_trace
 from ..tracing.scene_tracer import COMPONENT_UNRESOLVED, FabricHitInfo, SceneTracer, hit_info_type
 from ..variant import subclass, variant_class
 
@@ -224,8 +224,12 @@ class _FabricPath:
             self._tracer = SceneTracer(fabrics, self.settings)
         return self._tracer
 
-    @dr.syntax
     def sample(self, scene, sampler, ray, medium=None, active=True):
+        with own_trace():
+            return self._sample(scene, sampler, ray, active)
+
+    @dr.syntax
+    def _sample(self, scene, sampler, ray, active):
         tracer = self.tracer(scene)
         bsdf_ctx = mi.BSDFContext()
 

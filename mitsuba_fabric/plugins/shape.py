@@ -390,6 +390,6 @@ def create_fabric(props):
     inst.remember_proxy_box()
     # the proxy's BSDF owns the edit state, the instance holds the proxy: the state refers to the
     # instance weakly (a strong reference would be a cycle through C++ that nothing collects)
-    parameters.attach(FabricEdit(inst, values, resolve, default_bsdf))
+    parameters.attach(FabricEdit(inst, values, resolve, default_bsdf), props.id() or "fabric")
     register(inst)
     return cube

@@ -94,6 +94,24 @@ def _prune() -> None:
         del _REGISTRY[k]
 
 
+_OWN_TRACES = [0]
+
+
+class own_trace:
+    """``with own_trace():`` around the tracing of a ``fabric_path`` render: the proxies' BSDFs
+    traced outside one belong to another integrator's render (see ``FabricParameters``)."""
+
+    def __enter__(self):
+        _OWN_TRACES[0] += 1
+
+    def __exit__(self, *exc):
+        _OWN_TRACES[0] -= 1
+
+
+def in_own_trace() -> bool:
+    return _OWN_TRACES[0] > 0
+
+
 def register(inst: FabricInstance) -> None:
     """Record ``inst`` under its proxy (set ``inst.proxy`` first)."""
     _prune()
