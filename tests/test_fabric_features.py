@@ -185,7 +185,7 @@ def test_far_corner_matches_the_centre(mi):
     a, b = np.array(F.distance(pts(mi, P))), np.array(F.distance(pts(mi, Q)))
     near = np.abs(a) < 0.01
     assert near.sum() > 10000                 # many samples within a fibre radius or so of a surface
-    assert np.abs(a - b).max() <= 1e-6        # (float32 in the raw frame: errors up to 5e-4 mm, 7% of a fibre)
+    assert np.array_equal(a, b)               # bit-identical, as docs/model.md says
     _, _, ia, _, _ = F.surface(pts(mi, P))
     _, _, ib, _, _ = F.surface(pts(mi, Q))
     ia, ib = np.array(ia).astype(np.int64), np.array(ib).astype(np.int64)

@@ -73,9 +73,10 @@ def test_kernels_per_render_and_counts_summed_over_renders(mi):
 
 def test_evaluated_bounces_match_the_symbolic_loop(mi, monkeypatch):
     """The bounce-at-a-time path over live paths only gives the image of the single symbolic
-    loop (same random numbers, same arithmetic per sample; only the order in which a film sums
-    overlapping filter footprints may differ, by float rounding), and counts the same unresolved
-    rays; the check fails when the evaluated bounces drop the shadow rays' contributions."""
+    loop bit for bit (same random numbers, same arithmetic per sample; the box filter's footprints
+    do not overlap, so the film's sums do not depend on the order of the samples), and counts the
+    same unresolved rays; the check fails when the evaluated bounces drop the shadow rays'
+    contributions."""
     from mitsuba_fabric.plugins import integrator as I
     scene = mi.load_string(SCENE.format(max_steps=8))
     integ = scene.integrator()
@@ -88,7 +89,7 @@ def test_evaluated_bounces_match_the_symbolic_loop(mi, monkeypatch):
 
     symbolic, counts_s = render(1 << 30)
     evaluated, counts_e = render(1)            # every bounce evaluated, down to the last path
-    assert np.abs(symbolic - evaluated).max() <= 1e-5
+    assert np.array_equal(symbolic, evaluated), np.abs(symbolic - evaluated).max()
     assert counts_s == counts_e
     monkeypatch.setattr(type(integ), "_compacted_shadows",
                         lambda self, scene, tracer, exhausted, L, *a: L)

@@ -154,7 +154,9 @@ def test_exhausted_gate_catches_unresolved_rays(stiff, monkeypatch):
     scene, _, truth = stiff
     bad = S.trace_aovs(scene)
     assert bad["exhausted"].sum() > 0
-    assert not (bad["exhausted"] & (bad["component"] > 0)).any() or True   # may hit a later fabric part
+    # every unresolved camera ray is labelled so in the AOVs (whatever it met behind that segment)
+    from mitsuba_fabric.tracing.scene_tracer import COMPONENT_UNRESOLVED
+    assert (bad["component"][bad["exhausted"]] == COMPONENT_UNRESOLVED).all()
     r = S.compare_to_truth(bad, truth, int(bad["exhausted"].sum()), _nonfinite(bad))
     assert "exhausted" in r["failed_gates"], r
 

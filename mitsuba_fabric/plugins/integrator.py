@@ -20,8 +20,10 @@ live. Each such bounce is evaluated on its own, and its shadow rays and bounce r
 over the paths that cast them only, gathered side by side (``dr.compress``), so that SIMD packets
 hold no finished paths and no lanes without a shadow ray (a packet runs a loop until its slowest
 lane is done). The remaining bounces of the last live paths run as one symbolic loop, as does a
-whole render of fewer samples. Both run the same bounce code on the same random numbers (the
-image does not depend on which ran); a path leaves as soon as its ray has left the scene.
+whole render of fewer samples. Both run the same bounce code on the same random numbers: with a
+box filter the image is bit for bit the same whichever ran (with overlapping filter footprints the
+film's sums, in thread order, differ by float rounding); a path leaves as soon as its ray has left
+the scene.
 
 AOVs (first camera-ray hit): ``depth`` (world distance, 0 on a miss), ``normal`` (world shading
 normal), ``yarn_index`` (-1 off yarns; warp j -> j, weft i -> n_ends + i), ``component``
