@@ -9,26 +9,16 @@ import numpy as np
 
 from mitsuba_fabric.jobs.render import render_passes
 from mitsuba_fabric.oracle.multiscale import multiscale_ztest, summary_line
+from scene_helpers import scene_xml
 
 RADIUS = 0.3                  # mm
 LENGTH = 20.0                 # mm: the yarn's cut ends (and the cylinder's open ones) lie far outside the view
 SPP, PASSES = 256, 16
 
-SCENE = """<scene version="3.0.0">
-<integrator type="{integrator}"><integer name="max_depth" value="3"/></integrator>
-<sensor type="perspective">
-  <float name="fov" value="22"/>
-  <transform name="to_world"><lookat origin="0.8, 0, 2.6" target="0, 0, 0" up="0, 1, 0"/></transform>
-  <sampler type="independent"><integer name="sample_count" value="{spp}"/></sampler>
-  <film type="hdrfilm"><integer name="width" value="64"/><integer name="height" value="48"/>
-    <rfilter type="box"/></film>
-</sensor>
-<emitter type="constant"><rgb name="radiance" value="0.3"/></emitter>
-<emitter type="point"><point name="position" x="1.2" y="0" z="2.5"/><rgb name="intensity" value="6"/></emitter>
+EMITTERS = """<emitter type="constant"><rgb name="radiance" value="0.3"/></emitter>
+<emitter type="point"><point name="position" x="2.5" y="0" z="1.2"/><rgb name="intensity" value="6"/></emitter>
 <shape type="rectangle"><transform name="to_world"><scale value="4"/><translate z="-0.8"/></transform>
-  <bsdf type="diffuse"><rgb name="reflectance" value="0.2"/></bsdf></shape>
-{yarn}
-</scene>"""
+  <bsdf type="diffuse"><rgb name="reflectance" value="0.2"/></bsdf></shape>"""
 
 CYLINDER = f"""<shape type="cylinder"><float name="radius" value="{RADIUS}"/>
   <point name="p0" x="0" y="{-LENGTH / 2}" z="0"/><point name="p1" x="0" y="{LENGTH / 2}" z="0"/>
@@ -45,7 +35,9 @@ FABRIC = """<shape type="fabric">
 
 
 def _render(mi, integrator, yarn, seed):
-    scene = mi.load_string(SCENE.format(integrator=integrator, spp=SPP, yarn=yarn))
+    xml = scene_xml(yarn, f'<integrator type="{integrator}"><integer name="max_depth" value="3"/></integrator>',
+                    res=(64, 48), spp=SPP, origin="2.6, 0, 0.8", fov=22, emitters=EMITTERS)
+    scene = mi.load_string(xml)
     r = render_passes(scene, SPP, PASSES, seed, progress=False)
     return r.rgb, r.variance[..., :3]
 
