@@ -10,6 +10,7 @@ import pytest
 from conftest import VIRTUAL_LOOM_ESPOLIN
 
 from mitsuba_fabric import FabricError
+from mitsuba_fabric.model.errors import FabricWarning
 from mitsuba_fabric.model.weave import (SATIN_DEFAULT_STEPS, WEAVES, WeaveError, connected_components,
                                         damask, espolin, face_of, float_lengths, format_matrix_text,
                                         format_wif, get_weave_spec, lampas, load_mask, load_weave,
@@ -536,6 +537,34 @@ def test_wif_missing_shedding(tmp_path):
         parse_wif(text, source="x.wif")
     with pytest.raises(WeaveError, match="WIF file not found"):
         read_wif(tmp_path / "nope.wif")
+
+
+def test_wif_as_weaving_programs_write_it(tmp_path):
+    """What drafts from other programs contain, where the meaning is unambiguous: spaces around
+    '=', other boolean spellings, a liftplan-only draft declaring Treadles=0."""
+    spaced = _wif_variant(tmp_path, {"Shafts=4": "Shafts = 4", "Rising Shed=yes": "Rising Shed = true",
+                                     "[TIEUP]\n1=1,2": "[TIEUP]\n1 = 1, 2"}, name="spaced.wif")
+    assert np.array_equal(read_wif(spaced).drawdown, TWILL_22_DRAWDOWN)
+    text = (DATA / "satin5_liftplan.wif").read_text()
+    assert "Treadles" not in text
+    d = parse_wif(text.replace("[WEAVING]\n", "[WEAVING]\nTreadles=0\n"), source="liftplan.wif")
+    assert d.treadles is None and np.array_equal(d.drawdown, weave_unit("satin", n=5, step=2))
+    with pytest.raises(WeaveError, match=r"\[WEAVING\] key 'Treadles' \(line \d+\): expected an integer >= 0, got '-1'"):
+        parse_wif(text.replace("[WEAVING]\n", "[WEAVING]\nTreadles=-1\n"), source="liftplan.wif")
+
+
+def test_wif_tieup_above_the_declared_treadles_raises_the_count(tmp_path):
+    """Online collections' drafts often tie treadles above [WEAVING] Treadles: the tie-up lines say
+    which treadles exist, so they are used, with a warning naming both counts."""
+    p = _wif_variant(tmp_path, {"Treadles=4": "Treadles=3"}, name="tied.wif")
+    with pytest.warns(FabricWarning, match=r"tied.wif: \[TIEUP\] ties treadles up to 4, above \[WEAVING\] "
+                                           r"Treadles = 3; using 4 treadles"):
+        d = read_wif(p)
+    assert d.treadles == 4 and np.array_equal(d.drawdown, TWILL_22_DRAWDOWN)
+    # a treadling that uses a treadle nothing ties is still an error
+    with pytest.warns(FabricWarning), \
+            pytest.raises(WeaveError, match=r"\[TREADLING\] key '1' \(line \d+\): treadle 5 exceeds"):
+        read_wif(_wif_variant(tmp_path, {"Treadles=4": "Treadles=3", "[TREADLING]\n1=1": "[TREADLING]\n1=5"}))
 
 
 def test_wif_unlisted_threads_and_comments():

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import os
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..errors import FabricWarning
 from .library import WeaveError, validate_unit
 
 __all__ = [
@@ -292,7 +294,9 @@ def parse_wif(text: str, *, source: str = "<wif>") -> WifDraft:
 
     Needs ``[WIF]`` (``Version``), ``[WEAVING]`` (``Shafts``, ``Treadles`` when a tie-up is used,
     ``Rising Shed``, default yes), ``[WARP]`` / ``[WEFT]`` (``Threads``), ``[THREADING]`` and either
-    ``[LIFTPLAN]`` or ``[TIEUP]`` + ``[TREADLING]`` (``LIFTPLAN`` wins when both are present). Entries
+    ``[LIFTPLAN]`` or ``[TIEUP]`` + ``[TREADLING]`` (``LIFTPLAN`` wins when both are present; a
+    liftplan draft may declare ``Treadles=0``; ``[TIEUP]`` lines above the declared treadle count
+    raise the count, with a :class:`FabricWarning`). Entries
     are ``number=comma-separated list``; a thread or pick not listed, or listed with an empty value or
     ``0``, uses no shaft/treadle. If ``[CONTENTS]`` is present, every section it marks present must
     exist. Errors name the file, section, key and line.
@@ -348,14 +352,14 @@ def parse_wif(text: str, *, source: str = "<wif>") -> WifDraft:
     ends = pos_int("WARP", "Threads", *get("WARP", "Threads"))  # type: ignore[misc]
     picks = pos_int("WEFT", "Threads", *get("WEFT", "Threads"))  # type: ignore[misc]
 
-    def table(section: str, n_keys: int, key_what: str, n_vals: int, val_what: str,
+    def table(section: str, n_keys: int | None, key_what: str, n_vals: int, val_what: str,
               limit_what: str) -> dict[int, tuple[int, ...]]:
         d = sec(section)
         assert d is not None
         out: dict[int, tuple[int, ...]] = {}
         for k, (v, ln) in d.items():
             kn = pos_int(section, k, k, ln)
-            if kn > n_keys:
+            if n_keys is not None and kn > n_keys:
                 raise WeaveError(f"{src}: [{section}] key '{k}' (line {ln}): {key_what} {kn} exceeds "
                                  f"{limit_what} = {n_keys}")
             vals: list[int] = []
@@ -385,13 +389,22 @@ def parse_wif(text: str, *, source: str = "<wif>") -> WifDraft:
             raise WeaveError(f"{src}: missing section [TIEUP] (needed with [TREADLING])")
         if "TREADLING" not in S:
             raise WeaveError(f"{src}: missing section [TREADLING] (needed with [TIEUP])")
-        tieup = table("TIEUP", treadles, "treadle", shafts, "shaft", "[WEAVING] Treadles")
+        # drafts from online collections often tie treadles above the declared count: the lines
+        # say which treadles exist, so the count is taken from them (with a warning)
+        tieup = table("TIEUP", None, "treadle", shafts, "shaft", "[WEAVING] Treadles")
+        tied = max(tieup, default=0)
+        if tied > treadles:
+            warnings.warn(FabricWarning(
+                f"{src}: [TIEUP] ties treadles up to {tied}, above [WEAVING] Treadles = {treadles}; "
+                f"using {tied} treadles"), stacklevel=2)
+            treadles = tied
         tr = table("TREADLING", picks, "pick", treadles, "treadle", "[WEFT] Threads")
         treadling = tuple(tr.get(p + 1, ()) for p in range(picks))
     else:
         raise WeaveError(f"{src}: missing section [LIFTPLAN] or [TIEUP] + [TREADLING]: no shedding given")
     if "TREADLES" in {k.upper() for k in S.get("WEAVING", {})} and treadles is None:
-        treadles = pos_int("WEAVING", "Treadles", *get("WEAVING", "Treadles"))  # type: ignore[misc]
+        # a liftplan-only draft may declare Treadles=0 (no treadles: the liftplan lifts the shafts)
+        treadles = pos_int("WEAVING", "Treadles", *get("WEAVING", "Treadles"), lo=0) or None  # type: ignore[misc]
 
     return WifDraft(source=src, version=version.strip(), rising_shed=rising, shafts=shafts,
                     treadles=treadles, ends=ends, picks=picks, threading=threading, tieup=tieup,
