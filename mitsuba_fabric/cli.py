@@ -121,6 +121,8 @@ def main(argv=None) -> int:
     add_reference_commands(sub)
     from .jobs.export import add_subparser as add_export
     add_export(sub)
+    from .jobs.wif_import import add_subparser as add_import
+    add_import(sub)
     from mitsuba_fabric.realtime.cli import add_subparsers as add_realtime_commands
     add_realtime_commands(sub)
     argv = sys.argv[1:] if argv is None else list(argv)

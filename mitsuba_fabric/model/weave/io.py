@@ -232,6 +232,14 @@ class WifDraft:
     tieup: dict[int, tuple[int, ...]] | None
     treadling: tuple[tuple[int, ...], ...] | None
     liftplan: tuple[tuple[int, ...], ...] | None
+    #: per warp end / weft pick: display sRGB in [0, 1] from the colour table (None: no colours)
+    warp_colours: tuple[tuple[float, float, float], ...] | None = None
+    weft_colours: tuple[tuple[float, float, float], ...] | None = None
+    #: thread spacing and thickness in mm ([WARP] / [WEFT] Spacing, Thickness, Units; None: not given)
+    warp_spacing: float | None = None
+    weft_spacing: float | None = None
+    warp_thickness: float | None = None
+    weft_thickness: float | None = None
 
     def shafts_per_pick(self) -> tuple[tuple[int, ...], ...]:
         """Shafts moved by each pick: LIFTPLAN if present, else TIEUP x TREADLING."""
@@ -406,9 +414,106 @@ def parse_wif(text: str, *, source: str = "<wif>") -> WifDraft:
         # a liftplan-only draft may declare Treadles=0 (no treadles: the liftplan lifts the shafts)
         treadles = pos_int("WEAVING", "Treadles", *get("WEAVING", "Treadles"), lo=0) or None  # type: ignore[misc]
 
+    palette = _wif_palette(S, src, pos_int)
+    colours = {side: _wif_thread_colours(S, src, side, n, palette, pos_int)
+               for side, n in (("WARP", ends), ("WEFT", picks))}
+    sizes = {side: _wif_thread_sizes(S, src, side) for side in ("WARP", "WEFT")}
     return WifDraft(source=src, version=version.strip(), rising_shed=rising, shafts=shafts,
                     treadles=treadles, ends=ends, picks=picks, threading=threading, tieup=tieup,
-                    treadling=treadling, liftplan=liftplan)
+                    treadling=treadling, liftplan=liftplan,
+                    warp_colours=colours["WARP"], weft_colours=colours["WEFT"],
+                    warp_spacing=sizes["WARP"][0], weft_spacing=sizes["WEFT"][0],
+                    warp_thickness=sizes["WARP"][1], weft_thickness=sizes["WEFT"][1])
+
+
+#: WIF length units in mm
+_WIF_UNITS = {"centimeters": 10.0, "centimetres": 10.0, "inches": 25.4, "decipoints": 25.4 / 720.0}
+
+
+def _wif_palette(S, src, pos_int) -> dict[int, tuple[float, float, float]] | None:
+    """[COLOR TABLE] entries scaled by [COLOR PALETTE] Range (default 0,255) to [0, 1]."""
+    table = S.get("COLOR TABLE")
+    if not table:
+        return None
+    lo, hi = 0.0, 255.0
+    rng = S.get("COLOR PALETTE", {}).get("range")
+    if rng is not None:
+        parts = [p.strip() for p in rng[0].split(",")]
+        if len(parts) != 2 or not all(re.fullmatch(r"\d+", p) for p in parts) or int(parts[1]) <= int(parts[0]):
+            raise WeaveError(f"{src}: [COLOR PALETTE] key 'Range' (line {rng[1]}): expected 'low,high' "
+                             f"integers with low < high, got {rng[0]!r}")
+        lo, hi = float(parts[0]), float(parts[1])
+    out = {}
+    for k, (v, ln) in table.items():
+        index = pos_int("COLOR TABLE", k, k, ln)
+        parts = [p.strip() for p in v.split(",")]
+        if len(parts) != 3 or not all(re.fullmatch(r"\d+", p) and lo <= int(p) <= hi for p in parts):
+            raise WeaveError(f"{src}: [COLOR TABLE] key '{k}' (line {ln}): expected r,g,b integers in "
+                             f"[{lo:g}, {hi:g}], got {v!r}")
+        out[index] = tuple((int(p) - lo) / (hi - lo) for p in parts)
+    return out
+
+
+def _wif_thread_colours(S, src, side, n, palette, pos_int):
+    """Colour of each thread of ``side``: [WARP COLORS] / [WEFT COLORS] entries, else [WARP] Color."""
+    default = S.get(side, {}).get("color")
+    per_thread = S.get(f"{side} COLORS", {})
+    if palette is None:
+        if default is not None or per_thread:
+            where = f"[{side}] Color" if default is not None else f"[{side} COLORS]"
+            raise WeaveError(f"{src}: {where} names colours but there is no [COLOR TABLE]")
+        return None
+
+    def look_up(section, key, value, ln):
+        index = pos_int(section, key, value.split(",")[0], ln)
+        if index not in palette:
+            raise WeaveError(f"{src}: [{section}] key '{key}' (line {ln}): colour {index} is not in "
+                             f"[COLOR TABLE] (entries {min(palette)} to {max(palette)})")
+        return palette[index]
+    base = look_up(side, "Color", *default) if default is not None else None
+    colours = [base] * n
+    for k, (v, ln) in per_thread.items():
+        t = pos_int(f"{side} COLORS", k, k, ln)
+        if t > n:
+            raise WeaveError(f"{src}: [{side} COLORS] key '{k}' (line {ln}): thread {t} exceeds "
+                             f"[{side}] Threads = {n}")
+        colours[t - 1] = look_up(f"{side} COLORS", k, v, ln)
+    if any(c is None for c in colours):
+        missing = colours.index(None) + 1
+        raise WeaveError(f"{src}: {side.lower()} thread {missing} has no colour: give [{side}] Color or "
+                         f"a [{side} COLORS] entry for it")
+    return tuple(colours)
+
+
+def _wif_thread_sizes(S, src, side) -> tuple[float | None, float | None]:
+    """([side] Spacing, Thickness) in mm; Units default centimeters (with a warning when a size is given)."""
+    sec = S.get(side, {})
+    given = {k: sec[k] for k in ("spacing", "thickness") if k in sec}
+    if not given:
+        return None, None
+    if "units" in sec:
+        unit = sec["units"][0].strip().lower()
+        if unit not in _WIF_UNITS:
+            raise WeaveError(f"{src}: [{side}] key 'Units' (line {sec['units'][1]}): expected "
+                             f"centimeters, inches or decipoints, got {sec['units'][0]!r}")
+    else:
+        unit = "centimeters"
+        warnings.warn(FabricWarning(f"{src}: [{side}] gives a thread size without Units; assuming centimeters"),
+                      stacklevel=3)
+    out = []
+    for key in ("spacing", "thickness"):
+        if key not in given:
+            out.append(None)
+            continue
+        v, ln = given[key]
+        try:
+            x = float(v)
+        except ValueError:
+            x = float("nan")
+        if not (x > 0 and x < float("inf")):
+            raise WeaveError(f"{src}: [{side}] key '{key.capitalize()}' (line {ln}): expected a number > 0, got {v!r}")
+        out.append(x * _WIF_UNITS[unit])
+    return out[0], out[1]
 
 
 def read_wif(path: str | os.PathLike) -> WifDraft:
