@@ -125,3 +125,28 @@ def test_bad_drafts_are_one_line(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and re.search(message, err), err
         assert not (tmp_path / "s.xml").exists()
+
+
+def test_drafts_written_by_pyweaving_read_and_import(mi, tmp_path, monkeypatch):
+    """Drafts written by another library (PyPI ``pyweaving``: ``key = value``, ``Rising Shed =
+    True``, colour tables, ``Units = Inches`` without a spacing; its lift-plan draft declares
+    ``Treadles = 0``) read to the drawdown pyweaving itself computes, and import."""
+    import builtins
+
+    import pyweaving.wif as pw
+    from pyweaving import WarpThread
+    from pyweaving.generators.twill import twill
+    # pyweaving 0.0.7 opens its output in binary mode (Python 2): give its writer a text file
+    monkeypatch.setattr(pw, "open", lambda f, mode="r": builtins.open(f, mode.replace("b", "")), raising=False)
+    draft = twill(2, warp_color=(200, 30, 30), weft_color=(20, 20, 120))
+    own = np.array([[isinstance(draft.compute_drawdown_at((end, pick)), WarpThread) for end in range(len(draft.warp))]
+                    for pick in range(len(draft.weft))], np.uint8)
+    for name, liftplan in (("treadled.wif", False), ("liftplan.wif", True)):
+        pw.WIFWriter(draft).write(str(tmp_path / name), liftplan=liftplan)
+        d = read_wif(tmp_path / name)
+        assert np.array_equal(d.drawdown, own), name
+        assert d.warp_colours[0] == (200 / 255, 30 / 255, 30 / 255) and d.weft_colours[0] == (20 / 255, 20 / 255, 120 / 255)
+        assert (d.treadles is None) == liftplan
+        assert main(["import", str(tmp_path / name), "-o", str(tmp_path / f"{name}.xml")]) == 0
+    text = (tmp_path / "liftplan.wif.xml").read_text()
+    assert re.search(r'name="warp1.bsdf"><string name="reflectance" value="#c81e1e"/>', text)
