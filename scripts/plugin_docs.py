@@ -4,7 +4,8 @@ docs/scene_reference.md, so that the parameter reference cannot drift from the c
     python scripts/plugin_docs.py            # rewrite docs/scene_reference.md
     python scripts/plugin_docs.py --check    # exit 1 (naming the file) when it is out of date
 
-The docstrings are read with ``ast`` (nothing is imported, no Mitsuba needed). Table syntax, as in
+The docstrings are read with ``ast`` (nothing is imported, no Mitsuba needed); the fabric's
+editable numbers come from the parameter table, ``mitsuba_fabric/model/parameters.py``. Table syntax, as in
 Mitsuba's own plugins, with five cells per entry (names, type, range, default, meaning)::
 
     .. pluginparameters::
@@ -137,12 +138,46 @@ def render_plugin(heading: str, doc: str) -> str:
     return "\n".join(out) + "\n"
 
 
+def _number(x) -> str:
+    if isinstance(x, int) and x >= 1024 and x & (x - 1) == 0:
+        return f"2^{x.bit_length() - 1}"
+    return f"{x:g}"
+
+
+def _range(p) -> str:
+    if p.lo is None and p.hi is None:
+        return "any"
+    if p.hi is None:
+        return f"{'>' if p.lo_open else '>='} {_number(p.lo)}"
+    return f"{'(' if p.lo_open else '['}{_number(p.lo)}, {_number(p.hi)}{')' if p.hi_open else ']'}"
+
+
+def render_editable_numbers() -> str:
+    """The fabric's editable numbers, from the one table the parser's ranges, ``mi.traverse`` and
+    the viewer read (:mod:`mitsuba_fabric.model.parameters`; plain Python, no Mitsuba)."""
+    sys.path.insert(0, str(ROOT))
+    from mitsuba_fabric.model.parameters import FABRIC, YARN
+    out = ["## Editable numbers (`mi.traverse`)", "",
+           "Every number below reaches the kernels as data. `mi.traverse(scene)` lists it under the",
+           "fabric's id and its proxy's BSDF: `<id>.bsdf.<key>`, a yarn type's as `<id>.bsdf.<y>.<key>`",
+           "(see docs/model.md, *Editing through `mi.traverse`*). Generated from",
+           "`mitsuba_fabric/model/parameters.py`.", "",
+           "| key | type | range | unit | meaning |", "|---|---|---|---|---|"]
+    for prefix, table in (("", FABRIC), ("<y>.", YARN)):
+        for p in table:
+            kind = "integer" if p.kind is int else "float"
+            out.append(f"| `{prefix}{p.key}` | {kind} | {_cell(_range(p))} | {p.unit} | {_cell(p.doc)} |")
+    return "\n".join(out) + "\n"
+
+
 def render(root: Path = ROOT, sources: dict[str, str] | None = None) -> str:
     """The whole reference. ``sources`` (file -> text) replaces files' contents (for tests)."""
     parts = [HEADER]
     for heading, rel, name in PLUGINS:
         src = (sources or {}).get(rel)
         parts.append(render_plugin(heading, docstring(root / rel, name, src)))
+        if name == "create_fabric":
+            parts.append(render_editable_numbers())
     return "\n".join(parts)
 
 
