@@ -595,3 +595,48 @@ def test_non_box_filter_tests_pixels_only():
     rep = C.compare_images(cand, ref, metrics=["ztest"])
     assert [s["scale"] for s in rep.metrics["ztest"]["scales"]] == [1]
     assert any("pixel only" in n or "per pixel only" in n for n in rep.notes)
+
+
+# --------------------------------------------------------------------------------------------
+# A candidate at the port's resolution: integer multiples (box-downsampled) and windows (--crop)
+# --------------------------------------------------------------------------------------------
+def _fine(truth, rel, rng, k=2):
+    """A k-times finer candidate whose k x k block means have the noise of ``noisy(truth, rel)``:
+    (image, variance of each fine pixel)."""
+    sig = k * (rel * np.abs(truth) + 1e-3)
+    fine_truth = np.kron(truth, np.ones((k, k, 1)))
+    fine_sig = np.kron(sig, np.ones((k, k, 1)))
+    return fine_truth + rng.normal(size=fine_truth.shape) * fine_sig, fine_sig ** 2
+
+
+def test_an_integer_multiple_candidate_is_box_downsampled():
+    rng = np.random.default_rng(31)
+    r, rv = noisy(fabric(), REL_REF, rng)
+    ref = Layers({"rgb": r, "variance": rv}, metadata={"reconstruction_filter": "box"})
+    for k in (2, 3):
+        c, cv = _fine(fabric(), REL_CAND, rng, k)
+        rep = C.compare_images(Layers({"rgb": c, "variance": cv, "depth": np.zeros(c.shape[:2])}), ref)
+        assert rep.passed and rep.shape == (H, W), rep.summary()
+        assert any(f"box-downsampled {k}x" in n and "depth" in n for n in rep.notes), rep.notes
+    shifted, sv = _fine(fabric(dx=0.5), REL_CAND, rng)            # half a reference pixel
+    assert not C.compare_images(Layers({"rgb": shifted, "variance": sv}), ref).passed
+    c, cv = _fine(fabric(), REL_CAND, rng)
+    with pytest.raises(C.CompareInputError, match=r"resolution mismatch: .* is 127x96, .* integer multiple"):
+        C.compare_images({"rgb": c[:, :-1]}, ref)
+    gauss = Layers(dict(ref), metadata={"reconstruction_filter": "gaussian"})
+    with pytest.raises(C.CompareInputError, match="reconstruction filter is 'gaussian'"):
+        C.compare_images({"rgb": c, "variance": cv}, gauss)
+
+
+def test_a_window_of_the_reference_is_compared_with_crop():
+    rng = np.random.default_rng(32)
+    r, rv = noisy(fabric(), REL_REF, rng)
+    ref = {"rgb": r, "variance": rv}
+    c, cv = noisy(fabric()[8:32, 16:48], REL_CAND, rng)
+    rep = C.compare_images({"rgb": c, "variance": cv}, ref, crop=(16, 8, 32, 24))
+    assert rep.passed and rep.shape == (24, 32), rep.summary()
+    assert not C.compare_images({"rgb": c, "variance": cv}, ref, crop=(20, 8, 32, 24)).passed   # the wrong window
+    fc, fcv = _fine(fabric()[8:32, 16:48], REL_CAND, rng)                                       # and 2x finer
+    assert C.compare_images({"rgb": fc, "variance": fcv}, ref, crop=(16, 8, 32, 24)).passed
+    with pytest.raises(C.CompareInputError, match=r"--crop 40,8,32,24 is outside the reference \(64x48\)"):
+        C.compare_images({"rgb": c}, ref, crop=(40, 8, 32, 24))

@@ -351,6 +351,53 @@ def _scales(scales, cand, ref) -> tuple[int, ...]:
     return DEFAULT_SCALES
 
 
+def fit_to_reference(cand, ref, crop=None):
+    """(candidate, reference, notes) of one size. ``crop`` = (x, y, width, height) in reference
+    pixels: the candidate shows that window of the reference, which is cut to it. A candidate
+    k times the (cut) reference's size in both directions is box-downsampled by k: its pixel
+    means averaged over k x k blocks, their variances summed and divided by k^4, its spp times
+    k^2. That is exactly what a k times coarser film gives when the reference's reconstruction
+    filter is a box (refused otherwise). The candidate's AOV layers are not compared then (ids and
+    depths do not average)."""
+    notes = []
+    if crop is not None:
+        x, y, w, h = (int(v) for v in crop)
+        H, W = ref.shape
+        if w < 1 or h < 1 or x < 0 or y < 0 or x + w > W or y + h > H:
+            raise CompareInputError(f"--crop {x},{y},{w},{h} is outside the reference ({W}x{H}): "
+                                    f"need x, y >= 0, width, height >= 1, x + width <= {W}, y + height <= {H}")
+        ref = mio.Layers({k: np.asarray(v)[y:y + h, x:x + w] for k, v in ref.items()}, metadata=_meta(ref),
+                         path=getattr(ref, "path", None), source_format=getattr(ref, "source_format", None))
+        notes.append(f"reference cut to the window x={x}, y={y}, {w}x{h}")
+    (H, W), (Hc, Wc) = ref.shape, cand.shape
+    if (Hc, Wc) == (H, W):
+        return cand, ref, notes
+    k = Hc // H
+    if k < 2 or Hc != k * H or Wc != k * W:
+        raise CompareInputError(
+            f"resolution mismatch: candidate {_name(cand, 'candidate')} is {Wc}x{Hc}, reference "
+            f"{_name(ref, 'reference')} is {W}x{H} (WxH); a candidate may be the same size or an integer "
+            f"multiple of it (2x, 3x, ...) in both directions, and --crop X,Y,W,H compares a window")
+    filt = str(_meta(ref).get("reconstruction_filter", "box")).lower()
+    if filt != "box":
+        raise CompareInputError(f"reference {_name(ref, 'reference')}: its reconstruction filter is '{filt}'; "
+                                f"a {Wc}x{Hc} candidate can be box-downsampled exactly only to a box-filtered reference")
+
+    def blocks(a):
+        a = np.asarray(a, np.float64)
+        return a.reshape(H, k, W, k, *a.shape[2:])
+    out = mio.Layers({"rgb": blocks(cand["rgb"]).mean(axis=(1, 3))}, metadata=dict(_meta(cand)),
+                     path=getattr(cand, "path", None), source_format=getattr(cand, "source_format", None))
+    if "variance" in cand:
+        out["variance"] = blocks(cand["variance"]).sum(axis=(1, 3)) / k ** 4
+    if "spp" in out.metadata:
+        out.metadata["spp"] = str(int(float(out.metadata["spp"])) * k * k)
+    dropped = sorted(set(cand) - {"rgb", "variance", "alpha"})
+    notes.append(f"candidate box-downsampled {k}x (from {Wc}x{Hc})"
+                 + (f"; its AOV layers ({', '.join(dropped)}) are not compared" if dropped else ""))
+    return out, ref, notes
+
+
 def _quantisation_variance(rgb_linear: np.ndarray) -> np.ndarray:
     """Variance of uniform 8-bit sRGB quantisation error, mapped to linear (width^2/12)."""
     code = np.round(mio.srgb_oetf(rgb_linear) * 255.0)
@@ -375,7 +422,8 @@ def _layer2d(layers, key, who, shape):
 def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray],
                    thresholds: Mapping[str, Any] | Iterable[str] | None = None,
                    metrics: Iterable[str] | None = None, *, dynamic_range: str = "auto",
-                   variance_mode: str = "auto", scales: Iterable[int] | None = None) -> Report:
+                   variance_mode: str = "auto", scales: Iterable[int] | None = None,
+                   crop: tuple[int, int, int, int] | None = None) -> Report:
     """Compare a candidate image against a reference.
 
     Parameters
@@ -407,6 +455,14 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
     """
     th = parse_thresholds(thresholds)
     wanted, explicit = _parse_metrics(metrics)
+    _rgb(cand, "candidate"), _rgb(ref, "reference")
+    fit_notes: list[str] = []
+    if not isinstance(cand, mio.Layers):
+        cand = mio.Layers(cand)
+    if not isinstance(ref, mio.Layers):
+        ref = mio.Layers(ref)
+    if crop is not None or cand.shape != ref.shape:
+        cand, ref, fit_notes = fit_to_reference(cand, ref, crop)
     c_rgb = _rgb(cand, "candidate")
     r_rgb = _rgb(ref, "reference")
     cname, rname = _name(cand, "candidate"), _name(ref, "reference")
@@ -430,7 +486,7 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
     checks: list[Check] = []
     mets: dict[str, Any] = {}
     skipped: dict[str, str] = {}
-    notes: list[str] = []
+    notes: list[str] = list(fit_notes)
     maps: dict[str, np.ndarray] = {}
     reported: list[dict] = []
 
@@ -697,6 +753,13 @@ CIEDE2000 and AOV checks (coverage IoU, depth, normals, yarn index).
 Exit status: 0 pass, 1 fail, 2 usage or input error."""
 
 
+def _crop_window(text: str) -> tuple[int, int, int, int]:
+    parts = text.split(",")
+    if len(parts) != 4 or not all(p.strip().isdigit() for p in parts):
+        raise argparse.ArgumentTypeError(f"must be X,Y,W,H (four integers >= 0), got {text!r}")
+    return tuple(int(p) for p in parts)
+
+
 def _threshold_help() -> str:
     return ", ".join(f"{k}={v}" for k, v in DEFAULT_THRESHOLDS.items())
 
@@ -719,6 +782,9 @@ def _configure(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--variance-mode", choices=("auto", *VARIANCE_MODES), default="auto",
                    help="candidate variance model (default auto: robust = max(reference variance x "
                         "ref spp / cand spp, candidate's own pass variance); see docs/oracle.md)")
+    p.add_argument("--crop", type=_crop_window, metavar="X,Y,W,H",
+                   help="the candidate shows this window of the reference (reference pixels); a candidate "
+                        "an integer multiple of the (window's) size is box-downsampled to it")
     p.add_argument("--quiet", "-q", action="store_true", help="print only the final result line")
     p.add_argument("--profile", default="default", help="threshold profile: default, realtime "
                    "(see mitsuba_fabric.oracle.profiles); --thresholds override it")
@@ -756,9 +822,13 @@ def run(args: argparse.Namespace) -> int:
         if profile not in PROFILES:
             return _err(f"--profile {profile}: unknown; allowed: {', '.join(PROFILES)}")
         th = with_overrides(profile, args.thresholds, parse_thresholds)
+        fit_notes = []
+        if getattr(args, "crop", None) is not None or cand.shape != ref.shape:
+            cand, ref, fit_notes = fit_to_reference(cand, ref, getattr(args, "crop", None))
         report = compare_images(cand, ref, th, args.metric or profile_metrics(profile, cand, ref),
                                 dynamic_range=args.dynamic_range,
                                 variance_mode=getattr(args, "variance_mode", "auto"))
+        report.notes[:0] = fit_notes
         report.candidate, report.reference = args.candidate, args.reference
         if args.heatmap:
             info = write_heatmap(report, args.heatmap, args.heatmap_kind,
