@@ -56,7 +56,7 @@ import numpy as np
 __all__ = [
     "ImageIOError", "Layers", "VECTOR_LAYERS", "write_exr", "read_exr", "write_png_srgb",
     "write_png_uint8", "read_png_srgb", "read_image", "srgb_oetf", "srgb_eotf",
-    "layer_channel_names",
+    "layer_channel_names", "atomic_write",
 ]
 
 #: Layers whose 3-component channels are named X, Y, Z instead of R, G, B.
@@ -127,7 +127,7 @@ def srgb_eotf(encoded: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # Atomic writing
 # --------------------------------------------------------------------------------------------
-def _atomic_write(path: str | os.PathLike, writer: Callable[[str], None]) -> None:
+def atomic_write(path: str | os.PathLike, writer: Callable[[str], None]) -> None:
     """Call ``writer(tmp_path)`` then atomically move tmp_path to ``path``."""
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
@@ -270,7 +270,7 @@ def write_exr(path: str | os.PathLike, layers: Mapping[str, np.ndarray],
         except Exception as e:  # OpenEXR raises RuntimeError/TypeError with terse messages
             raise ImageIOError(f"{path}: failed to write EXR: {e}") from e
 
-    _atomic_write(path, _write)
+    atomic_write(path, _write)
 
 
 def _check_readable(path: str, kind: str) -> bytes:
@@ -370,7 +370,7 @@ def write_png_uint8(path: str | os.PathLike, data: np.ndarray) -> None:
     def _write(tmp: str) -> None:
         img.save(tmp, format="PNG")
 
-    _atomic_write(path, _write)
+    atomic_write(path, _write)
 
 
 def write_png_srgb(path: str | os.PathLike, rgb_linear: np.ndarray,

@@ -9,6 +9,7 @@ an environment and a directional light.
 """
 from __future__ import annotations
 
+import math
 import os
 import sys
 
@@ -21,6 +22,7 @@ SECTION_RATIO = 0.6
 #: colours of the two sides when the draft has no colour table
 PLAIN_COLOURS = {"warp": (0.78, 0.72, 0.59), "weft": (0.55, 0.48, 0.35)}
 FILM = (480, 360)
+FOV = 35.0          # degrees
 SPP = 16
 
 
@@ -61,13 +63,13 @@ def draft_scene(draft, weave_ref: str, repeats: int = 1) -> str:
                       f'<float name="{name}.radius_height" value="{SECTION_RATIO * half:g}"/>',
                       f'<bsdf type="yarn" name="{name}.bsdf"><string name="reflectance" value="{colour}"/></bsdf>']
     extent = max(n_ends * s_warp, n_picks * s_weft)
-    d = 0.75 * extent / 0.3153 + 2.0 * max(w_warp, w_weft)      # tan(35 deg / 2) = 0.3153
+    d = 0.75 * extent / math.tan(math.radians(FOV / 2)) + 2.0 * max(w_warp, w_weft)
     body = "\n        ".join(lines)
     return f"""<scene version="3.0.0">
     <!-- imported from the weaving draft {os.path.basename(weave_ref)} -->
     <integrator type="fabric_path"><integer name="max_depth" value="4"/></integrator>
     <sensor type="perspective">
-        <float name="fov" value="35"/>
+        <float name="fov" value="{FOV:g}"/>
         <transform name="to_world"><lookat origin="0, {-0.35 * d:.4g}, {d:.4g}" target="0, 0, 0" up="0, 1, 0"/></transform>
         <sampler type="independent"><integer name="sample_count" value="{SPP}"/></sampler>
         <film type="hdrfilm"><integer name="width" value="{FILM[0]}"/><integer name="height" value="{FILM[1]}"/>
@@ -96,6 +98,7 @@ def add_subparser(sub):
 
 def cmd_import(args) -> int:
     from .arguments import writable_output
+    from ..imageio import atomic_write
     from ..model.weave.io import read_wif
     why = writable_output(args.output)
     if why:
@@ -104,10 +107,10 @@ def cmd_import(args) -> int:
     draft = read_wif(args.draft)
     out_dir = os.path.dirname(os.path.abspath(args.output))
     text = draft_scene(draft, os.path.relpath(os.path.abspath(args.draft), out_dir), args.repeats)
-    tmp = args.output + ".tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, args.output)
+    def write(tmp):
+        with open(tmp, "w") as f:
+            f.write(text)
+    atomic_write(args.output, write)
     print(f"wrote {args.output}: {draft.ends * args.repeats} ends x {draft.picks * args.repeats} picks, "
           f"{'colours from the draft' if draft.warp_colours else 'no colour table: two plain colours'}")
     return 0

@@ -456,13 +456,11 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
     th = parse_thresholds(thresholds)
     wanted, explicit = _parse_metrics(metrics)
     _rgb(cand, "candidate"), _rgb(ref, "reference")
-    fit_notes: list[str] = []
     if not isinstance(cand, mio.Layers):
         cand = mio.Layers(cand)
     if not isinstance(ref, mio.Layers):
         ref = mio.Layers(ref)
-    if crop is not None or cand.shape != ref.shape:
-        cand, ref, fit_notes = fit_to_reference(cand, ref, crop)
+    cand, ref, fit_notes = fit_to_reference(cand, ref, crop)
     c_rgb = _rgb(cand, "candidate")
     r_rgb = _rgb(ref, "reference")
     cname, rname = _name(cand, "candidate"), _name(ref, "reference")
@@ -822,9 +820,8 @@ def run(args: argparse.Namespace) -> int:
         if profile not in PROFILES:
             return _err(f"--profile {profile}: unknown; allowed: {', '.join(PROFILES)}")
         th = with_overrides(profile, args.thresholds, parse_thresholds)
-        fit_notes = []
-        if getattr(args, "crop", None) is not None or cand.shape != ref.shape:
-            cand, ref, fit_notes = fit_to_reference(cand, ref, getattr(args, "crop", None))
+        # (fitted first: the profile's metrics depend on the layers that remain)
+        cand, ref, fit_notes = fit_to_reference(cand, ref, getattr(args, "crop", None))
         report = compare_images(cand, ref, th, args.metric or profile_metrics(profile, cand, ref),
                                 dynamic_range=args.dynamic_range,
                                 variance_mode=getattr(args, "variance_mode", "auto"))
@@ -856,7 +853,7 @@ def _write_text_atomic(path: str, text: str) -> None:
     def _w(tmp):
         with open(tmp, "w") as f:
             f.write(text)
-    mio._atomic_write(path, _w)
+    mio.atomic_write(path, _w)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,6 +9,7 @@ only the registry still holds are dropped whenever a fabric is registered or loo
 from __future__ import annotations
 
 import sys
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 from ..model.description import FabricDescription
@@ -97,14 +98,14 @@ def _prune() -> None:
 _OWN_TRACES = [0]
 
 
-class own_trace:
+@contextmanager
+def own_trace():
     """``with own_trace():`` around the tracing of a ``fabric_path`` render: the proxies' BSDFs
     traced outside one belong to another integrator's render (see ``FabricParameters``)."""
-
-    def __enter__(self):
-        _OWN_TRACES[0] += 1
-
-    def __exit__(self, *exc):
+    _OWN_TRACES[0] += 1
+    try:
+        yield
+    finally:
         _OWN_TRACES[0] -= 1
 
 
