@@ -640,3 +640,27 @@ def test_a_window_of_the_reference_is_compared_with_crop():
     assert C.compare_images({"rgb": fc, "variance": fcv}, ref, crop=(16, 8, 32, 24)).passed
     with pytest.raises(C.CompareInputError, match=r"--crop 40,8,32,24 is outside the reference \(64x48\)"):
         C.compare_images({"rgb": c}, ref, crop=(40, 8, 32, 24))
+
+
+def test_cli_crop_and_a_finer_candidate(files, tmp_path, capsys):
+    """``compare --crop``: a window of the reference passes, with its AOVs; a 2x finer window
+    is downsampled to it; a malformed window is one line, exit 2."""
+    rng = np.random.default_rng(33)
+    win = (slice(8, 32), slice(16, 48))
+    c, cv = noisy(fabric()[win], REL_CAND, rng)
+    mio.write_exr(tmp_path / "win.exr", {"rgb": c, "variance": cv, **{k: v[win] for k, v in _aovs().items()}})
+    assert C.main([str(tmp_path / "win.exr"), str(files / "ref.exr"), "--crop", "16,8,32,24", "-q"]) == 0
+    assert C.main([str(tmp_path / "win.exr"), str(files / "ref.exr"), "--crop", "20,8,32,24", "-q"]) == 1
+    fc, fcv = _fine(fabric()[win], REL_CAND, rng)
+    mio.write_exr(tmp_path / "fine.exr", {"rgb": fc, "variance": fcv})
+    capsys.readouterr()
+    assert C.main([str(tmp_path / "fine.exr"), str(files / "ref.exr"), "--crop", "16,8,32,24", "--json", "-"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["resolution"] == {"width": 32, "height": 24}
+    assert any("box-downsampled 2x" in n for n in rep["notes"]) and any("window" in n for n in rep["notes"])
+    from mitsuba_fabric.cli import main as cli_main
+    with pytest.raises(SystemExit) as e:
+        cli_main(["compare", str(tmp_path / "win.exr"), str(files / "ref.exr"), "--crop", "16,8"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "X,Y,W,H" in err, err
