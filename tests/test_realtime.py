@@ -352,10 +352,10 @@ def test_far_field_statistics_name_the_yarn_on_top():
     _, _, _, type_id, _ = ff.surface(o + d * t)
     assert np.all(np.array(hit))
     types = np.array(type_id).astype(np.int64)
-    alb = np.array([lod._albedo0(data.bsdfs[fd.fibre_bsdf[t]]) for t in range(len(desc.yarn_types))])
+    alb = np.array([lod.normal_albedo(data.bsdfs[fd.fibre_bsdf[t]]) for t in range(len(desc.yarn_types))])
     for t_id, t in enumerate(desc.yarn_types):
         if t.has_cover:
-            alb[t_id] = t.cover_bandwidth * lod._albedo0(data.bsdfs[fd.cover_bsdf[t_id]]) + (1 - t.cover_bandwidth) * alb[t_id]
+            alb[t_id] = t.cover_bandwidth * lod.normal_albedo(data.bsdfs[fd.cover_bsdf[t_id]]) + (1 - t.cover_bandwidth) * alb[t_id]
     got = tex[i % tex.shape[0], j % tex.shape[1], :3]
     agree = np.mean(np.all(np.abs(got - alb[types]) < 1e-5, axis=1))
     assert agree > 0.95, agree

@@ -720,6 +720,34 @@ class _ZoneLayer(_LayerBase):
             return None
         return ops.gather(self.zone_tab, label)
 
+    def _blend_along(self, t):
+        return _blend_flat(t, self.P.flat, self.P.squeeze) if self.own_pick else _blend(t)
+
+    def row_candidates(self, i, l, j0, j1, x0, x1, t, blend, dblend, end_cut):
+        """The slot's wefts in pick row ``i`` at ``l`` along it, between ends j0 and j1 (at x0, x1;
+        ``t`` the position between them, ``blend`` its half-cosine weight): two candidates
+        (present, label, centre-line height, its slope, end-cut distance) -- A the weft crossing
+        j0 (and j1 if the same run), B a different weft crossing j1 -- and the compression at the
+        nearer crossing (None: the layer is never compressed)."""
+        P = self.P
+        half = P.half
+        lmask = (1 << self.label_bits) - 1
+        c0, c1 = self.grid(i, j0), self.grid(i, j1)
+        k0, k1 = c0 & lmask, c1 & lmask
+        if self.own_pick:
+            h0, h1 = self._placed(i, j0, c0), self._placed(i, j1, c1)
+        else:
+            h0 = self._height(c0 >> self.label_bits)
+            h1 = self._height(c1 >> self.label_bits)
+        same = k1 == k0
+        hA1 = ops.select(same, h1, h0)
+        cands = [(k0 != 0, k0, h0 + (hA1 - h0) * blend, (hA1 - h0) * dblend * P.inv_s_c,
+                  ops.maximum(end_cut, ops.select(same, -BIG, l - (x0 + half)))),
+                 ((k1 != 0) & ~same, k1, h1, h1 * 0.0,
+                  ops.maximum(end_cut, (x1 - half) - l))]
+        press = self._pressing(i, j0, j1, c0, c1, t) if self.compressed else None
+        return cands, press
+
     def evaluate(self, p, want_surface=False, direction=None, cell=None):
         """The slot's field at ``p`` (fabric frame, or relative to crossing ``cell``)."""
         P = self.P
@@ -741,33 +769,15 @@ class _ZoneLayer(_LayerBase):
         right = ops.select(j1 < P.c_last, (x1 + half) - l, BIG)
         best = ops.minimum(best, self._along_ray(ops.minimum(left, right), dirs, 1))
         t = ops.clip((l - x0) * P.inv_s_c, 0.0, 1.0)
-        if self.own_pick:
-            blend, dblend = _blend_flat(t, P.flat, P.squeeze)
-        else:
-            blend, dblend = _blend(t)
+        blend, dblend = self._blend_along(t)
         zloc = l - x0
         end_cut = self._end_cut(l, kc)
-        lmask = (1 << self.label_bits) - 1
 
         def row(k, *state):
             # the pick row below (k = 0) or above (k = 1) a
             i, yi = ops.pick(k, i0, i1), ops.pick(k, y0, y1)
             v = a - yi
-            c0, c1 = self.grid(i, j0), self.grid(i, j1)
-            k0, k1 = c0 & lmask, c1 & lmask
-            if self.own_pick:
-                h0, h1 = self._placed(i, j0, c0), self._placed(i, j1, c1)
-            else:
-                h0 = self._height(c0 >> self.label_bits)
-                h1 = self._height(c1 >> self.label_bits)
-            same = k1 == k0
-            # candidate A: the weft crossing j0 (and j1 if the same run); B: a different weft at j1
-            hA1 = ops.select(same, h1, h0)
-            cands = [(k0 != 0, k0, h0 + (hA1 - h0) * blend, (hA1 - h0) * dblend * P.inv_s_c,
-                      ops.maximum(end_cut, ops.select(same, -BIG, l - (x0 + half)))),
-                     ((k1 != 0) & ~same, k1, h1, h1 * 0.0,
-                      ops.maximum(end_cut, (x1 - half) - l))]
-            press = self._pressing(i, j0, j1, c0, c1, t) if self.compressed else None
+            cands, press = self.row_candidates(i, l, j0, j1, x0, x1, t, blend, dblend, end_cut)
 
             def candidate(m, *state):
                 valid, label, h, dh, cut = (ops.pick(m, *values) for values in zip(*cands))

@@ -47,7 +47,7 @@ GRADIENT_MIN_ULPS = 64
 MAX_SIDE = 4096
 
 
-def _albedo0(p) -> np.ndarray:
+def normal_albedo(p) -> np.ndarray:
     """Albedo at normal incidence of a BSDF table entry (as shading.bsdf_albedo at cos = 1)."""
     rho = np.asarray(p.rho, np.float64)
     if p.kind == 2:
@@ -96,9 +96,9 @@ def statistics(fd, bsdfs, defects=()) -> tuple[np.ndarray, int, int, bool]:
     # per-type albedo at normal incidence (a covered yarn mixes in its cover)
     type_alb = []
     for t_id, t in enumerate(desc.yarn_types):
-        a = _albedo0(bsdfs[fd.fibre_bsdf[t_id]])
+        a = normal_albedo(bsdfs[fd.fibre_bsdf[t_id]])
         if t.has_cover:
-            a = t.cover_bandwidth * _albedo0(bsdfs[fd.cover_bsdf[t_id]]) + (1 - t.cover_bandwidth) * a
+            a = t.cover_bandwidth * normal_albedo(bsdfs[fd.cover_bsdf[t_id]]) + (1 - t.cover_bandwidth) * a
         type_alb.append(a)
     type_alb = np.asarray(type_alb, np.float32)
     out = np.zeros((H, W, 7), np.float32)

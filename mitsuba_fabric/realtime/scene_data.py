@@ -112,7 +112,7 @@ class SceneData:
     relaxation: float
 
 
-def _bsdf_params(b) -> BSDFParams:
+def bsdf_params(b) -> BSDFParams:
     import mitsuba as mi
     cls = b.class_name() if hasattr(b, "class_name") else type(b).__name__
     if hasattr(b, "conductors"):           # metal_cover
@@ -237,7 +237,7 @@ def extract(scene) -> SceneData:
         k = id(b)
         if k not in keys:
             keys[k] = len(bsdfs)
-            bsdfs.append(_bsdf_params(b))
+            bsdfs.append(bsdf_params(b))
         return keys[k]
 
     lights, ambient, rects = [], [0.0, 0.0, 0.0], []
@@ -300,7 +300,7 @@ def extract(scene) -> SceneData:
             raise FabricError(f"realtime: native shape {name} is not supported (rectangle only)")
         if s.is_emitter():
             continue                        # an area light: drawn as a light, not a surface
-        b = _bsdf_params(s.bsdf())
+        b = bsdf_params(s.bsdf())
         rects.append(Rect(_mat(mi.traverse(s)["to_world"]).tolist(), b.rho))
     del proxies
 
