@@ -5,7 +5,7 @@ import os
 import sys
 import time
 
-from .jobs.arguments import OneLineParser, positive, resolution, scene_defines, writable_output
+from .jobs.arguments import OneLineParser, film_resolution, positive, scene_defines, writable_output
 from .jobs.arguments import seed as _seed
 from .jobs.arguments import spp as _spp
 
@@ -20,11 +20,17 @@ def _add_render(sub):
     p.add_argument("--spp", type=_spp, help="samples per pixel, 1 to 2^20 (default: the scene's sampler)")
     p.add_argument("--passes", type=positive, help="independent passes (default: min(spp, 8), more when one "
                    "pass would trace over 2^25 samples at once); >= 2 gives a variance layer")
-    p.add_argument("--resolution", type=resolution, help="film size WxH, each side <= 16384 and at most "
-                   "4096x4096 pixels (default: the scene's film)")
+    p.add_argument("--resolution", type=film_resolution, help="film size WxH, each side <= 16384 and at most "
+                   "4096x4096 pixels unless rendered in --crop windows of at most that (default: the scene's film)")
     p.add_argument("--variant", help="Mitsuba variant (default: cuda_ad_rgb if a GPU is usable, else llvm_ad_rgb)")
     p.add_argument("--seed", type=_seed, default=0, help="random seed in [0, 2^32 - 1] (default 0); pass k "
                    "uses a 64-bit hash of (seed, k) reduced to 32 bits")
+    p.add_argument("--crop", metavar="X,Y,W,H", help="render only this window of the film (pixels); "
+                   "with --shard, merge stitches the windows into the whole film, which may then exceed the "
+                   "single-render size limit")
+    p.add_argument("--shard", metavar="I/N", help="render only the I-th (0-based) of N blocks of the passes "
+                   "and write their images to OUT.shard.npz for `mitsuba-fabric merge` (seeds are those of "
+                   "the unsplit render, so shards never share one)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
                    help="set a scene <default> parameter, e.g. -D spp=64")
@@ -34,7 +40,6 @@ def _add_render(sub):
 def cmd_render(args) -> int:
     import mitsuba_fabric as mf
     from .model.errors import FabricError
-    from mitsuba_fabric.imageio import write_exr, write_png_srgb
 
     variant = args.variant or mf.default_variant()
     try:
@@ -43,26 +48,57 @@ def cmd_render(args) -> int:
         print(f"error: --variant {variant}: {e}", file=sys.stderr)
         return 2
     from .jobs import render as R
+    from .jobs import shards as S
 
     out = args.output[:-4] if args.output.lower().endswith(".exr") else args.output
-    for path in (out + ".exr", out + ".png"):
-        why = writable_output(path)
-        if why:
-            print(f"error: {why}", file=sys.stderr)
-            return 2
     try:
+        shard = S.parse_shard(args.shard) if args.shard else None
+        crop = S.parse_crop(args.crop) if args.crop else None
         defines = scene_defines(args.defines)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if args.resolution and crop is None:
+        try:
+            R.check_resolution(*args.resolution)
+        except FabricError as e:
+            print(f"error: --resolution: {e}", file=sys.stderr)
+            return 2
+    outputs = [out + S.SHARD_SUFFIX] if shard else [out + ".exr", out + ".png"]
+    for path in outputs:
+        why = writable_output(path)
+        if why:
+            print(f"error: {why}", file=sys.stderr)
+            return 2
     t_start = time.perf_counter()
     try:
-        scene = R.load_scene(args.scene, args.resolution, **defines)
-        w0, h0 = scene.sensors()[0].film().crop_size()
-        R.check_resolution(int(w0), int(h0))
+        scene = R.load_scene(args.scene, args.resolution, crop, **defines)
+        film = scene.sensors()[0].film()
+        fw, fh = (int(v) for v in film.size())
+        w0, h0 = (int(v) for v in film.crop_size())
+        R.check_resolution(w0, h0)
         spp = args.spp or scene.sensors()[0].sampler().sample_count()
-        result = R.render_passes(scene, spp, args.passes, args.seed, progress=not args.no_progress)
+        pass_range = None
+        if shard is not None:
+            pass_range = S.shard_passes(len(R.pass_plan(spp, args.passes, w0 * h0)), *shard)
+        result = R.render_passes(scene, spp, args.passes, args.seed, progress=not args.no_progress,
+                                 pass_range=pass_range)
         aovs = R.pixel_centre_aovs(scene)
+        meta = {"scene": os.path.abspath(args.scene), "seed": args.seed, "variant": variant,
+                "reconstruction_filter": R.filter_name(scene)} | S.provenance(args.scene, defines, [args.command, *args.argv])
+        if shard is not None:
+            crop = crop or (0, 0, fw, fh)
+            meta |= {"spp": spp, "passes": result.passes, "film_size": [fw, fh], "crop": list(crop),
+                     "shard": list(shard)}
+            S.write_shard(outputs[0], meta, result, aovs)
+            print(f"wrote {outputs[0]} (shard {shard[0]}/{shard[1]}: passes {pass_range.start}..{pass_range.stop - 1} "
+                  f"of {result.passes}, {sum(n for _, n, _ in result.pass_images)} of {spp} spp, "
+                  f"window {crop[0]},{crop[1]},{crop[2]}x{crop[3]} of {fw}x{fh}, {variant})")
+            return 0
+        meta |= {"resolution": f"{w0}x{h0}", "wall_seconds": f"{time.perf_counter() - t_start:.3f}"}
+        if crop is not None:
+            meta |= {"crop": ",".join(map(str, crop)), "film_size": f"{fw}x{fh}"}
+        mean_steps = R.write_render(out, result, aovs, meta)
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
@@ -71,34 +107,7 @@ def cmd_render(args) -> int:
               file=sys.stderr)
         return 1
     wall = time.perf_counter() - t_start
-    layers = {"rgb": result.rgb}
-    if result.variance is not None:
-        layers["variance"] = result.variance[..., :3]
-    layers.update({k: v for k, v in aovs.items() if k != "exhausted"})   # unresolved rays: component 3
-    steps_channel = "sdf_steps.Y" if "sdf_steps.Y" in result.channels else None
-    mean_steps = float(result.layer(steps_channel).mean()) if steps_channel else float(aovs["sdf_steps"].mean())
-    h, w = result.rgb.shape[:2]
-    meta = {"scene": os.path.abspath(args.scene), "spp": result.spp, "passes": result.passes,
-            "seed": args.seed, "variant": variant, "resolution": f"{w}x{h}",
-            "render_seconds": f"{result.seconds:.3f}", "wall_seconds": f"{wall:.3f}",
-            "mean_sdf_steps_per_camera_ray": f"{mean_steps:.3f}",
-            "variance_dof": str(result.passes - 1),
-            "reconstruction_filter": R.filter_name(scene),
-            "unresolved_rays": " ".join(f"{k}={v}" for k, v in result.budget_exhausted.items())} | R.versions()
-    # both files are written under temporary names and renamed at the end: never a partial pair
-    tmp_exr, tmp_png = f"{out}.exr.part{os.getpid()}", f"{out}.png.part{os.getpid()}"
-    try:
-        write_exr(tmp_exr, layers, {k: str(v) for k, v in meta.items()})
-        write_png_srgb(tmp_png, result.rgb)
-        os.replace(tmp_exr, out + ".exr")
-        os.replace(tmp_png, out + ".png")
-    except (OSError, ValueError) as e:
-        for p in (tmp_exr, tmp_png):
-            if os.path.exists(p):
-                os.remove(p)
-        print(f"error: cannot write {out}.exr / {out}.png: {getattr(e, 'strerror', None) or e}", file=sys.stderr)
-        return 1
-    print(f"wrote {out}.exr and {out}.png ({w}x{h}, {result.spp} spp in {result.passes} passes, {variant})")
+    print(f"wrote {out}.exr and {out}.png ({w0}x{h0}, {result.spp} spp in {result.passes} passes, {variant})")
     print(f"render time {result.seconds:.2f} s (wall time {wall:.2f} s incl. loading and compilation); "
           f"mean SDF steps per camera ray {mean_steps:.2f}")
     ex = result.budget_exhausted
@@ -123,6 +132,8 @@ def main(argv=None) -> int:
     add_export(sub)
     from .jobs.wif_import import add_subparser as add_import
     add_import(sub)
+    from .jobs.shards import add_subparser as add_merge
+    add_merge(sub)
     from mitsuba_fabric.realtime.cli import add_subparsers as add_realtime_commands
     add_realtime_commands(sub)
     argv = sys.argv[1:] if argv is None else list(argv)

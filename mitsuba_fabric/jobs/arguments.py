@@ -56,14 +56,24 @@ def spp(text: str) -> int:
     return int_in(1, MAX_SPP, "a positive integer")(text)
 
 
-def resolution(text: str) -> tuple[int, int]:
-    """``WxH`` within :func:`.render.check_resolution`'s limits (checked before anything is allocated)."""
-    from ..model.errors import FabricError
-    from .render import check_resolution
+def film_resolution(text: str) -> tuple[int, int]:
+    """``WxH`` with each side within :func:`.render.check_resolution`'s limit; the pixel count is
+    not limited (a film rendered in windows, ``--crop``, may be larger than one render)."""
+    from .render import MAX_SIDE
     m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
     if not m or int(m.group(1)) < 1 or int(m.group(2)) < 1:
         raise argparse.ArgumentTypeError(f"must look like 640x480 (positive integers), got {text!r}")
     w, h = int(m.group(1)), int(m.group(2))
+    if not (w <= MAX_SIDE and h <= MAX_SIDE):
+        raise argparse.ArgumentTypeError(f"resolution {w}x{h}: each side must be in [1, {MAX_SIDE}]")
+    return w, h
+
+
+def resolution(text: str) -> tuple[int, int]:
+    """``WxH`` within :func:`.render.check_resolution`'s limits (checked before anything is allocated)."""
+    from ..model.errors import FabricError
+    from .render import check_resolution
+    w, h = film_resolution(text)
     try:
         check_resolution(w, h)
     except FabricError as e:

@@ -119,6 +119,14 @@ class SceneXML:
                 d.set("value", str(height))
         return self
 
+    def set_crop(self, x: int, y: int, width: int, height: int):
+        """Every film renders only the window (x, y, width, height) of its pixels."""
+        for film in self.films():
+            for name, value in (("crop_offset_x", x), ("crop_offset_y", y), ("crop_width", width),
+                                ("crop_height", height)):
+                self._set(film, "integer", name, value)
+        return self
+
     def to_string(self) -> str:
         return ET.tostring(self.root, encoding="unicode")
 
@@ -180,18 +188,23 @@ def load_scene_string(text: str, *, source: str = "scene", base_dir: str | None 
             resolver.append(p)
 
 
-def load_scene(path: str, resolution: tuple[int, int] | None = None, **defaults):
-    """Load a scene XML; ``resolution`` = (width, height) overrides every film's size.
-    Raises FabricError with the parser's message (at the user's line) on failure."""
+def load_scene(path: str, resolution: tuple[int, int] | None = None, crop=None, **defaults):
+    """Load a scene XML; ``resolution`` = (width, height) overrides every film's size, ``crop`` =
+    (x, y, width, height) renders a window of it. Raises FabricError with the parser's message
+    (at the user's line) on failure."""
     doc = SceneXML(path)
-    if resolution is None:
+    if resolution is None and crop is None:
         with open(doc.path, encoding="utf-8") as f:       # the user's own text: lines are exact
             text = f.read()
         return load_scene_string(text, source=doc.path, base_dir=os.path.dirname(doc.path), **defaults)
     try:
-        doc.set_resolution(*resolution)
+        if resolution is not None:
+            doc.set_resolution(*resolution)
+        if crop is not None:
+            doc.set_crop(*crop)
     except FabricError:
-        raise FabricError(f"{path}: --resolution given but the scene has no <film>") from None
+        raise FabricError(f"{path}: {'--resolution' if resolution else '--crop'} given but the scene has "
+                          "no <film>") from None
     return doc.load(**defaults)
 
 
@@ -231,6 +244,8 @@ class RenderResult:
     pass_seconds: list[float] = field(default_factory=list)
     #: rays that met an unresolved fabric segment (both step budgets spent), by kind
     budget_exhausted: dict = field(default_factory=lambda: {"camera": 0, "bounce": 0, "shadow": 0})
+    #: a shard's passes (k, spp of pass k, float32 image), see :func:`render_passes`
+    pass_images: list | None = None
 
     def layer(self, name: str) -> np.ndarray:
         return self.mean[..., self.channels.index(name)]
@@ -252,19 +267,41 @@ def film_channels(scene) -> list[str]:
     return base + list(integrator.aov_names())
 
 
-def render_passes(scene, spp: int, passes: int | None = None, seed: int = 0, progress=True) -> RenderResult:
-    """Render ``spp`` samples per pixel in ``passes`` independent passes (different seeds).
+class PassAccumulator:
+    """Mean and variance of the mean of pass images added in pass order: the spp-weighted mean,
+    and Var[mean] = s^2 / passes with s^2 the unbiased variance of the pass images. One render and
+    a merge of its shards add the same float32 images in the same order with the same float64
+    operations, so their results are bit-identical."""
 
-    Returns the mean image and the per-pixel variance of that mean, estimated from the spread of
-    the pass means: Var[mean] = s^2 / passes with s^2 the unbiased variance of the pass images.
-    Pass k uses the seed :func:`pass_seed` (seed, k). ``passes`` None = :func:`default_passes`."""
-    import mitsuba as mi
+    def __init__(self, spp: int, passes: int):
+        self.spp, self.passes = spp, passes
+        self.added = 0
+        self.acc = self.acc1 = self.acc2 = None
 
+    def add(self, n: int, image: np.ndarray) -> None:
+        a = np.asarray(image, dtype=np.float64)
+        w = n / self.spp
+        self.acc = a * w if self.acc is None else self.acc + a * w          # spp-weighted mean
+        self.acc1 = a if self.acc1 is None else self.acc1 + a                 # the pass means' spread
+        self.acc2 = a * a if self.acc2 is None else self.acc2 + a * a
+        self.added += 1
+
+    def result(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """(mean, variance of the mean or None for one pass), float32."""
+        assert self.added == self.passes, (self.added, self.passes)
+        variance = None
+        if self.passes > 1:
+            m = self.acc1 / self.passes
+            var_pass = (self.acc2 - self.passes * np.square(m)) / (self.passes - 1)
+            variance = (np.maximum(var_pass, 0.0) / self.passes).astype(np.float32)
+        return self.acc.astype(np.float32), variance
+
+
+def pass_plan(spp: int, passes: int | None, pixels: int) -> list[int]:
+    """Samples per pixel of each pass (``passes`` None = :func:`default_passes`); FabricError (one
+    line) for an spp or pass count out of range."""
     if not 1 <= spp <= MAX_SPP:
         raise FabricError(f"--spp = {spp}: must be in [1, {MAX_SPP}]")
-    w, h = scene.sensors()[0].film().crop_size()
-    check_resolution(int(w), int(h))
-    pixels = int(w) * int(h)
     if passes is None:
         passes = default_passes(spp, pixels)
     if passes < 1 or passes > spp:
@@ -274,43 +311,89 @@ def render_passes(scene, spp: int, passes: int | None = None, seed: int = 0, pro
         raise FabricError(f"--passes = {passes}: {per_pass[0]} spp per pass x {pixels} pixels is over "
                           f"{MAX_SAMPLES_PER_PASS} samples at once; use --passes >= "
                           f"{-(-spp // max(1, MAX_SAMPLES_PER_PASS // pixels))}")
-    pass_seeds = [pass_seed(seed, k) for k in range(passes)]
+    return per_pass
+
+
+def render_passes(scene, spp: int, passes: int | None = None, seed: int = 0, progress=True,
+                  pass_range: range | None = None) -> RenderResult:
+    """Render ``spp`` samples per pixel in ``passes`` independent passes (different seeds).
+
+    Returns the mean image and the per-pixel variance of that mean (:class:`PassAccumulator`).
+    Pass k uses the seed :func:`pass_seed` (seed, k). ``passes`` None = :func:`default_passes`.
+    With ``pass_range`` (a shard of the render) only those passes are rendered; the result then
+    holds their images (``pass_images``: (k, spp of pass k, float32 image)) and no mean."""
+    import mitsuba as mi
+
+    w, h = scene.sensors()[0].film().crop_size()
+    check_resolution(int(w), int(h))
+    per_pass = pass_plan(spp, passes, int(w) * int(h))
+    passes = len(per_pass)
+    shard = pass_range is not None
+    ks = range(passes) if pass_range is None else pass_range
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=spp, unit="spp", desc="rendering", leave=True, dynamic_ncols=True)
-    acc = acc1 = acc2 = None
+        bar = tqdm(total=sum(per_pass[k] for k in ks), unit="spp", desc="rendering", leave=True,
+                   dynamic_ncols=True)
+    acc = None if shard else PassAccumulator(spp, passes)
+    images = []
     integrator = scene.integrator()
     counts = hasattr(integrator, "budget_exhausted")
     if counts:
         integrator.reset_budget_counts()
     t0 = time.perf_counter()
     times = []
-    for k, n in enumerate(per_pass):
+    for k in ks:
         tp = time.perf_counter()
-        img = mi.render(scene, spp=n, seed=pass_seeds[k])
-        a = np.array(img, dtype=np.float64)
+        img = np.array(mi.render(scene, spp=per_pass[k], seed=pass_seed(seed, k)), dtype=np.float32)
         times.append(time.perf_counter() - tp)
-        w = n / spp
-        acc = a * w if acc is None else acc + a * w          # spp-weighted mean
-        acc1 = a if acc1 is None else acc1 + a                 # for the spread of the pass means
-        acc2 = a * a if acc2 is None else acc2 + a * a
+        if shard:
+            images.append((k, per_pass[k], img))
+        else:
+            acc.add(per_pass[k], img)
         if bar is not None:
-            bar.update(n)
+            bar.update(per_pass[k])
     if bar is not None:
         bar.close()
     seconds = time.perf_counter() - t0
-    variance = None
-    if passes > 1:
-        m = acc1 / passes
-        var_pass = (acc2 - passes * np.square(m)) / (passes - 1)   # unbiased variance of a pass
-        variance = np.maximum(var_pass, 0.0) / passes              # ... of the mean of the passes
+    mean, variance = (None, None) if shard else acc.result()
     channels = film_channels(scene)
-    if len(channels) != acc.shape[-1]:
-        channels = [f"C{i}" for i in range(acc.shape[-1])]
-    exhausted = integrator.budget_exhausted if counts else {"camera": 0, "bounce": 0, "shadow": 0}
-    return RenderResult(acc.astype(np.float32), None if variance is None else variance.astype(np.float32),
-                        channels, spp, passes, seconds, times, exhausted)
+    n_channels = (images[0][2] if shard else mean).shape[-1]
+    if len(channels) != n_channels:
+        channels = [f"C{i}" for i in range(n_channels)]
+    exhausted = dict(integrator.budget_exhausted) if counts else {"camera": 0, "bounce": 0, "shadow": 0}
+    return RenderResult(mean, variance, channels, spp, passes, seconds, times, exhausted,
+                        pass_images=images if shard else None)
+
+
+def write_render(out: str, result: RenderResult, aovs: dict, meta: dict) -> float:
+    """Write ``out.exr`` (rgb, variance of the mean, the pixel-centre AOVs; ``meta`` and the
+    render's own figures in the header) and the sRGB preview ``out.png``, both under temporary
+    names renamed at the end (never a partial pair). Returns the mean SDF steps per camera ray.
+    FabricError (one line) when they cannot be written."""
+    from ..imageio import write_exr, write_png_srgb
+    layers = {"rgb": result.rgb}
+    if result.variance is not None:
+        layers["variance"] = result.variance[..., :3]
+    layers.update({k: v for k, v in aovs.items() if k != "exhausted"})   # unresolved rays: component 3
+    steps = result.layer("sdf_steps.Y") if "sdf_steps.Y" in result.channels else aovs["sdf_steps"]
+    mean_steps = float(np.mean(steps))
+    meta = {k: str(v) for k, v in meta.items()} | {
+        "spp": str(result.spp), "passes": str(result.passes), "variance_dof": str(result.passes - 1),
+        "render_seconds": f"{result.seconds:.3f}", "mean_sdf_steps_per_camera_ray": f"{mean_steps:.3f}",
+        "unresolved_rays": " ".join(f"{k}={v}" for k, v in result.budget_exhausted.items())}
+    tmp_exr, tmp_png = f"{out}.exr.part{os.getpid()}", f"{out}.png.part{os.getpid()}"
+    try:
+        write_exr(tmp_exr, layers, meta)
+        write_png_srgb(tmp_png, result.rgb)
+        os.replace(tmp_exr, out + ".exr")
+        os.replace(tmp_png, out + ".png")
+    except (OSError, ValueError) as e:
+        for p in (tmp_exr, tmp_png):
+            if os.path.exists(p):
+                os.remove(p)
+        raise FabricError(f"cannot write {out}.exr / {out}.png: {getattr(e, 'strerror', None) or e}") from None
+    return mean_steps
 
 
 def pixel_centre_aovs(scene, sensor_index: int = 0, keep_points: bool = False, **settings) -> dict[str, np.ndarray]:

@@ -1,0 +1,292 @@
+"""Renders split into shards and merged: ``render --shard I/N`` renders the I-th of N contiguous
+blocks of a render's passes (pass k has the seed ``pass_seed(seed, k)`` whichever shard renders
+it, so shards never share a seed) and writes their images, unaveraged, to ``OUT.shard.npz``;
+``merge OUT SHARD...`` adds every pass in pass order with the render's own accumulator, so the
+mean, the variance of the mean and ``variance_dof`` are bit-identical to one unsplit render of the
+same passes, whatever the order the shards are given in. Shards of film windows (``--crop``) are
+stitched into the whole film, which may exceed the single-render size limit (the shards of one
+window alone give that window's image).
+
+Every shard records what it was rendered from: the scene's SHA-256 and those of the files it
+references, the ``-D`` values, spp, passes, seed, variant, film size, the renderer's sources and
+the Mitsuba / Dr.Jit versions; ``merge`` refuses shards that differ in any of them, with one line.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+
+from ..imageio import atomic_write
+from ..model.errors import FabricError
+
+SHARD_FORMAT = "mitsuba-fabric shard 1"
+SHARD_SUFFIX = ".shard.npz"
+#: metadata every shard of one merge must share
+IDENTITY = ("scene_sha256", "assets_sha256", "defines", "spp", "passes", "seed", "variant", "film_size",
+            "reconstruction_filter", "channels", "renderer_sources_sha256", "mitsuba", "drjit")
+#: largest side of a merged (stitched) film
+MAX_FILM_SIDE = 65536
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """``I/N`` with 0 <= I < N (the shard index is 0-based, as Slurm array task ids)."""
+    m = re.fullmatch(r"\s*(\d+)\s*/\s*(\d+)\s*", text)
+    if not m or int(m.group(2)) < 1 or int(m.group(1)) >= int(m.group(2)):
+        raise ValueError(f"--shard {text!r}: must be I/N with 0 <= I < N (e.g. 0/4)")
+    return int(m.group(1)), int(m.group(2))
+
+
+def parse_crop(text: str) -> tuple[int, int, int, int]:
+    m = re.fullmatch(r"\s*(\d+)\s*,\s*(\d+)\s*,\s*(\d+)\s*,\s*(\d+)\s*", text)
+    if not m or int(m.group(3)) < 1 or int(m.group(4)) < 1:
+        raise ValueError(f"--crop {text!r}: must be X,Y,W,H (integers, W and H >= 1)")
+    return tuple(int(g) for g in m.groups())
+
+
+def shard_passes(passes: int, index: int, count: int) -> range:
+    """The contiguous block of passes shard ``index`` of ``count`` renders (sizes differ by at
+    most one); FabricError when there are more shards than passes."""
+    if count > passes:
+        raise FabricError(f"--shard {index}/{count}: more shards than passes ({passes}); use N <= {passes} "
+                          "or more --passes")
+    lo = index * passes // count
+    return range(lo, (index + 1) * passes // count)
+
+
+# ------------------------------------------------------------------------------------------------
+# provenance
+
+
+def file_sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def scene_assets(scene_path: str) -> dict[str, str]:
+    """{path relative to the scene's folder: SHA-256} of every file the scene XML names (string
+    values that are existing files: masks, weave images, WIF drafts, meshes, textures)."""
+    import xml.etree.ElementTree as ET
+    base = os.path.dirname(os.path.abspath(scene_path))
+    out = {}
+    for el in ET.parse(scene_path).getroot().iter():
+        value = el.get("value") or el.get("filename")
+        if el.tag not in ("string", "include") or not value or "$" in value:
+            continue
+        path = os.path.join(base, value)
+        if os.path.isfile(path):
+            out[os.path.relpath(path, base)] = file_sha256(path)
+    return dict(sorted(out.items()))
+
+
+def git_commit() -> str | None:
+    """The checkout's commit (with ``-dirty`` when the package differs from it), or None."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        head = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=10)
+        if head.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "-C", here, "status", "--porcelain", "--", ".."], capture_output=True,
+                               text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head.stdout.strip() + ("-dirty" if dirty else "")
+
+
+def machine() -> str:
+    """CPU model (and the GPU's name on a CUDA variant)."""
+    cpu = "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), cpu)
+    except OSError:
+        pass
+    out = f"{cpu}, {os.cpu_count()} cores"
+    try:
+        import mitsuba as mi
+        if mi.variant() and mi.variant().startswith("cuda"):
+            import drjit as dr
+            out += f"; GPU {dr.detail.cuda_device_name() if hasattr(dr.detail, 'cuda_device_name') else 'CUDA'}"
+    except Exception:  # noqa: BLE001 (a description only: never fails a render)
+        pass
+    return out
+
+
+def provenance(scene_path: str, defines: dict, argv=None) -> dict:
+    """What a render was made from (EXR header and shard metadata)."""
+    import drjit as dr
+
+    from .reference.catalog import renderer_sources_sha256
+    from .render import versions
+    try:
+        llvm = ".".join(str(v) for v in dr.detail.llvm_version())
+    except Exception:  # noqa: BLE001
+        llvm = "unknown"
+    return {"command_line": " ".join(["mitsuba-fabric", *(sys.argv[1:] if argv is None else argv)]),
+            "scene_sha256": file_sha256(scene_path), "assets_sha256": json.dumps(scene_assets(scene_path)),
+            "defines": json.dumps(dict(sorted(defines.items()))),
+            "renderer_sources_sha256": renderer_sources_sha256(), "git_commit": git_commit() or "none",
+            "llvm": llvm, "machine": machine()} | versions()
+
+
+# ------------------------------------------------------------------------------------------------
+# shard files
+
+
+def write_shard(path: str, meta: dict, result, aovs: dict) -> None:
+    """One shard: its passes' images, the pixel-centre AOVs of its window, its metadata."""
+    arrays = {f"pass_{k}": img for k, _, img in result.pass_images}
+    arrays.update({f"aov_{name}": np.asarray(v) for name, v in aovs.items()})
+    meta = dict(meta, format=SHARD_FORMAT, pass_spp=[n for _, n, _ in result.pass_images],
+                pass_indices=[k for k, _, _ in result.pass_images], channels=result.channels,
+                render_seconds=result.seconds, budget_exhausted=result.budget_exhausted)
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+
+    def write(tmp):
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+    atomic_write(path, write)
+
+
+class Shard:
+    """A shard file, read lazily (its pass images are loaded one at a time)."""
+
+    def __init__(self, path: str):
+        self.path = path
+        try:
+            self.data = np.load(path, allow_pickle=False)
+            self.meta = json.loads(bytes(self.data["meta"]).decode())
+        except (OSError, ValueError, KeyError, json.JSONDecodeError, EOFError) as e:
+            raise FabricError(f"merge: {path}: not a shard file ({type(e).__name__}: {e})") from None
+        if self.meta.get("format") != SHARD_FORMAT:
+            raise FabricError(f"merge: {path}: not a shard file (format {self.meta.get('format')!r}, "
+                              f"expected {SHARD_FORMAT!r})")
+
+    @property
+    def crop(self) -> tuple[int, int, int, int]:
+        return tuple(self.meta["crop"])
+
+    def passes(self):
+        for k, n in zip(self.meta["pass_indices"], self.meta["pass_spp"]):
+            yield k, n, self.data[f"pass_{k}"]
+
+    def aovs(self) -> dict:
+        return {name[4:]: self.data[name] for name in self.data.files if name.startswith("aov_")}
+
+
+def _check_same(shards):
+    first = shards[0]
+    for s in shards[1:]:
+        for key in IDENTITY:
+            if s.meta.get(key) != first.meta.get(key):
+                raise FabricError(f"merge: {s.path} and {first.path} are shards of different renders: "
+                                  f"{key} differs ({str(s.meta.get(key))[:60]!r} vs {str(first.meta.get(key))[:60]!r})")
+
+
+def merge_shards(paths):
+    """(RenderResult of the whole film, pixel-centre AOVs, metadata) from shard files."""
+    from .render import PassAccumulator, RenderResult
+    if not paths:
+        raise FabricError("merge: no shard files given")
+    shards = [Shard(p) for p in paths]
+    _check_same(shards)
+    meta = shards[0].meta
+    spp, passes = meta["spp"], meta["passes"]
+    fw, fh = meta["film_size"]
+    tiles = {}
+    for s in shards:
+        tiles.setdefault(s.crop, []).append(s)
+    if len(tiles) == 1:                  # one window: its own image (as render --crop writes it)
+        x0, y0, fw, fh = next(iter(tiles))
+        tiles = {(0, 0, fw, fh): next(iter(tiles.values()))}
+    covered = np.zeros((fh, fw), np.int32)
+    mean = variance = None
+    aovs = {}
+    seconds, exhausted = 0.0, {"camera": 0, "bounce": 0, "shadow": 0}
+    for crop, group in sorted(tiles.items()):
+        x, y, w, h = crop
+        group.sort(key=lambda s: s.meta["pass_indices"][0] if s.meta["pass_indices"] else -1)
+        have = [k for s in group for k in s.meta["pass_indices"]]
+        if have != list(range(passes)):
+            missing = sorted(set(range(passes)) - set(have))
+            extra = sorted(k for k in set(have) if have.count(k) > 1)
+            what = f"passes {missing} missing" if missing else f"passes {extra} given twice"
+            raise FabricError(f"merge: window {x},{y},{w},{h}: {what} (need each of the {passes} passes once)")
+        acc = PassAccumulator(spp, passes)
+        for s in group:
+            for _, n, img in s.passes():
+                acc.add(n, img)
+            seconds += s.meta["render_seconds"]
+            for k, v in s.meta["budget_exhausted"].items():
+                exhausted[k] += v
+        m, v = acc.result()
+        if mean is None:
+            mean = np.zeros((fh, fw, m.shape[-1]), np.float32)
+            variance = None if v is None else np.zeros_like(mean)
+        mean[y:y + h, x:x + w] = m
+        if v is not None:
+            variance[y:y + h, x:x + w] = v
+        for name, a in group[0].aovs().items():
+            if name not in aovs:
+                aovs[name] = np.zeros((fh, fw) + a.shape[2:], a.dtype)
+            aovs[name][y:y + h, x:x + w] = a
+        covered[y:y + h, x:x + w] += 1
+    if covered.min() != 1 or covered.max() != 1:
+        bad = "overlap" if covered.max() > 1 else "leave pixels uncovered"
+        raise FabricError(f"merge: the shards' windows {bad} of the {fw}x{fh} film (give windows that tile it)")
+    result = RenderResult(mean, variance, meta["channels"], spp, passes, seconds, [], exhausted)
+    return result, aovs, meta | {"film_size": [fw, fh]}, len(shards)
+
+
+# ------------------------------------------------------------------------------------------------
+# command line
+
+
+def add_subparser(sub):
+    p = sub.add_parser("merge", help="merge shard files (render --shard I/N) into OUT.exr and OUT.png",
+                       description="Merge the shards of one render (render --shard I/N, any order; shards of "
+                       "--crop windows are stitched into the whole film) into OUT.exr and OUT.png, exactly as "
+                       "one unsplit render of the same passes would write them. Shards of different scenes, "
+                       "assets, settings or renderer sources are refused.")
+    p.add_argument("output", help="output path (OUT or OUT.exr)")
+    p.add_argument("shards", nargs="+", help=f"shard files (*{SHARD_SUFFIX})")
+    p.set_defaults(func=cmd_merge)
+
+
+def cmd_merge(args) -> int:
+    from .arguments import writable_output
+    from .render import write_render
+    out = args.output[:-4] if args.output.lower().endswith(".exr") else args.output
+    for path in (out + ".exr", out + ".png"):
+        why = writable_output(path)
+        if why:
+            print(f"error: {why}", file=sys.stderr)
+            return 2
+    for p in args.shards:
+        if not os.path.isfile(p):
+            print(f"error: merge: shard file not found: {p}", file=sys.stderr)
+            return 2
+    try:
+        result, aovs, meta, n = merge_shards(args.shards)
+        fw, fh = meta["film_size"]
+        if fw > MAX_FILM_SIDE or fh > MAX_FILM_SIDE:
+            raise FabricError(f"merge: film {fw}x{fh}: each side must be at most {MAX_FILM_SIDE}")
+        header = {k: v for k, v in meta.items() if k not in ("format", "pass_spp", "pass_indices", "channels",
+                                                             "budget_exhausted", "render_seconds", "crop",
+                                                             "shard", "film_size")}
+        header.update({"merged_shards": str(n), "resolution": f"{fw}x{fh}"})
+        write_render(out, result, aovs, header)
+    except FabricError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print(f"wrote {out}.exr and {out}.png ({fw}x{fh}, {result.spp} spp in {result.passes} passes from {n} shards)")
+    return 0
