@@ -31,6 +31,12 @@ def _add_render(sub):
     p.add_argument("--shard", metavar="I/N", help="render only the I-th (0-based) of N blocks of the passes "
                    "and write their images to OUT.shard.npz for `mitsuba-fabric merge` (seeds are those of "
                    "the unsplit render, so shards never share one)")
+    p.add_argument("--ray", nargs="?", const="", metavar="ADDRESS", help="render the shards as Ray tasks: "
+                   "on a local Ray instance, or on the cluster at ADDRESS (needs pip install "
+                   "'mitsuba-fabric[cluster]'); shards already in OUT.shards/ are kept, then merged into OUT")
+    p.add_argument("--shards", type=positive, help="with --ray: number of shards (default: one per pass)")
+    p.add_argument("--threads", type=positive, help="CPU threads of an LLVM variant (default: every core); "
+                   "with 1 a render is reproducible bit for bit (the film's atomic adds then have one order)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
                    help="set a scene <default> parameter, e.g. -D spp=64")
@@ -49,6 +55,9 @@ def cmd_render(args) -> int:
         return 2
     from .jobs import render as R
     from .jobs import shards as S
+    if args.threads:
+        import drjit as dr
+        dr.set_thread_count(args.threads)
 
     out = args.output[:-4] if args.output.lower().endswith(".exr") else args.output
     try:
@@ -64,6 +73,12 @@ def cmd_render(args) -> int:
         except FabricError as e:
             print(f"error: --resolution: {e}", file=sys.stderr)
             return 2
+    if args.ray is not None and shard is not None:
+        print("error: --ray renders every shard itself: give --shards N, not --shard I/N", file=sys.stderr)
+        return 2
+    if args.shards is not None and args.ray is None:
+        print("error: --shards N needs --ray (one shard at a time: --shard I/N)", file=sys.stderr)
+        return 2
     outputs = [out + S.SHARD_SUFFIX] if shard else [out + ".exr", out + ".png"]
     for path in outputs:
         why = writable_output(path)
@@ -78,6 +93,8 @@ def cmd_render(args) -> int:
         w0, h0 = (int(v) for v in film.crop_size())
         R.check_resolution(w0, h0)
         spp = args.spp or scene.sensors()[0].sampler().sample_count()
+        if args.ray is not None:
+            return _render_on_ray(args, out, scene, variant, spp, crop, defines, t_start)
         pass_range = None
         if shard is not None:
             pass_range = S.shard_passes(len(R.pass_plan(spp, args.passes, w0 * h0)), *shard)
@@ -113,6 +130,38 @@ def cmd_render(args) -> int:
     ex = result.budget_exhausted
     print(f"rays out of step budget (unresolved, taken as passing through the fabric): camera {ex['camera']}, "
           f"bounce {ex['bounce']}, shadow {ex['shadow']}")
+    return 0
+
+
+def _render_on_ray(args, out, scene, variant, spp, crop, defines, t_start) -> int:
+    """``render --ray``: the shards as Ray tasks, then their merge into OUT.exr / OUT.png."""
+    from .jobs import cluster
+    from .jobs import render as R
+    from .jobs import shards as S
+    film = scene.sensors()[0].film()
+    fw, fh = (int(v) for v in film.size())
+    w0, h0 = (int(v) for v in film.crop_size())
+    passes = len(R.pass_plan(spp, args.passes, w0 * h0))
+    count = args.shards or passes
+    S.shard_passes(passes, 0, count)                   # more shards than passes: one line
+    prov = S.provenance(args.scene, defines, [args.command, *args.argv])
+    identity = {k: prov[k] for k in ("scene_sha256", "assets_sha256", "defines", "renderer_sources_sha256")} | {
+        "spp": spp, "passes": passes, "seed": args.seed, "variant": variant, "film_size": [fw, fh],
+        "crop": list(crop or (0, 0, fw, fh))}
+    render_args = [os.path.abspath(args.scene), "--spp", str(spp), "--passes", str(passes), "--seed", str(args.seed),
+                   "--variant", variant] + ([] if variant.startswith("cuda") else ["--threads", "1"])
+    if args.resolution:
+        render_args += ["--resolution", f"{args.resolution[0]}x{args.resolution[1]}"]
+    if crop:
+        render_args += ["--crop", ",".join(map(str, crop))]
+    for d in args.defines:
+        render_args += ["-D", d]
+    paths = cluster.run(render_args, out, count, identity, args.ray or None, variant.startswith("cuda"))
+    result, aovs, meta, n = S.merge_shards(paths)
+    header = S.merged_header(meta, n) | prov | {"ray": args.ray or "local",
+                                                "wall_seconds": f"{time.perf_counter() - t_start:.3f}"}
+    R.write_render(out, result, aovs, header)
+    print(f"wrote {out}.exr and {out}.png ({w0}x{h0}, {spp} spp in {passes} passes, {n} shards on Ray, {variant})")
     return 0
 
 

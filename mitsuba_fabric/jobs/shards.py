@@ -247,6 +247,14 @@ def merge_shards(paths):
     return result, aovs, meta | {"film_size": [fw, fh]}, len(shards)
 
 
+def merged_header(meta: dict, n: int) -> dict:
+    """The EXR header of a merge: the shards' shared metadata (not their own passes and timing)."""
+    own = ("format", "pass_spp", "pass_indices", "channels", "budget_exhausted", "render_seconds", "crop",
+           "shard", "film_size")
+    fw, fh = meta["film_size"]
+    return {k: v for k, v in meta.items() if k not in own} | {"merged_shards": str(n), "resolution": f"{fw}x{fh}"}
+
+
 # ------------------------------------------------------------------------------------------------
 # command line
 
@@ -280,11 +288,7 @@ def cmd_merge(args) -> int:
         fw, fh = meta["film_size"]
         if fw > MAX_FILM_SIDE or fh > MAX_FILM_SIDE:
             raise FabricError(f"merge: film {fw}x{fh}: each side must be at most {MAX_FILM_SIDE}")
-        header = {k: v for k, v in meta.items() if k not in ("format", "pass_spp", "pass_indices", "channels",
-                                                             "budget_exhausted", "render_seconds", "crop",
-                                                             "shard", "film_size")}
-        header.update({"merged_shards": str(n), "resolution": f"{fw}x{fh}"})
-        write_render(out, result, aovs, header)
+        write_render(out, result, aovs, merged_header(meta, n))
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -1,0 +1,106 @@
+"""``render --ray``: shards as Ray tasks on a local Ray instance. A task whose worker is killed
+mid-run is retried and the merged image equals an undisturbed run's bit for bit (and a
+single-threaded unsplit render's); finished shards are kept (resumable); without Ray the option
+says how to install it."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mitsuba_fabric.imageio import read_exr
+
+SCENE = str(Path(__file__).resolve().parent.parent / "scenes" / "default.xml")
+ARGS = ["--spp", "8", "--passes", "4", "--resolution", "24x16", "--no-progress"]
+
+
+def _cli(*args):
+    return [sys.executable, "-m", "mitsuba_fabric.cli", "render", SCENE, *ARGS, *map(str, args)]
+
+
+def _shard_processes(tag: str):
+    """(pid, parent pid) of the shard renders whose command line has ``tag``."""
+    out = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            cmd = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
+            ppid = int(open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        if b"--shard" in cmd and tag.encode() in cmd:
+            out.append((int(pid), ppid))
+    return out
+
+
+def _same(a, b):
+    return sorted(a) == sorted(b) and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_killed_worker_is_retried_and_the_result_is_undisturbed(tmp_path):
+    pytest.importorskip("ray", reason="Ray is in the test extra (mitsuba-fabric[cluster])")
+    calm = subprocess.run(_cli("-o", tmp_path / "calm", "--ray"), capture_output=True, text=True, timeout=600)
+    assert calm.returncode == 0, calm.stderr[-2000:]
+    one = subprocess.run(_cli("-o", tmp_path / "one", "--threads", "1"), capture_output=True, text=True,
+                         timeout=600)
+    assert one.returncode == 0, one.stderr[-2000:]
+
+    driver = subprocess.Popen(_cli("-o", tmp_path / "hit", "--ray"), stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True)
+    killed = []
+
+    def kill_shard_one():
+        deadline = time.time() + 300
+        while time.time() < deadline and driver.poll() is None:
+            for pid, ppid in _shard_processes("1/4"):
+                # the shard's render and the Ray worker running its task, mid-run
+                for victim in (ppid, pid):
+                    try:
+                        os.kill(victim, signal.SIGKILL)
+                        killed.append(victim)
+                    except ProcessLookupError:
+                        pass
+                return
+            time.sleep(0.02)
+    watcher = threading.Thread(target=kill_shard_one)
+    watcher.start()
+    log, _ = driver.communicate(timeout=600)
+    watcher.join()
+    assert killed, "the shard's processes were never seen"
+    assert driver.returncode == 0, log[-3000:]
+    calm_img, hit_img = read_exr(tmp_path / "calm.exr"), read_exr(tmp_path / "hit.exr")
+    assert _same(calm_img, hit_img)
+    assert _same(calm_img, read_exr(tmp_path / "one.exr"))
+    assert hit_img.metadata["merged_shards"] == "4" and hit_img.metadata["variance_dof"] == "3"
+
+    # resumable: a finished shard is kept, a missing one rendered again
+    os.remove(tmp_path / "hit.shards" / "shard-2-of-4.shard.npz")
+    again = subprocess.run(_cli("-o", tmp_path / "hit", "--ray"), capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and "3 of 4 shards already rendered" in again.stdout, again.stdout + again.stderr
+    assert "shard 2/4 done" in again.stdout and "shard 0/4 done" not in again.stdout
+    assert _same(calm_img, read_exr(tmp_path / "hit.exr"))
+
+
+def test_ray_missing_says_how_to_install(mi, tmp_path, monkeypatch, capsys):
+    from mitsuba_fabric.cli import main
+    monkeypatch.setitem(sys.modules, "ray", None)
+    assert main(["render", SCENE, *ARGS, "-o", str(tmp_path / "x"), "--ray"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "pip install 'mitsuba-fabric[cluster]'" in err and "\n" not in err
+    assert not (tmp_path / "x.exr").exists()
+
+
+@pytest.mark.parametrize("args,words", [(["--ray", "--shard", "0/2"], "give --shards N"),
+                                        (["--shards", "2"], "needs --ray"),
+                                        (["--ray", "--shards", "9"], "more shards than passes")])
+def test_ray_option_errors_are_one_line(mi, tmp_path, capsys, args, words):
+    from mitsuba_fabric.cli import main
+    assert main(["render", SCENE, *ARGS, "-o", str(tmp_path / "x"), *args]) in (1, 2)
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and "\n" not in err and words in err, err
