@@ -53,6 +53,7 @@ def cmd_render(args) -> int:
     except (FabricError, RuntimeError) as e:
         print(f"error: --variant {variant}: {e}", file=sys.stderr)
         return 2
+    from .jobs import provenance as PV
     from .jobs import render as R
     from .jobs import shards as S
     if args.threads:
@@ -102,7 +103,7 @@ def cmd_render(args) -> int:
                                  pass_range=pass_range)
         aovs = R.pixel_centre_aovs(scene)
         meta = {"scene": os.path.abspath(args.scene), "seed": args.seed, "variant": variant,
-                "reconstruction_filter": R.filter_name(scene)} | S.provenance(args.scene, defines, [args.command, *args.argv])
+                "reconstruction_filter": R.filter_name(scene)} | PV.provenance(args.scene, defines, [args.command, *args.argv])
         if shard is not None:
             crop = crop or (0, 0, fw, fh)
             meta |= {"spp": spp, "passes": result.passes, "film_size": [fw, fh], "crop": list(crop),
@@ -136,6 +137,7 @@ def cmd_render(args) -> int:
 def _render_on_ray(args, out, scene, variant, spp, crop, defines, t_start) -> int:
     """``render --ray``: the shards as Ray tasks, then their merge into OUT.exr / OUT.png."""
     from .jobs import cluster
+    from .jobs import provenance as PV
     from .jobs import render as R
     from .jobs import shards as S
     film = scene.sensors()[0].film()
@@ -144,7 +146,7 @@ def _render_on_ray(args, out, scene, variant, spp, crop, defines, t_start) -> in
     passes = len(R.pass_plan(spp, args.passes, w0 * h0))
     count = args.shards or passes
     S.shard_passes(passes, 0, count)                   # more shards than passes: one line
-    prov = S.provenance(args.scene, defines, [args.command, *args.argv])
+    prov = PV.provenance(args.scene, defines, [args.command, *args.argv])
     identity = {k: prov[k] for k in ("scene_sha256", "assets_sha256", "defines", "renderer_sources_sha256")} | {
         "spp": spp, "passes": passes, "seed": args.seed, "variant": variant, "film_size": [fw, fh],
         "crop": list(crop or (0, 0, fw, fh))}

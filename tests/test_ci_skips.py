@@ -34,8 +34,9 @@ def test_absent_data_fails_under_ci(tmp_path):
     assert "CI must have it" in r.stdout
 
 
-def _ci_run(tmp_path, pytest_output: str, pytest_status: int):
-    """.ci/run with its set-up lines removed and a stand-in for the test run."""
+def _ci_run(tmp_path, pytest_output: str, pytest_status: int, check_status: int = 0):
+    """.ci/run with its set-up lines removed and a stand-in for the test run (and for the
+    references check, which exits with ``check_status``)."""
     script = (HERE.parent / ".ci" / "run").read_text()
     assert "python3 -m venv .venv" in script and ".venv/bin/pip install" in script
     script = script.replace("python3 -m venv .venv", "true")
@@ -44,7 +45,8 @@ def _ci_run(tmp_path, pytest_output: str, pytest_status: int):
     (tmp_path / ".ci" / "run").write_text(script)
     fake = tmp_path / ".venv" / "bin" / "python"
     fake.parent.mkdir(parents=True)
-    fake.write_text(f"#!/usr/bin/env bash\ncat <<'OUT'\n{pytest_output}\nOUT\nexit {pytest_status}\n")
+    fake.write_text(f"#!/usr/bin/env bash\ncase \"$*\" in *'references --check'*) exit {check_status};; esac\n"
+                    f"cat <<'OUT'\n{pytest_output}\nOUT\nexit {pytest_status}\n")
     fake.chmod(0o755)
     return subprocess.run(["bash", str(tmp_path / ".ci" / "run")], capture_output=True, text=True, timeout=60)
 
@@ -57,3 +59,5 @@ def test_ci_script_reports_the_duration_and_fails_on_a_virtual_loom_skip(tmp_pat
     assert skipped.returncode == 1 and "were skipped" in skipped.stderr
     failed = _ci_run(tmp_path / "fail", "1 failed", 1)
     assert failed.returncode == 1
+    stale = _ci_run(tmp_path / "stale", "12 passed", 0, check_status=1)
+    assert stale.returncode == 1

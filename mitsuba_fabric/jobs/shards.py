@@ -13,11 +13,9 @@ the Mitsuba / Dr.Jit versions; ``merge`` refuses shards that differ in any of th
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import re
-import subprocess
 import sys
 
 import numpy as np
@@ -57,85 +55,6 @@ def shard_passes(passes: int, index: int, count: int) -> range:
                           "or more --passes")
     lo = index * passes // count
     return range(lo, (index + 1) * passes // count)
-
-
-# ------------------------------------------------------------------------------------------------
-# provenance
-
-
-def file_sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def scene_assets(scene_path: str) -> dict[str, str]:
-    """{path relative to the scene's folder: SHA-256} of every file the scene XML names (string
-    values that are existing files: masks, weave images, WIF drafts, meshes, textures)."""
-    import xml.etree.ElementTree as ET
-    base = os.path.dirname(os.path.abspath(scene_path))
-    out = {}
-    for el in ET.parse(scene_path).getroot().iter():
-        value = el.get("value") or el.get("filename")
-        if el.tag not in ("string", "include") or not value or "$" in value:
-            continue
-        path = os.path.join(base, value)
-        if os.path.isfile(path):
-            out[os.path.relpath(path, base)] = file_sha256(path)
-    return dict(sorted(out.items()))
-
-
-def git_commit() -> str | None:
-    """The checkout's commit (with ``-dirty`` when the package differs from it), or None."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    try:
-        head = subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True, text=True,
-                              timeout=10)
-        if head.returncode != 0:
-            return None
-        dirty = subprocess.run(["git", "-C", here, "status", "--porcelain", "--", ".."], capture_output=True,
-                               text=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return head.stdout.strip() + ("-dirty" if dirty else "")
-
-
-def machine() -> str:
-    """CPU model (and the GPU's name on a CUDA variant)."""
-    cpu = "unknown CPU"
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), cpu)
-    except OSError:
-        pass
-    out = f"{cpu}, {os.cpu_count()} cores"
-    try:
-        import mitsuba as mi
-        if mi.variant() and mi.variant().startswith("cuda"):
-            import drjit as dr
-            out += f"; GPU {dr.detail.cuda_device_name() if hasattr(dr.detail, 'cuda_device_name') else 'CUDA'}"
-    except Exception:  # noqa: BLE001 (a description only: never fails a render)
-        pass
-    return out
-
-
-def provenance(scene_path: str, defines: dict, argv=None) -> dict:
-    """What a render was made from (EXR header and shard metadata)."""
-    import drjit as dr
-
-    from .reference.catalog import renderer_sources_sha256
-    from .render import versions
-    try:
-        llvm = ".".join(str(v) for v in dr.detail.llvm_version())
-    except Exception:  # noqa: BLE001
-        llvm = "unknown"
-    return {"command_line": " ".join(["mitsuba-fabric", *(sys.argv[1:] if argv is None else argv)]),
-            "scene_sha256": file_sha256(scene_path), "assets_sha256": json.dumps(scene_assets(scene_path)),
-            "defines": json.dumps(dict(sorted(defines.items()))),
-            "renderer_sources_sha256": renderer_sources_sha256(), "git_commit": git_commit() or "none",
-            "llvm": llvm, "machine": machine()} | versions()
 
 
 # ------------------------------------------------------------------------------------------------

@@ -8,12 +8,12 @@ files of scene ``NAME`` are ``<out>/NAME.exr`` (layers ``rgb``, ``variance``, ``
 """
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ...model.errors import FabricError
+from ..provenance import file_sha256, renderer_sources_sha256, scene_assets  # noqa: F401 (references' metadata)
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 _CATALOG_IN_REPO = Path("scenes") / "reference" / "catalog.json"
@@ -58,30 +58,6 @@ class SceneEntry:
 
     def scene_sha256(self) -> str:
         return file_sha256(self.path)
-
-
-def file_sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        h.update(f.read())
-    return h.hexdigest()
-
-
-def renderer_sources_sha256() -> str:
-    """Hash of the renderer's Python sources (geometry, tracer, integrator, BSDFs): a reference
-    made with other sources may be stale. Excludes the jobs, the oracle, image I/O and the CLI."""
-    pkg = REPO_ROOT / "mitsuba_fabric"
-    files = sorted(pkg.glob("*.py"))
-    for sub in ("model", "field", "tracing", "plugins"):
-        files += sorted((pkg / sub).rglob("*.py"))
-    skip = {"cli.py", "imageio.py"}
-    h = hashlib.sha256()
-    for p in files:
-        if p.name in skip:
-            continue
-        h.update(str(p.relative_to(pkg)).encode())
-        h.update(p.read_bytes())
-    return h.hexdigest()
 
 
 def _pos_int(entry, key, value):
@@ -165,13 +141,32 @@ def read_reference(entry: SceneEntry, out_dir=DEFAULT_OUT):
     return layers, json.loads(meta.read_text())
 
 
+def waiver(entry: SceneEntry, recorded: str | None, current: str) -> str | None:
+    """The catalogue's reason for keeping ``entry``'s reference although it was rendered on
+    renderer sources ``recorded`` and the checkout's are ``current``: a waiver names both hashes
+    (so the next change of the rendering path needs a new one), or None."""
+    for w in entry.extra.get("waivers", []):
+        if w.get("renderer_sources_sha256") == recorded and w.get("checked_with") == current and w.get("reason"):
+            return w["reason"]
+    return None
+
+
 def stale_reasons(entry: SceneEntry, meta: dict) -> list[str]:
-    """Why a reference may not match the current scene file / renderer (empty if it matches)."""
+    """Why a reference may not match the current scene file, the files it names or the renderer
+    (empty if it matches, or where the catalogue waives a renderer change with its reason)."""
     why = []
     if meta.get("scene_sha256") != entry.scene_sha256():
         why.append(f"scene file {entry.path.name} changed since the reference was rendered")
-    if meta.get("renderer_sources_sha256") != renderer_sources_sha256():
-        why.append("renderer sources (geometry/tracer/integrator/BSDF modules) changed since the "
+    assets = meta.get("assets_sha256")
+    if assets is None:
+        why.append("no SHA-256 of the scene's files (masks, weave images) recorded")
+    elif assets != scene_assets(str(entry.path)):
+        now = scene_assets(str(entry.path))
+        changed = sorted(k for k in set(now) | set(assets) if now.get(k) != assets.get(k))
+        why.append(f"the scene's file(s) {', '.join(changed)} changed since the reference was rendered")
+    recorded, current = meta.get("renderer_sources_sha256"), renderer_sources_sha256()
+    if recorded != current and waiver(entry, recorded, current) is None:
+        why.append("the rendering path (geometry, tracer, integrator, BSDF modules) changed since the "
                    "reference was rendered")
     for key, want in (("spp", entry.spp), ("passes", entry.passes), ("seed", entry.seed)):
         if meta.get(key) != want:

@@ -60,9 +60,11 @@ def reference_layers(result, aovs) -> dict:
     return layers
 
 
-def generate(entries, out_dir=C.DEFAULT_OUT, *, variant: str, progress=True, log=print) -> list[dict]:
+def generate(entries, out_dir=C.DEFAULT_OUT, *, variant: str, progress=True, log=print,
+             command_line: str = "") -> list[dict]:
     from .. import render as R
     from ...imageio import write_exr, write_png_srgb
+    from ..provenance import git_commit, llvm_version, machine
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -83,8 +85,10 @@ def generate(entries, out_dir=C.DEFAULT_OUT, *, variant: str, progress=True, log
             "resolution": list(e.resolution), "variant": variant,
             "variance_dof": result.passes - 1, "reconstruction_filter": "box",
             "render_seconds": round(result.seconds, 3), "wall_seconds": round(wall, 3),
-            "scene_sha256": e.scene_sha256(), "renderer_sources_sha256": C.renderer_sources_sha256(),
-            "machine": {"platform": platform.platform(), "cpu_count": os.cpu_count()},
+            "scene_sha256": e.scene_sha256(), "assets_sha256": C.scene_assets(str(e.path)),
+            "renderer_sources_sha256": C.renderer_sources_sha256(), "git_commit": git_commit() or "none",
+            "command_line": command_line, "llvm": llvm_version(),
+            "machine": {"platform": platform.platform(), "cpu": machine(), "cpu_count": os.cpu_count()},
             "stats": {
                 "rgb_mean": [float(x) for x in rgb.reshape(-1, 3).mean(0)],
                 "median_relative_sigma_on_fabric": float(np.median(rel_sigma)),
@@ -180,8 +184,33 @@ def add_subparser(sub):
     p.add_argument("--list", action="store_true", help="list the scenes and exit")
     p.add_argument("--cost-table", metavar="FILE.md", help="write the section 'Reference images: settings and "
                    "the cost of converged ones' of FILE.md from the committed references' metadata, and exit")
+    p.add_argument("--check", action="store_true", help="exit 1, naming them, when references are missing or "
+                   "were rendered from another scene, scene file (masks, images) or rendering path than the "
+                   "checkout's (except where the catalogue waives a renderer change with its reason); "
+                   "renders nothing")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_references)
+
+
+def check_references(entries, out_dir) -> int:
+    """``references --check``: one line per stale or missing reference; 0 when there is none."""
+    import sys
+    bad = 0
+    for e in entries:
+        if not e.exr(out_dir).is_file() or not e.meta(out_dir).is_file():
+            why = [f"missing ({e.exr(out_dir)})"]
+        else:
+            why = C.stale_reasons(e, json.loads(e.meta(out_dir).read_text()))
+        if why:
+            bad += 1
+            print(f"stale: {e.name}: {'; '.join(why)}", file=sys.stderr)
+    if bad:
+        print(f"{bad} of {len(entries)} references are stale or missing: re-render them with "
+              f"mitsuba-fabric references --only NAME (or waive a renderer change in the catalogue)",
+              file=sys.stderr)
+        return 1
+    print(f"all {len(entries)} references match the checkout's scenes, scene files and rendering path")
+    return 0
 
 
 def cmd_references(args) -> int:
@@ -209,10 +238,13 @@ def cmd_references(args) -> int:
             print(f"{e.name:24s} {e.lighting:6s} {e.resolution[0]}x{e.resolution[1]} {e.spp:5d} spp "
                   f"{e.passes:3d} passes  {os.path.relpath(e.path)}")
         return 0
+    if args.check:
+        return check_references(entries, args.out)
     variant = args.variant or mf.default_variant()
     mf.set_variant(variant)
     try:
-        generate(entries, args.out, variant=variant, progress=not args.no_progress)
+        generate(entries, args.out, variant=variant, progress=not args.no_progress,
+                 command_line=" ".join(["mitsuba-fabric", args.command, *args.argv]))
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
