@@ -158,7 +158,7 @@ def _render_on_ray(args, out, scene, variant, spp, crop, defines, t_start) -> in
         render_args += ["--crop", ",".join(map(str, crop))]
     for d in args.defines:
         render_args += ["-D", d]
-    paths = cluster.run(render_args, out, count, identity, args.ray or None, variant.startswith("cuda"))
+    paths = cluster.run(["render", *render_args], out, count, identity, args.ray or None, variant.startswith("cuda"))
     result, aovs, meta, n = S.merge_shards(paths)
     header = S.merged_header(meta, n) | prov | {"ray": args.ray or "local",
                                                 "wall_seconds": f"{time.perf_counter() - t_start:.3f}"}

@@ -104,3 +104,29 @@ def test_ray_option_errors_are_one_line(mi, tmp_path, capsys, args, words):
     assert main(["render", SCENE, *ARGS, "-o", str(tmp_path / "x"), *args]) in (1, 2)
     err = capsys.readouterr().err.strip()
     assert err.startswith("error:") and "\n" not in err and words in err, err
+
+
+def test_references_on_ray_equal_a_single_threaded_render(tmp_path):
+    """``references --ray``: a reference's shards on a local Ray instance give the reference a
+    single-threaded render writes, bit for bit; the shards are removed once it is written."""
+    pytest.importorskip("ray", reason="Ray is in the test extra (mitsuba-fabric[cluster])")
+    import json
+    import shutil
+    root = Path(__file__).resolve().parent.parent / "scenes" / "reference"
+    shutil.copy(root / "plain_swatch_direct.xml", tmp_path / "plain_swatch_direct.xml")
+    (tmp_path / "catalog.json").write_text(json.dumps({"scenes": [
+        {"name": "plain_swatch_direct", "file": "plain_swatch_direct.xml", "lighting": "direct",
+         "resolution": [16, 12], "spp": 8, "passes": 4, "seed": 9100}]}))
+    base = [sys.executable, "-m", "mitsuba_fabric.cli", "references", "--catalog", str(tmp_path / "catalog.json"),
+            "--no-progress"]
+    ray = subprocess.run(base + ["--out", str(tmp_path / "ray"), "--ray"], capture_output=True, text=True,
+                         timeout=600)
+    assert ray.returncode == 0, ray.stdout[-2000:] + ray.stderr[-2000:]
+    one = subprocess.run(base + ["--out", str(tmp_path / "one"), "--threads", "1"], capture_output=True,
+                         text=True, timeout=600)
+    assert one.returncode == 0, one.stderr[-2000:]
+    a = read_exr(tmp_path / "ray" / "plain_swatch_direct.exr")
+    b = read_exr(tmp_path / "one" / "plain_swatch_direct.exr")
+    assert _same(a, b)
+    assert not (tmp_path / "ray" / "plain_swatch_direct.shards").exists()
+    assert json.loads((tmp_path / "ray" / "plain_swatch_direct.json").read_text())["variance_dof"] == 3

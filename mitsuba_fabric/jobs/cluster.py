@@ -36,12 +36,13 @@ def _ray():
     return ray
 
 
-def render_shard_bytes(render_args: list[str], index: int, count: int) -> bytes:
-    """Render shard ``index`` of ``count`` in a child process; the shard file's bytes. Raises
-    RuntimeError (one line: the command's error) when the render fails."""
+def render_shard_bytes(command: list[str], index: int, count: int) -> bytes:
+    """Run ``mitsuba-fabric COMMAND -o BASE --shard I/N`` (``render`` or ``references``) in a
+    child process; the shard file's bytes. Raises RuntimeError (one line: the command's error)
+    when the render fails."""
     with tempfile.TemporaryDirectory(prefix="mitsuba-fabric-shard-") as tmp:
         base = os.path.join(tmp, "shard")
-        cmd = [sys.executable, "-m", "mitsuba_fabric.cli", "render", *render_args, "-o", base,
+        cmd = [sys.executable, "-m", "mitsuba_fabric.cli", *command, "-o", base,
                "--shard", f"{index}/{count}", "--no-progress"]
         r = subprocess.run(cmd, capture_output=True, text=True)
         if r.returncode != 0:
@@ -66,10 +67,11 @@ def _reusable(path: str, identity: dict) -> bool:
     return all(meta.get(k) == identity.get(k) for k in RESUME_KEYS)
 
 
-def run(render_args: list[str], out: str, count: int, identity: dict, address: str | None, cuda: bool,
+def run(command: list[str], out: str, count: int, identity: dict, address: str | None, cuda: bool,
         log=print) -> list[str]:
-    """Render ``count`` shards on Ray into ``OUT.shards/`` (those already there are kept); their
-    paths. ``identity``: the render's settings (RESUME_KEYS but ``shard``)."""
+    """Render ``count`` shards of ``command`` (see :func:`render_shard_bytes`) on Ray into
+    ``OUT.shards/`` (those already there are kept); their paths. ``identity``: the render's
+    settings (RESUME_KEYS but ``shard``)."""
     ray = _ray()
     os.makedirs(out + ".shards", exist_ok=True)
     paths = [shard_path(out, i, count) for i in range(count)]
@@ -86,7 +88,7 @@ def run(render_args: list[str], out: str, count: int, identity: dict, address: s
                           f"{str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__}") from None
     task = ray.remote(num_cpus=0 if cuda else 1, num_gpus=1 if cuda else 0, max_retries=MAX_RETRIES,
                       retry_exceptions=True)(render_shard_bytes)
-    pending = {task.remote(render_args, i, count): i for i in todo}
+    pending = {task.remote(command, i, count): i for i in todo}
     try:
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)

@@ -24,14 +24,16 @@ from pathlib import Path
 import numpy as np
 
 from ...model.errors import FabricError
+from ..arguments import positive
 from . import catalog as C
 from .scene_edit import SceneDoc
 
 
 def render_entry(entry: C.SceneEntry, *, spp=None, passes=None, seed=None, resolution=None, crop=None,
-                 doc: SceneDoc | None = None, progress=False, integrator_aovs=False):
-    """Render a catalogue scene (or an edited copy ``doc`` of it). Returns
-    (RenderResult, pixel-centre AOVs dict, seconds including loading and compilation)."""
+                 doc: SceneDoc | None = None, progress=False, integrator_aovs=False, pass_range=None):
+    """Render a catalogue scene (or an edited copy ``doc`` of it; ``pass_range``: only those
+    passes, a shard). Returns (RenderResult, pixel-centre AOVs dict, seconds including loading
+    and compilation)."""
     from .. import render as R
     t0 = time.perf_counter()
     doc = (doc or SceneDoc(entry.path)).copy()
@@ -43,7 +45,7 @@ def render_entry(entry: C.SceneEntry, *, spp=None, passes=None, seed=None, resol
         doc.set_integrator_param("aovs", False)
     scene = doc.load()
     result = R.render_passes(scene, spp or entry.spp, passes or entry.passes,
-                             entry.seed if seed is None else seed, progress=progress)
+                             entry.seed if seed is None else seed, progress=progress, pass_range=pass_range)
     aovs = R.pixel_centre_aovs(scene)
     return result, aovs, time.perf_counter() - t0
 
@@ -60,58 +62,107 @@ def reference_layers(result, aovs) -> dict:
     return layers
 
 
-def generate(entries, out_dir=C.DEFAULT_OUT, *, variant: str, progress=True, log=print,
-             command_line: str = "") -> list[dict]:
+def entry_identity(e: C.SceneEntry, variant: str) -> dict:
+    """What a shard of ``e``'s reference must share with the others (see :mod:`..shards`)."""
     from .. import render as R
-    from ...imageio import write_exr, write_png_srgb
-    from ..provenance import git_commit, llvm_version, machine
+    w, h = e.resolution
+    return {"scene_sha256": e.scene_sha256(), "assets_sha256": json.dumps(C.scene_assets(str(e.path))),
+            "defines": "{}", "spp": e.spp, "passes": e.passes, "seed": e.seed, "variant": variant,
+            "film_size": [w, h], "crop": [0, 0, w, h], "reconstruction_filter": "box",
+            "renderer_sources_sha256": C.renderer_sources_sha256()} | R.versions()
+
+
+def render_shard(e: C.SceneEntry, shard: tuple[int, int], out_base: str, variant: str, progress=False) -> str:
+    """``references --only NAME --shard I/N -o BASE``: one shard of ``e``'s reference."""
+    from .. import shards as S
+    result, aovs, _ = render_entry(e, progress=progress, pass_range=S.shard_passes(e.passes, *shard))
+    path = out_base + S.SHARD_SUFFIX
+    S.write_shard(path, entry_identity(e, variant) | {"shard": list(shard)}, result, aovs)
+    return path
+
+
+def _render_on_ray(e: C.SceneEntry, out_dir: Path, variant: str, catalog, address, count, log):
+    """``e``'s reference as Ray tasks (:mod:`..cluster`): (RenderResult, AOVs); the shards stay in
+    ``OUT/NAME.shards/`` until the reference is written (a re-run keeps those finished)."""
+    from .. import cluster
+    from .. import shards as S
+    command = ["references", "--catalog", str(catalog), "--only", e.name, "--variant", variant]
+    cuda = variant.startswith("cuda")
+    if not cuda:
+        command += ["--threads", "1"]
+    paths = cluster.run(command, str(out_dir / e.name), count or e.passes, entry_identity(e, variant), address,
+                        cuda, log=lambda m: log(f"[{e.name}] {m}"))
+    result, aovs, _, _ = S.merge_shards(paths)
+    return result, aovs
+
+
+def generate(entries, out_dir=C.DEFAULT_OUT, *, variant: str, progress=True, log=print,
+             command_line: str = "", ray=None, shards=None, catalog=C.DEFAULT_CATALOG) -> list[dict]:
+    """Render and write each entry's reference (``ray``: an address, "" for a local Ray instance,
+    None without Ray; ``shards`` per reference with Ray, default one per pass)."""
+    import shutil
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = []
     t_all = time.perf_counter()
     for e in entries:
         log(f"[{e.name}] {e.path.name}: {e.resolution[0]}x{e.resolution[1]}, {e.spp} spp in "
-            f"{e.passes} passes, seed {e.seed}")
+            f"{e.passes} passes, seed {e.seed}" + ("" if ray is None else f", on Ray ({ray or 'local'})"))
         t0 = time.perf_counter()
-        result, aovs, _ = render_entry(e, progress=progress)
-        wall = time.perf_counter() - t0
-        layers = reference_layers(result, aovs)
-        rgb, var = layers["rgb"], layers["variance"]
-        fabric = aovs["component"] > 0
-        rel_sigma = (np.sqrt(var) / np.maximum(np.abs(rgb), 1e-3))[fabric if fabric.any() else slice(None)]
-        meta = {
-            "name": e.name, "scene": os.path.relpath(e.path, C.REPO_ROOT), "lighting": e.lighting,
-            "spp": result.spp, "passes": result.passes, "seed": e.seed,
-            "resolution": list(e.resolution), "variant": variant,
-            "variance_dof": result.passes - 1, "reconstruction_filter": "box",
-            "render_seconds": round(result.seconds, 3), "wall_seconds": round(wall, 3),
-            "scene_sha256": e.scene_sha256(), "assets_sha256": C.scene_assets(str(e.path)),
-            "renderer_sources_sha256": C.renderer_sources_sha256(), "git_commit": git_commit() or "none",
-            "command_line": command_line, "llvm": llvm_version(),
-            "machine": {"platform": platform.platform(), "cpu": machine(), "cpu_count": os.cpu_count()},
-            "stats": {
-                "rgb_mean": [float(x) for x in rgb.reshape(-1, 3).mean(0)],
-                "median_relative_sigma_on_fabric": float(np.median(rel_sigma)),
-                "p95_relative_sigma_on_fabric": float(np.percentile(rel_sigma, 95)),
-                "coverage": float((aovs["component"] > 0).mean()),
-                "mean_sdf_steps": float(aovs["sdf_steps"].mean()),
-                "nonfinite": int((~np.isfinite(result.mean)).sum()),
-            },
-        } | R.versions()
-        header = {("scene_name" if k == "name" else k): (json.dumps(v) if isinstance(v, (dict, list)) else str(v))
-                  for k, v in meta.items()}
-        write_exr(e.exr(out_dir), layers, header)
-        write_png_srgb(e.png(out_dir), rgb)
-        meta["files"] = {p.name: p.stat().st_size for p in (e.exr(out_dir), e.png(out_dir))}
-        tmp = e.meta(out_dir).with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(meta, indent=2) + "\n")
-        os.replace(tmp, e.meta(out_dir))
-        log(f"[{e.name}] {wall:.1f} s (render {result.seconds:.1f} s), median pixel sigma "
-            f"{100 * meta['stats']['median_relative_sigma_on_fabric']:.2f} % on the fabric, EXR {meta['files'][e.exr(out_dir).name] / 1024:.0f} KiB")
-        rows.append(meta)
+        if ray is None:
+            result, aovs, _ = render_entry(e, progress=progress)
+        else:
+            result, aovs = _render_on_ray(e, out_dir, variant, catalog, ray or None, shards, log)
+        rows.append(write_reference(e, result, aovs, time.perf_counter() - t0, out_dir, variant, command_line,
+                                    log))
+        if ray is not None:
+            shutil.rmtree(out_dir / f"{e.name}.shards", ignore_errors=True)
     write_index(out_dir)
     log(f"all: {time.perf_counter() - t_all:.1f} s")
     return rows
+
+
+def write_reference(e: C.SceneEntry, result, aovs, wall: float, out_dir: Path, variant: str, command_line: str,
+                    log=print) -> dict:
+    """Write ``NAME.exr``, ``NAME.png`` and ``NAME.json`` of a rendered reference; its metadata."""
+    from .. import render as R
+    from ...imageio import write_exr, write_png_srgb
+    from ..provenance import git_commit, llvm_version, machine
+    layers = reference_layers(result, aovs)
+    rgb, var = layers["rgb"], layers["variance"]
+    fabric = aovs["component"] > 0
+    rel_sigma = (np.sqrt(var) / np.maximum(np.abs(rgb), 1e-3))[fabric if fabric.any() else slice(None)]
+    meta = {
+        "name": e.name, "scene": os.path.relpath(e.path, C.REPO_ROOT), "lighting": e.lighting,
+        "spp": result.spp, "passes": result.passes, "seed": e.seed,
+        "resolution": list(e.resolution), "variant": variant,
+        "variance_dof": result.passes - 1, "reconstruction_filter": "box",
+        "render_seconds": round(result.seconds, 3), "wall_seconds": round(wall, 3),
+        "scene_sha256": e.scene_sha256(), "assets_sha256": C.scene_assets(str(e.path)),
+        "renderer_sources_sha256": C.renderer_sources_sha256(), "git_commit": git_commit() or "none",
+        "command_line": command_line, "llvm": llvm_version(),
+        "machine": {"platform": platform.platform(), "cpu": machine(), "cpu_count": os.cpu_count()},
+        "stats": {
+            "rgb_mean": [float(x) for x in rgb.reshape(-1, 3).mean(0)],
+            "median_relative_sigma_on_fabric": float(np.median(rel_sigma)),
+            "p95_relative_sigma_on_fabric": float(np.percentile(rel_sigma, 95)),
+            "coverage": float((aovs["component"] > 0).mean()),
+            "mean_sdf_steps": float(aovs["sdf_steps"].mean()),
+            "nonfinite": int((~np.isfinite(result.mean)).sum()),
+        },
+    } | R.versions()
+    header = {("scene_name" if k == "name" else k): (json.dumps(v) if isinstance(v, (dict, list)) else str(v))
+              for k, v in meta.items()}
+    write_exr(e.exr(out_dir), layers, header)
+    write_png_srgb(e.png(out_dir), rgb)
+    meta["files"] = {p.name: p.stat().st_size for p in (e.exr(out_dir), e.png(out_dir))}
+    tmp = e.meta(out_dir).with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(meta, indent=2) + "\n")
+    os.replace(tmp, e.meta(out_dir))
+    log(f"[{e.name}] {wall:.1f} s (render {result.seconds:.1f} s), median pixel sigma "
+        f"{100 * meta['stats']['median_relative_sigma_on_fabric']:.2f} % on the fabric, "
+        f"EXR {meta['files'][e.exr(out_dir).name] / 1024:.0f} KiB")
+    return meta
 
 
 def write_index(out_dir=C.DEFAULT_OUT) -> dict:
@@ -188,6 +239,14 @@ def add_subparser(sub):
                    "were rendered from another scene, scene file (masks, images) or rendering path than the "
                    "checkout's (except where the catalogue waives a renderer change with its reason); "
                    "renders nothing")
+    p.add_argument("--ray", nargs="?", const="", metavar="ADDRESS", help="render each reference's shards as "
+                   "Ray tasks (local Ray instance, or the cluster at ADDRESS; pip install "
+                   "'mitsuba-fabric[cluster]'); finished shards are kept until the reference is written")
+    p.add_argument("--shards", type=positive, help="with --ray: shards per reference (default: one per pass)")
+    p.add_argument("--shard", metavar="I/N", help="render shard I (0-based) of N of one reference (--only NAME) "
+                   "to OUT.shard.npz (-o OUT), for `mitsuba-fabric merge` or a cluster's own scheduler")
+    p.add_argument("-o", "--output", help="with --shard: the shard file's path without .shard.npz")
+    p.add_argument("--threads", type=positive, help="CPU threads of an LLVM variant (default: every core)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_references)
 
@@ -240,11 +299,31 @@ def cmd_references(args) -> int:
         return 0
     if args.check:
         return check_references(entries, args.out)
+    if args.shard is not None and (len(entries) != 1 or not args.output or args.ray is not None):
+        print("error: --shard I/N renders one reference: give --only NAME and -o OUT (and not --ray)",
+              file=sys.stderr)
+        return 2
+    if (args.shards is not None and args.ray is None) or (args.output and args.shard is None):
+        print("error: --shards needs --ray, -o needs --shard", file=sys.stderr)
+        return 2
     variant = args.variant or mf.default_variant()
     mf.set_variant(variant)
+    if args.threads:
+        import drjit as dr
+        dr.set_thread_count(args.threads)
     try:
+        if args.shard is not None:
+            from ..shards import parse_shard
+            try:
+                shard = parse_shard(args.shard)
+            except ValueError as e:
+                print(f"error: {e}", file=sys.stderr)
+                return 2
+            print(f"wrote {render_shard(entries[0], shard, args.output, variant, not args.no_progress)}")
+            return 0
         generate(entries, args.out, variant=variant, progress=not args.no_progress,
-                 command_line=" ".join(["mitsuba-fabric", args.command, *args.argv]))
+                 command_line=" ".join(["mitsuba-fabric", args.command, *args.argv]), ray=args.ray,
+                 shards=args.shards, catalog=args.catalog)
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
