@@ -4,6 +4,9 @@
      gold strip's highlight from a delta light is noise-free apart from pixel coverage, so a
      real-time port of the cover geometry and of `metal_cover` can be checked tightly. The dark
      board is kept (it receives the thread's shadow). Units: mm. -->
+<!-- Reference scene "metal_thread_direct_wide": this scene at 16:9 (320 x 180), the aspect of a real-time
+     port's 1280 x 720 frame, which compare box-downsamples 4x onto it; same camera and horizontal
+     field of view, so the view is the 4:3 one cut at the top and bottom. -->
 <scene version="3.0.0">
     <default name="spp" value="16"/>
     <default name="resx" value="128"/>

@@ -4,6 +4,9 @@
      the configuration a real-time SDF shader reproduces: yarn-on-yarn and yarn-on-board shadows
      from the point light, ambient light with its own occlusion (sampled by the path tracer).
      Units: mm. -->
+<!-- Reference scene "plain_swatch_direct_wide": this scene at 16:9 (320 x 180), the aspect of a real-time
+     port's 1280 x 720 frame, which compare box-downsamples 4x onto it; same camera and horizontal
+     field of view, so the view is the 4:3 one cut at the top and bottom. -->
 <scene version="3.0.0">
     <default name="spp" value="16"/>
     <default name="resx" value="128"/>

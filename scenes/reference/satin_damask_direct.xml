@@ -3,6 +3,9 @@
      light (sun-like, from behind the fabric at 40 degrees elevation, so the float direction
      decides the sheen) plus a constant ambient environment, direct lighting only (fabric_path
      max_depth = 2). The weave unit is the same damask(satin(n=5), diamond) matrix. Units: mm. -->
+<!-- Reference scene "satin_damask_direct_wide": this scene at 16:9 (320 x 180), the aspect of a real-time
+     port's 1280 x 720 frame, which compare box-downsamples 4x onto it; same camera and horizontal
+     field of view, so the view is the 4:3 one cut at the top and bottom. -->
 <scene version="3.0.0">
     <default name="spp" value="16"/>
     <default name="resx" value="128"/>

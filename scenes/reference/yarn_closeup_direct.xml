@@ -4,6 +4,9 @@
      environment, direct lighting only (fabric_path max_depth = 2: emission seen by the camera plus
      one bounce with next-event estimation and MIS against BSDF sampling; no interreflection).
      Shadows of fibres on fibres are included (they are direct lighting). Units: mm. -->
+<!-- Reference scene "yarn_closeup_direct_wide": this scene at 16:9 (320 x 180), the aspect of a real-time
+     port's 1280 x 720 frame, which compare box-downsamples 4x onto it; same camera and horizontal
+     field of view, so the view is the 4:3 one cut at the top and bottom. -->
 <scene version="3.0.0">
     <default name="spp" value="16"/>
     <default name="resx" value="128"/>
