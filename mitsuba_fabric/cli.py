@@ -28,15 +28,8 @@ def _add_render(sub):
     p.add_argument("--crop", metavar="X,Y,W,H", help="render only this window of the film (pixels); "
                    "with --shard, merge stitches the windows into the whole film, which may then exceed the "
                    "single-render size limit")
-    p.add_argument("--shard", metavar="I/N", help="render only the I-th (0-based) of N blocks of the passes "
-                   "and write their images to OUT.shard.npz for `mitsuba-fabric merge` (seeds are those of "
-                   "the unsplit render, so shards never share one)")
-    p.add_argument("--ray", nargs="?", const="", metavar="ADDRESS", help="render the shards as Ray tasks: "
-                   "on a local Ray instance, or on the cluster at ADDRESS (needs pip install "
-                   "'mitsuba-fabric[cluster]'); shards already in OUT.shards/ are kept, then merged into OUT")
-    p.add_argument("--shards", type=positive, help="with --ray: number of shards (default: one per pass)")
-    p.add_argument("--threads", type=positive, help="CPU threads of an LLVM variant (default: every core); "
-                   "with 1 a render is reproducible bit for bit (the film's atomic adds then have one order)")
+    from .jobs.shards import add_options as add_shard_options
+    add_shard_options(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
                    help="set a scene <default> parameter, e.g. -D spp=64")

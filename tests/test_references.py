@@ -77,8 +77,38 @@ def test_reference_file(entry):
 def test_reference_total_size():
     index = json.loads((C.DEFAULT_OUT / "index.json").read_text())
     total = sum(p.stat().st_size for p in C.DEFAULT_OUT.iterdir() if p.is_file())
-    assert total < 10 * 2 ** 20, f"reference images take {total / 2 ** 20:.1f} MiB"
+    # the budget the project sets for the committed reference set (64 MB)
+    assert total <= 64 * 10 ** 6, f"reference images take {total / 1e6:.1f} MB"
     assert {r["name"] for r in index["references"]} >= {e.name for e in ENTRIES}
+
+
+def _ci_power(entry, layers=None, meta=None):
+    from mitsuba_fabric.jobs.reference import oracle_validation as OV
+    if layers is None:
+        layers, meta = C.read_reference(entry)
+    crop = entry.check.crop or (0, 0, *entry.resolution)
+    spp = entry.check.crop_spp
+    return OV.colour_shift_power(layers, meta, crop, spp, min(RG.CANDIDATE_PASSES, spp)), OV.POWER_MARGIN
+
+
+@pytest.mark.parametrize("entry", ENTRIES, ids=[e.name for e in ENTRIES])
+def test_ci_crop_can_see_a_5_percent_colour_shift(entry):
+    """Without rendering: the CI re-render's crop and spp give the weakest planted defect (a 5 %
+    shift of one channel) an expected |z| above its critical value by the power margin, from the
+    committed reference's mean and variance (the power estimate of docs/validation.md)."""
+    p, margin = _ci_power(entry)
+    assert p["margin"] >= margin, (f"{entry.name}: CI crop {list(entry.check.crop or ())} at "
+                                   f"{entry.check.crop_spp} spp: expected |z| {p['z']:.1f} vs critical "
+                                   f"{p['crit']:.1f} (margin {p['margin']:.2f} < {margin}): raise check.crop or crop_spp")
+
+
+def test_power_check_fails_for_a_noisier_reference():
+    """The gate above can fail: the same crop against a reference with 100 x its variance."""
+    entry = BY_NAME["plain_swatch_direct"]
+    layers, meta = C.read_reference(entry)
+    noisy = dict(layers) | {"variance": np.asarray(layers["variance"]) * 100.0}
+    p, margin = _ci_power(entry, noisy, meta)
+    assert p["margin"] < margin
 
 
 # --------------------------------------------------------------------------------------------
@@ -102,6 +132,21 @@ def test_planted_defect_is_flagged(mi, name):
     assert r["flagged"], f"{name} on {d.scenes[0]} not flagged: {RG.summary_line(r['ztest'])}"
     # the image test alone must see it too (a port need not deliver AOVs)
     assert not r["ztest"]["passed"], f"{name}: only the AOV checks flagged it ({r['flagged_by']})"
+
+
+def _hardest_scene(defect):
+    """The catalogue scene the defect can change whose CI check has the least power (the smallest
+    margin for the 5 % shift: the noisiest reference and candidate)."""
+    return min((e for e in ENTRIES if RG.applicable(defect, e)), key=lambda e: _ci_power(e)[0]["margin"])
+
+
+@pytest.mark.parametrize("name", list(RG.DEFECTS))
+def test_planted_defect_is_flagged_on_its_hardest_scene(mi, name):
+    d = RG.DEFECTS[name]
+    entry = _hardest_scene(d)
+    r = RG.defect_check(d, entry, seed=13)
+    assert r["flagged"], f"{name} on {entry.name} not flagged: {RG.summary_line(r['ztest'])}"
+    assert not r["ztest"]["passed"], f"{name} on {entry.name}: only the AOV checks flagged it ({r['flagged_by']})"
 
 
 def test_few_reseeded_honest_renders_rarely_fail(mi):

@@ -178,6 +178,22 @@ def merged_header(meta: dict, n: int) -> dict:
 # command line
 
 
+def add_options(p, what: str = "the render") -> None:
+    """The options that split ``what`` into shards, run them on Ray, or pin its thread count
+    (``render`` and ``references`` take the same ones)."""
+    from .arguments import positive
+    p.add_argument("--shard", metavar="I/N", help=f"render only the I-th (0-based) of N contiguous blocks of the "
+                   f"passes of {what} and write their images to OUT{SHARD_SUFFIX} (-o OUT) for `mitsuba-fabric "
+                   "merge` (the seeds are the unsplit render's, so shards never share one)")
+    p.add_argument("--ray", nargs="?", const="", metavar="ADDRESS", help=f"render the shards of {what} as Ray "
+                   "tasks, on a local Ray instance or the cluster at ADDRESS (pip install "
+                   "'mitsuba-fabric[cluster]'); finished shards are kept (resumable), then merged")
+    p.add_argument("--shards", type=positive, help="with --ray: number of shards (default: one per pass)")
+    p.add_argument("--threads", type=positive, help="CPU threads of an LLVM variant (default: every core); with 1 "
+                   "a render is reproducible bit for bit (the film's atomic adds then have one order)")
+
+
+
 def add_subparser(sub):
     p = sub.add_parser("merge", help="merge shard files (render --shard I/N) into OUT.exr and OUT.png",
                        description="Merge the shards of one render (render --shard I/N, any order; shards of "

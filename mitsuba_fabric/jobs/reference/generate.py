@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from ...model.errors import FabricError
-from ..arguments import positive
 from . import catalog as C
 from .scene_edit import SceneDoc
 
@@ -239,14 +238,9 @@ def add_subparser(sub):
                    "were rendered from another scene, scene file (masks, images) or rendering path than the "
                    "checkout's (except where the catalogue waives a renderer change with its reason); "
                    "renders nothing")
-    p.add_argument("--ray", nargs="?", const="", metavar="ADDRESS", help="render each reference's shards as "
-                   "Ray tasks (local Ray instance, or the cluster at ADDRESS; pip install "
-                   "'mitsuba-fabric[cluster]'); finished shards are kept until the reference is written")
-    p.add_argument("--shards", type=positive, help="with --ray: shards per reference (default: one per pass)")
-    p.add_argument("--shard", metavar="I/N", help="render shard I (0-based) of N of one reference (--only NAME) "
-                   "to OUT.shard.npz (-o OUT), for `mitsuba-fabric merge` or a cluster's own scheduler")
+    from ..shards import add_options as add_shard_options
+    add_shard_options(p, "each reference (--shard: of one, --only NAME)")
     p.add_argument("-o", "--output", help="with --shard: the shard file's path without .shard.npz")
-    p.add_argument("--threads", type=positive, help="CPU threads of an LLVM variant (default: every core)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=cmd_references)
 
