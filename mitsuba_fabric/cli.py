@@ -87,12 +87,14 @@ def cmd_render(args) -> int:
         w0, h0 = (int(v) for v in film.crop_size())
         R.check_resolution(w0, h0)
         spp = args.spp or scene.sensors()[0].sampler().sample_count()
+        # the default pass count follows the whole film, so that every window of it has the same
+        passes = len(R.pass_plan(spp, args.passes or R.default_passes(spp, fw * fh), w0 * h0))
         if args.ray is not None:
-            return _render_on_ray(args, out, scene, variant, spp, crop, defines, t_start)
+            return _render_on_ray(args, out, scene, variant, spp, passes, crop, defines, t_start)
         pass_range = None
         if shard is not None:
-            pass_range = S.shard_passes(len(R.pass_plan(spp, args.passes, w0 * h0)), *shard)
-        result = R.render_passes(scene, spp, args.passes, args.seed, progress=not args.no_progress,
+            pass_range = S.shard_passes(passes, *shard)
+        result = R.render_passes(scene, spp, passes, args.seed, progress=not args.no_progress,
                                  pass_range=pass_range)
         aovs = R.pixel_centre_aovs(scene)
         meta = {"scene": os.path.abspath(args.scene), "seed": args.seed, "variant": variant,
@@ -127,7 +129,7 @@ def cmd_render(args) -> int:
     return 0
 
 
-def _render_on_ray(args, out, scene, variant, spp, crop, defines, t_start) -> int:
+def _render_on_ray(args, out, scene, variant, spp, passes, crop, defines, t_start) -> int:
     """``render --ray``: the shards as Ray tasks, then their merge into OUT.exr / OUT.png."""
     from .jobs import cluster
     from .jobs import provenance as PV
@@ -136,13 +138,14 @@ def _render_on_ray(args, out, scene, variant, spp, crop, defines, t_start) -> in
     film = scene.sensors()[0].film()
     fw, fh = (int(v) for v in film.size())
     w0, h0 = (int(v) for v in film.crop_size())
-    passes = len(R.pass_plan(spp, args.passes, w0 * h0))
     count = args.shards or passes
     S.shard_passes(passes, 0, count)                   # more shards than passes: one line
     prov = PV.provenance(args.scene, defines, [args.command, *args.argv])
-    identity = {k: prov[k] for k in ("scene_sha256", "assets_sha256", "defines", "renderer_sources_sha256")} | {
+    identity = {k: prov[k] for k in ("scene_sha256", "assets_sha256", "defines", "renderer_sources_sha256",
+                                     "mitsuba", "drjit")} | {
         "spp": spp, "passes": passes, "seed": args.seed, "variant": variant, "film_size": [fw, fh],
-        "crop": list(crop or (0, 0, fw, fh))}
+        "crop": list(crop or (0, 0, fw, fh)), "reconstruction_filter": R.filter_name(scene),
+        "channels": R.film_channels(scene)}
     render_args = [os.path.abspath(args.scene), "--spp", str(spp), "--passes", str(passes), "--seed", str(args.seed),
                    "--variant", variant] + ([] if variant.startswith("cuda") else ["--threads", "1"])
     if args.resolution:

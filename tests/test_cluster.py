@@ -25,17 +25,29 @@ def _cli(*args):
     return [sys.executable, "-m", "mitsuba_fabric.cli", "render", SCENE, *ARGS, *map(str, args)]
 
 
-def _shard_processes(tag: str):
-    """(pid, parent pid) of the shard renders whose command line has ``tag``."""
+def _parent(pid: int) -> int:
+    with open(f"/proc/{pid}/stat") as f:
+        return int(f.read().rsplit(")", 1)[1].split()[1])
+
+
+def _shard_processes(tag: str, ancestor: int):
+    """(pid, parent pid) of the shard renders below process ``ancestor`` (the Ray driver: its
+    local Ray instance's workers are its descendants) whose command line has ``tag``."""
     out = []
     for pid in filter(str.isdigit, os.listdir("/proc")):
         try:
-            cmd = open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")
-            ppid = int(open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[1])
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                cmd = f.read().split(b"\0")
+            if b"--shard" not in cmd or tag.encode() not in cmd:
+                continue
+            up, chain = int(pid), []
+            while up > 1 and up != ancestor:
+                up = _parent(up)
+                chain.append(up)
+            if up == ancestor:
+                out.append((int(pid), chain[0]))
         except (OSError, ValueError, IndexError):
             continue
-        if b"--shard" in cmd and tag.encode() in cmd:
-            out.append((int(pid), ppid))
     return out
 
 
@@ -57,10 +69,15 @@ def test_killed_worker_is_retried_and_the_result_is_undisturbed(tmp_path):
 
     def kill_shard_one():
         deadline = time.time() + 300
+        seen = None
         while time.time() < deadline and driver.poll() is None:
-            for pid, ppid in _shard_processes("1/4"):
-                # the shard's render and the Ray worker running its task, mid-run
-                for victim in (ppid, pid):
+            found = _shard_processes("1/4", driver.pid)
+            if found and seen is None:
+                seen = time.time()
+            # the shard's render and the Ray worker running its task, 1 s into the render (Mitsuba
+            # imported, the scene loading or rendering)
+            if found and time.time() - seen > 1.0:
+                for victim in (found[0][1], found[0][0]):
                     try:
                         os.kill(victim, signal.SIGKILL)
                         killed.append(victim)
@@ -96,12 +113,12 @@ def test_ray_missing_says_how_to_install(mi, tmp_path, monkeypatch, capsys):
     assert not (tmp_path / "x.exr").exists()
 
 
-@pytest.mark.parametrize("args,words", [(["--ray", "--shard", "0/2"], "give --shards N"),
-                                        (["--shards", "2"], "needs --ray"),
-                                        (["--ray", "--shards", "9"], "more shards than passes")])
-def test_ray_option_errors_are_one_line(mi, tmp_path, capsys, args, words):
+@pytest.mark.parametrize("args,status,words", [(["--ray", "--shard", "0/2"], 2, "give --shards N"),
+                                               (["--shards", "2"], 2, "needs --ray"),
+                                               (["--ray", "--shards", "9"], 1, "more shards than passes")])
+def test_ray_option_errors_are_one_line(mi, tmp_path, capsys, args, status, words):
     from mitsuba_fabric.cli import main
-    assert main(["render", SCENE, *ARGS, "-o", str(tmp_path / "x"), *args]) in (1, 2)
+    assert main(["render", SCENE, *ARGS, "-o", str(tmp_path / "x"), *args]) == status
     err = capsys.readouterr().err.strip()
     assert err.startswith("error:") and "\n" not in err and words in err, err
 

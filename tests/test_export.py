@@ -265,7 +265,9 @@ def test_espolin_usd_mesh_and_curves_carry_every_yarn(mi, tmp_path, capsys):
     for name in ("vertex_yarn_index", "vertex_layer", "vertex_yarn_type", "vertex_component", "vertex_color"):
         assert mesh.has_attribute(name), name
     # the curve file and its CSV list the fibres in the same order as USD
-    rows = [r.split(",") for r in open(E.attributes_path(out)).read().splitlines()[1:]]
+    import csv
+    with open(E.attributes_path(out), newline="", encoding="utf-8") as f:
+        rows = list(csv.reader(f))[1:]
     assert [int(r[1]) for r in rows] == prim["yarn_index"] and [r[3] for r in rows] == prim["zone"]
 
 
@@ -278,6 +280,18 @@ def test_cli_refuses_a_fabric_too_big(mi, tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: export:") and "\n" not in err and "allowed at most 100" in err
     assert not os.path.exists(out)
+
+
+def test_cli_refuses_a_mesh_too_big(mi, tmp_path, monkeypatch, capsys):
+    from mitsuba_fabric.cli import main
+    _, scene = _field(mi, tmp_path)
+    monkeypatch.setattr(E, "MAX_MESH_VERTICES", 1000)
+    ply, txt = str(tmp_path / "f.ply"), str(tmp_path / "f.txt")
+    assert main(["export", scene, "-o", txt, "--ply", ply]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "allowed at most 1000 for --ply" in err and "\n" not in err
+    assert not os.path.exists(ply) and not os.path.exists(txt)
+    assert main(["export", scene, "-o", txt]) == 0          # curves alone are not limited by the mesh
 
 
 @pytest.mark.parametrize("args,message", [([], "nothing to write"),

@@ -85,8 +85,9 @@ def test_a_renderer_change_is_stale_unless_waived_for_both_hashes(copy, capsys, 
 
 
 def test_renderer_hash_ignores_docstrings_and_comments_not_code(tmp_path):
-    for sub in PV.RENDERING_PATH:
+    for sub in PV.RENDERING_PATH + ("jobs",):
         (tmp_path / sub).mkdir()
+    (tmp_path / "jobs" / "render.py").write_text("SEED = 1\n")
     module = tmp_path / "field" / "m.py"
     module.write_text('"""Doc."""\n\ndef f(x):\n    """Doc."""\n    return x + 1  # one\n')
     h0 = PV.renderer_sources_sha256(tmp_path)
@@ -94,8 +95,9 @@ def test_renderer_hash_ignores_docstrings_and_comments_not_code(tmp_path):
     assert PV.renderer_sources_sha256(tmp_path) == h0
     module.write_text('"""Doc."""\n\ndef f(x):\n    return x + 2\n')
     assert PV.renderer_sources_sha256(tmp_path) != h0
-    (tmp_path / "jobs").mkdir()
-    (tmp_path / "jobs" / "j.py").write_text("x = 1\n")            # not the rendering path
+    module.write_text('"""Doc."""\n\ndef f(x):\n    return (x +\n            2)  # the same tokens\n')
     h1 = PV.renderer_sources_sha256(tmp_path)
-    (tmp_path / "jobs" / "j.py").write_text("x = 2\n")
+    (tmp_path / "jobs" / "j.py").write_text("x = 1\n")            # not the rendering path
     assert PV.renderer_sources_sha256(tmp_path) == h1
+    (tmp_path / "jobs" / "render.py").write_text("SEED = 2\n")   # the passes' seeds: the rendering path
+    assert PV.renderer_sources_sha256(tmp_path) != h1

@@ -75,9 +75,10 @@ def test_shard_seeds_are_the_unsplit_passes(mi, tmp_path, one_thread):
     metas = [json.loads(bytes(d["meta"]).decode()) for d in data]
     assert [m["pass_indices"] for m in metas] == [[0], [1], [2]]
     assert [m["pass_spp"] for m in metas] == [[3], [2], [2]]
+    # pass 1 is Mitsuba's own render of 2 spp with the unsplit render's seed for pass 1
     scene = R.load_scene(SCENE, (24, 16))
-    ref = R.render_passes(scene, 7, 3, 0, progress=False, pass_range=range(1, 2))
-    assert np.array_equal(ref.pass_images[0][2], data[1]["pass_1"])
+    own = np.array(mi.render(scene, spp=2, seed=R.pass_seed(0, 1)), np.float32)
+    assert np.array_equal(own, data[1]["pass_1"])
 
 
 def _tile_args(x, y, w, h):
@@ -149,6 +150,15 @@ def test_merge_refuses_shards_of_different_renders(mi, tmp_path, capsys):
     (tmp_path / "junk.shard.npz").write_bytes(b"not a shard")
     assert _run("merge", tmp_path / "m", base[0], tmp_path / "junk.shard.npz") == 1
     _one_line_error(capsys, "not a shard file")
+    whole = Path(base[1]).read_bytes()
+    (tmp_path / "cut.shard.npz").write_bytes(whole[:len(whole) // 2])          # a copy cut short
+    assert _run("merge", tmp_path / "m", base[0], tmp_path / "cut.shard.npz") == 1
+    _one_line_error(capsys, "not a shard file")
+    data = dict(np.load(base[1]))
+    data["pass_1"] = data["pass_1"][:, :-1]                                    # a pass of the wrong size
+    np.savez(tmp_path / "bad.shard.npz", **data)
+    assert _run("merge", tmp_path / "m", base[0], tmp_path / "bad.shard.npz") == 1
+    _one_line_error(capsys, "damaged shard")
     assert not (tmp_path / "m.exr").exists()
 
 

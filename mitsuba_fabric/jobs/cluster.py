@@ -23,9 +23,9 @@ from . import shards as S
 
 #: times Ray re-runs a shard whose worker died or whose render failed
 MAX_RETRIES = 3
-#: the settings a shard on disk must share with this render to be reused
-RESUME_KEYS = ("scene_sha256", "assets_sha256", "defines", "spp", "passes", "seed", "variant", "film_size",
-               "crop", "shard", "renderer_sources_sha256")
+#: the settings a shard on disk must share with this render to be reused: what merge checks, and
+#: its window and index
+RESUME_KEYS = S.IDENTITY + ("crop", "shard")
 
 
 def _ray():
@@ -52,6 +52,11 @@ def render_shard_bytes(command: list[str], index: int, count: int) -> bytes:
             return f.read()
 
 
+def _write_bytes(path: str, data: bytes) -> None:
+    with open(path, "wb") as f:
+        f.write(data)
+
+
 def shard_path(out: str, index: int, count: int) -> str:
     return os.path.join(out + ".shards", f"shard-{index}-of-{count}{S.SHARD_SUFFIX}")
 
@@ -63,8 +68,8 @@ def _reusable(path: str, identity: dict) -> bool:
     try:
         meta = S.Shard(path).meta
     except FabricError:
-        return False
-    return all(meta.get(k) == identity.get(k) for k in RESUME_KEYS)
+        return False                     # damaged or foreign: rendered again
+    return all(meta.get(k) == identity.get(k) for k in RESUME_KEYS if k in identity)
 
 
 def run(command: list[str], out: str, count: int, identity: dict, address: str | None, cuda: bool,
@@ -99,7 +104,7 @@ def run(command: list[str], out: str, count: int, identity: dict, address: str |
                 text = str(getattr(e, "cause", None) or e).strip().splitlines()
                 raise FabricError(f"--ray: shard {i}/{count} failed after {MAX_RETRIES} retries: "
                                   f"{text[-1] if text else type(e).__name__}") from None
-            atomic_write(paths[i], lambda tmp: open(tmp, "wb").write(data))
+            atomic_write(paths[i], lambda tmp: _write_bytes(tmp, data))
             log(f"shard {i}/{count} done ({count - len(pending)} of {count})")
     finally:
         for ref in pending:

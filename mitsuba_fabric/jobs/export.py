@@ -52,6 +52,9 @@ SAMPLES_PER_RADIAN = 2.0
 MAX_CONTROL_POINTS = 20_000_000
 # how far the exported centre line may miss the field's, as a fraction of the fibre radius
 CRIMP_TOLERANCE = 0.02
+# a PLY vertex is 40 bytes and the export holds the mesh in memory (about 3 copies while writing):
+# 30 M vertices is a few GB
+MAX_MESH_VERTICES = 30_000_000
 # vertices per ring of a fibre's tube in the mesh
 TUBE_SIDES = 6
 # vertices per full turn of a cover's band in the mesh (at least 2 across any band)
@@ -234,11 +237,19 @@ def count_control_points(field, per_mm=CONTROL_POINTS_PER_MM, lines=None) -> int
     return sum(len(line.along) * _fibres_per_line(field.desc.yarn_types[line.type_id]) for line in lines)
 
 
-def check_exportable(field, per_mm=CONTROL_POINTS_PER_MM, lines=None):
+def check_exportable(field, per_mm=CONTROL_POINTS_PER_MM, lines=None, mesh=False):
+    lines = centre_lines(field, per_mm) if lines is None else lines
     n = count_control_points(field, per_mm, lines)
     if n > MAX_CONTROL_POINTS:
         raise ExportError(f"export: the fabric has {n} fibre control points; allowed at most "
                           f"{MAX_CONTROL_POINTS} (export a smaller piece)")
+    if mesh:
+        v = TUBE_SIDES * (n - 2 * sum(_fibres_per_line(field.desc.yarn_types[line.type_id]) for line in lines))
+        v += sum(2 * (COVER_SIDES + 2) * len(line.along) for line in lines
+                 if field.desc.yarn_types[line.type_id].has_cover)
+        if v > MAX_MESH_VERTICES:
+            raise ExportError(f"export: the mesh would have about {v} vertices; allowed at most "
+                              f"{MAX_MESH_VERTICES} for --ply (export a smaller piece, or curves only)")
 
 
 def _prefilter(samples):
@@ -514,11 +525,14 @@ class _Usd:
         atomic_write(path, write)
 
 
-def _attribute_rows(attrs):
-    yield "curve,yarn_index,layer,zone,yarn_type,component,red,green,blue\n"
-    for n, a in enumerate(attrs):
-        r, g, b = a.colour
-        yield f"{n},{a.yarn_index},{a.layer},{a.zone},{a.yarn_type},{a.component},{r:.6f},{g:.6f},{b:.6f}\n"
+def _write_attributes(path, attrs):
+    import csv
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        out = csv.writer(f)
+        out.writerow(["curve", "yarn_index", "layer", "zone", "yarn_type", "component", "red", "green", "blue"])
+        for n, a in enumerate(attrs):
+            out.writerow([n, a.yarn_index, a.layer, a.zone, a.yarn_type, a.component,
+                          *(f"{c:.6f}" for c in a.colour)])
 
 
 def attributes_path(curves_path: str) -> str:
@@ -541,6 +555,7 @@ def write_exports(field, colours, curves_path=None, ply_path=None, usd_path=None
     :func:`yarn_colours`. Every file is written whole or not at all."""
     desc = field.desc
     lines = centre_lines(field, per_mm)
+    check_exportable(field, per_mm, lines, mesh=bool(ply_path))
     mesh = _Mesh() if ply_path else None
     usd = _Usd() if usd_path else None
     summary = ExportSummary()
@@ -580,8 +595,7 @@ def write_exports(field, colours, curves_path=None, ply_path=None, usd_path=None
                     np.savetxt(out, block, fmt="%.6f")
                     out.write("\n")
         atomic_write(curves_path, write_text)
-        atomic_write(attributes_path(curves_path),
-                     lambda tmp: open(tmp, "w").writelines(_attribute_rows(attrs)))
+        atomic_write(attributes_path(curves_path), lambda tmp: _write_attributes(tmp, attrs))
     if mesh is not None:
         mesh.write(ply_path)
     if usd is not None:

@@ -4,7 +4,6 @@ versions of Mitsuba, Dr.Jit and LLVM, and the machine. Recorded in every EXR ``r
 every shard and every reference."""
 from __future__ import annotations
 
-import ast
 import hashlib
 import json
 import os
@@ -14,36 +13,48 @@ from pathlib import Path
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[1]
 #: the rendering path: the modules whose code decides an image (geometry, tracer, integrator,
-#: BSDFs, plugin registration); not the jobs, the oracle, image I/O, the real-time port or the CLI
+#: BSDFs, plugin registration, and the passes' seeds, accumulation and pixel-centre AOVs in
+#: jobs/render.py); not the other jobs, the oracle, image I/O, the real-time port or the CLI
 RENDERING_PATH = ("model", "field", "tracing", "plugins")
+RENDERING_MODULES = ("jobs/render.py",)
 NOT_RENDERING = {"cli.py", "imageio.py"}
 
 
 def _code_of(source: str) -> str:
-    """A module's code without docstrings and comments (``ast`` drops comments)."""
-    tree = ast.parse(source)
-    for node in ast.walk(tree):
-        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
-            first = node.body[0]
-            if isinstance(first, ast.Expr) and isinstance(getattr(first, "value", None), ast.Constant) \
-                    and isinstance(first.value.value, str):
-                node.body = node.body[1:] or [ast.Pass()]
-    return ast.dump(tree, annotate_fields=False, include_attributes=False)
+    """A module's code as its tokens, without comments, docstrings (a string standing alone as
+    a statement) and layout: the same on every Python version."""
+    import io
+    import tokenize
+    out, prev = [], tokenize.NEWLINE
+    skip = (tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT,
+            tokenize.ENCODING, tokenize.ENDMARKER)
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type == tokenize.STRING and prev in (tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT):
+            prev = tokenize.STRING
+            continue                      # a docstring (or any bare string statement)
+        if tok.type in (tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT):
+            out.append({tokenize.NEWLINE: ";", tokenize.INDENT: "{", tokenize.DEDENT: "}"}[tok.type])
+            prev = tok.type
+            continue
+        if tok.type not in skip:
+            out.append(tok.string)
+            prev = tok.type
+    return " ".join(out)
 
 
 def renderer_sources_sha256(root: Path = PACKAGE_ROOT) -> str:
-    """SHA-256 of the rendering path's code (:data:`RENDERING_PATH` and the package's top-level
-    modules), docstrings and comments excluded: a reference made with another hash may be stale."""
+    """SHA-256 of the rendering path's code (:data:`RENDERING_PATH`, :data:`RENDERING_MODULES`
+    and the package's top-level modules), comments, docstrings and layout excluded: a reference
+    made with another hash may be stale."""
     files = sorted(p for p in root.glob("*.py") if p.name not in NOT_RENDERING)
     for sub in RENDERING_PATH:
         files += sorted((root / sub).rglob("*.py"))
+    files += [root / m for m in RENDERING_MODULES]
     h = hashlib.sha256()
     for p in files:
         h.update(str(p.relative_to(root)).encode())
         h.update(_code_of(p.read_text()).encode())
     return h.hexdigest()
-
-
 
 
 def file_sha256(path) -> str:

@@ -77,29 +77,52 @@ def write_shard(path: str, meta: dict, result, aovs: dict) -> None:
 
 
 class Shard:
-    """A shard file, read lazily (its pass images are loaded one at a time)."""
+    """A shard file: its metadata, checked on reading; the pass images and AOVs are read when
+    asked for, each time from a file opened and closed again (a merge of thousands of shards
+    holds no file open)."""
 
     def __init__(self, path: str):
+        import zipfile
         self.path = path
         try:
-            self.data = np.load(path, allow_pickle=False)
-            self.meta = json.loads(bytes(self.data["meta"]).decode())
-        except (OSError, ValueError, KeyError, json.JSONDecodeError, EOFError) as e:
+            with np.load(path, allow_pickle=False) as data:
+                self.meta = json.loads(bytes(data["meta"]).decode())
+                self.files = set(data.files)
+        except (OSError, ValueError, KeyError, json.JSONDecodeError, EOFError, zipfile.BadZipFile) as e:
             raise FabricError(f"merge: {path}: not a shard file ({type(e).__name__}: {e})") from None
-        if self.meta.get("format") != SHARD_FORMAT:
-            raise FabricError(f"merge: {path}: not a shard file (format {self.meta.get('format')!r}, "
+        m = self.meta
+        if not isinstance(m, dict) or m.get("format") != SHARD_FORMAT:
+            raise FabricError(f"merge: {path}: not a shard file (format {m.get('format') if isinstance(m, dict) else m!r}, "
                               f"expected {SHARD_FORMAT!r})")
+        try:
+            fw, fh = (int(v) for v in m["film_size"])
+            x, y, w, h = (int(v) for v in m["crop"])
+            ok = (len(m["pass_indices"]) == len(m["pass_spp"]) and 0 < fw <= MAX_FILM_SIDE and 0 < fh <= MAX_FILM_SIDE
+                  and 0 <= x and 0 <= y and w > 0 and h > 0 and x + w <= fw and y + h <= fh
+                  and all(f"pass_{k}" in self.files for k in m["pass_indices"]))
+        except (KeyError, TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise FabricError(f"merge: {path}: damaged shard (its window, film size (sides <= {MAX_FILM_SIDE}) "
+                              "or passes are inconsistent)")
+        self.shape = (h, w, len(m["channels"]))
 
     @property
     def crop(self) -> tuple[int, int, int, int]:
         return tuple(self.meta["crop"])
 
     def passes(self):
-        for k, n in zip(self.meta["pass_indices"], self.meta["pass_spp"]):
-            yield k, n, self.data[f"pass_{k}"]
+        with np.load(self.path, allow_pickle=False) as data:
+            for k, n in zip(self.meta["pass_indices"], self.meta["pass_spp"]):
+                img = data[f"pass_{k}"]
+                if img.shape != self.shape or img.dtype != np.float32:
+                    raise FabricError(f"merge: {self.path}: pass {k} is {img.shape} {img.dtype}, expected "
+                                      f"{self.shape} float32 (a damaged shard)")
+                yield k, n, img
 
     def aovs(self) -> dict:
-        return {name[4:]: self.data[name] for name in self.data.files if name.startswith("aov_")}
+        with np.load(self.path, allow_pickle=False) as data:
+            return {name[4:]: data[name] for name in data.files if name.startswith("aov_")}
 
 
 def _check_same(shards):
@@ -124,9 +147,13 @@ def merge_shards(paths):
     tiles = {}
     for s in shards:
         tiles.setdefault(s.crop, []).append(s)
+    window = None
     if len(tiles) == 1:                  # one window: its own image (as render --crop writes it)
-        x0, y0, fw, fh = next(iter(tiles))
-        tiles = {(0, 0, fw, fh): next(iter(tiles.values()))}
+        window = next(iter(tiles))
+        tiles = {(0, 0, window[2], window[3]): next(iter(tiles.values()))}
+        if list(window) == [0, 0, fw, fh]:
+            window = None
+        fw, fh = window[2:] if window else (fw, fh)
     covered = np.zeros((fh, fw), np.int32)
     mean = variance = None
     aovs = {}
@@ -163,7 +190,10 @@ def merge_shards(paths):
         bad = "overlap" if covered.max() > 1 else "leave pixels uncovered"
         raise FabricError(f"merge: the shards' windows {bad} of the {fw}x{fh} film (give windows that tile it)")
     result = RenderResult(mean, variance, meta["channels"], spp, passes, seconds, [], exhausted)
-    return result, aovs, meta | {"film_size": [fw, fh]}, len(shards)
+    extra = {"film_size": [fw, fh]}
+    if window is not None:               # as render --crop records it
+        extra |= {"crop_of_film": ",".join(map(str, window)), "whole_film_size": "x".join(map(str, meta["film_size"]))}
+    return result, aovs, meta | extra, len(shards)
 
 
 def merged_header(meta: dict, n: int) -> dict:
@@ -171,7 +201,9 @@ def merged_header(meta: dict, n: int) -> dict:
     own = ("format", "pass_spp", "pass_indices", "channels", "budget_exhausted", "render_seconds", "crop",
            "shard", "film_size")
     fw, fh = meta["film_size"]
-    return {k: v for k, v in meta.items() if k not in own} | {"merged_shards": str(n), "resolution": f"{fw}x{fh}"}
+    out = {k: v for k, v in meta.items() if k not in own}
+    out["shard_command_line"] = out.pop("command_line", "")
+    return out | {"merged_shards": str(n), "resolution": f"{fw}x{fh}"}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -223,7 +255,8 @@ def cmd_merge(args) -> int:
         fw, fh = meta["film_size"]
         if fw > MAX_FILM_SIDE or fh > MAX_FILM_SIDE:
             raise FabricError(f"merge: film {fw}x{fh}: each side must be at most {MAX_FILM_SIDE}")
-        write_render(out, result, aovs, merged_header(meta, n))
+        write_render(out, result, aovs, merged_header(meta, n) | {
+            "command_line": " ".join(["mitsuba-fabric", args.command, *args.argv])})
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -85,7 +85,8 @@ def _render_on_ray(e: C.SceneEntry, out_dir: Path, variant: str, catalog, addres
     ``OUT/NAME.shards/`` until the reference is written (a re-run keeps those finished)."""
     from .. import cluster
     from .. import shards as S
-    command = ["references", "--catalog", str(catalog), "--only", e.name, "--variant", variant]
+    command = ["references", "--catalog", os.path.abspath(catalog), "--only", e.name, "--variant", variant]
+    S.shard_passes(e.passes, 0, count or e.passes)             # more shards than passes: one line
     cuda = variant.startswith("cuda")
     if not cuda:
         command += ["--threads", "1"]
@@ -196,11 +197,14 @@ def cost_markdown(entries, out_dir=C.DEFAULT_OUT) -> str:
             "Written by `mitsuba-fabric references --cost-table FILE.md` from the metadata of the committed "
             "references (rendered with exact geometry, footprint 0, on a shared 2-core machine: the times "
             f"include the load of other jobs). *spp for 2 %* = spp x (sigma / 2 %)^2; *time at {tw} x {th}* = "
-            f"render time x (spp for 2 % / spp) x ({tw} x {th}) / pixels.", "",
-            "| reference | resolution | spp | render time [s] | median relative sigma on fabric | "
-            f"spp for 2 % | time at {tw} x {th}, 2 % [min] |", "|---|---|---:|---:|---:|---:|---:|"]
-    total_now = total_target = 0.0
+            f"render time x (spp for 2 % / spp) x ({tw} x {th}) / pixels; *CPU h* = render time x the "
+            "machine's cores (the LLVM back-end keeps every core busy). Each reference's passes are its "
+            "shards' unit: `references --ray` (or `--shard I/N`) splits them over up to that many tasks.", "",
+            "| reference | resolution | spp | passes | render time [s] | CPU h | median relative sigma on fabric | "
+            f"spp for 2 % | time at {tw} x {th}, 2 % [min] |", "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    total_now = total_target = total_cpu = 0.0
     missing = []
+    commits, machines = set(), set()
     for e in entries:
         try:
             m = json.loads(e.meta(out_dir).read_text())
@@ -211,12 +215,18 @@ def cost_markdown(entries, out_dir=C.DEFAULT_OUT) -> str:
         s = m["stats"]["median_relative_sigma_on_fabric"]
         spp2 = m["spp"] * (s / TARGET_SIGMA) ** 2
         t2 = m["render_seconds"] * max(spp2, m["spp"]) / m["spp"] * (tw * th) / (w * h)
+        cores = m.get("machine", {}).get("cpu_count") or 1
+        cpu_h = m["render_seconds"] * cores / 3600
         total_now += m["render_seconds"]
         total_target += t2
-        rows.append(f"| {e.name} | {w} x {h} | {m['spp']} | {m['render_seconds']:.0f} | {100 * s:.2f} % | "
-                    f"{spp2:.0f} | {t2 / 60:.0f} |")
-    rows += ["", f"Total render time of these references: {total_now / 60:.0f} min; converged references at "
-             f"{tw} x {th} and 2 %: about {total_target / 3600:.1f} h on this machine."]
+        total_cpu += cpu_h
+        commits.add(str(m.get("git_commit", "not recorded"))[:10])
+        machines.add(str(m.get("machine", {}).get("cpu", "not recorded")))
+        rows.append(f"| {e.name} | {w} x {h} | {m['spp']} | {m['passes']} | {m['render_seconds']:.0f} | "
+                    f"{cpu_h:.2f} | {100 * s:.2f} % | {spp2:.0f} | {t2 / 60:.0f} |")
+    rows += ["", f"Total render time of these references: {total_now / 60:.0f} min ({total_cpu:.1f} CPU h); "
+             f"converged references at {tw} x {th} and 2 %: about {total_target / 3600:.1f} h on this machine. "
+             f"Rendered on commit(s) {', '.join(sorted(commits))}; {', '.join(sorted(machines))}."]
     if missing:
         rows.append(f"No reference yet: {', '.join(missing)}.")
     return "\n".join(rows) + "\n"
