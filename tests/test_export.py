@@ -264,6 +264,7 @@ def test_espolin_usd_mesh_and_curves_carry_every_yarn(mi, tmp_path, capsys):
     mesh = mi.load_dict({"type": "ply", "filename": ply})
     for name in ("vertex_yarn_index", "vertex_layer", "vertex_yarn_type", "vertex_component", "vertex_color"):
         assert mesh.has_attribute(name), name
+    assert mi.load_dict({"type": "bsplinecurve", "filename": out}).primitive_count() > 0
     # the curve file and its CSV list the fibres in the same order as USD
     import csv
     with open(E.attributes_path(out), newline="", encoding="utf-8") as f:
