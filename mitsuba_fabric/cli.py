@@ -144,8 +144,7 @@ def _render_on_ray(args, out, scene, variant, spp, passes, crop, defines, t_star
     identity = {k: prov[k] for k in ("scene_sha256", "assets_sha256", "defines", "renderer_sources_sha256",
                                      "mitsuba", "drjit")} | {
         "spp": spp, "passes": passes, "seed": args.seed, "variant": variant, "film_size": [fw, fh],
-        "crop": list(crop or (0, 0, fw, fh)), "reconstruction_filter": R.filter_name(scene),
-        "channels": R.film_channels(scene)}
+        "crop": list(crop or (0, 0, fw, fh)), "reconstruction_filter": R.filter_name(scene)}
     render_args = [os.path.abspath(args.scene), "--spp", str(spp), "--passes", str(passes), "--seed", str(args.seed),
                    "--variant", variant] + ([] if variant.startswith("cuda") else ["--threads", "1"])
     if args.resolution:
