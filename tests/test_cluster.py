@@ -1,7 +1,7 @@
 """``render --ray``: shards as Ray tasks on a local Ray instance. A task whose worker is killed
-mid-run is retried and the merged image equals an undisturbed run's bit for bit (and a
-single-threaded unsplit render's); finished shards are kept (resumable); without Ray the option
-says how to install it."""
+mid-run is retried and the merged image equals the undisturbed result bit for bit (a
+single-threaded unsplit render of the same passes); finished shards are kept (resumable);
+without Ray the option says how to install it."""
 from __future__ import annotations
 
 import os
@@ -57,8 +57,7 @@ def _same(a, b):
 
 def test_killed_worker_is_retried_and_the_result_is_undisturbed(tmp_path):
     pytest.importorskip("ray", reason="Ray is in the test extra (mitsuba-fabric[cluster])")
-    calm = subprocess.run(_cli("-o", tmp_path / "calm", "--ray"), capture_output=True, text=True, timeout=600)
-    assert calm.returncode == 0, calm.stderr[-2000:]
+    # the undisturbed result: every pass rendered once, single-threaded, unsplit
     one = subprocess.run(_cli("-o", tmp_path / "one", "--threads", "1"), capture_output=True, text=True,
                          timeout=600)
     assert one.returncode == 0, one.stderr[-2000:]
@@ -91,9 +90,8 @@ def test_killed_worker_is_retried_and_the_result_is_undisturbed(tmp_path):
     watcher.join()
     assert killed, "the shard's processes were never seen"
     assert driver.returncode == 0, log[-3000:]
-    calm_img, hit_img = read_exr(tmp_path / "calm.exr"), read_exr(tmp_path / "hit.exr")
+    calm_img, hit_img = read_exr(tmp_path / "one.exr"), read_exr(tmp_path / "hit.exr")
     assert _same(calm_img, hit_img)
-    assert _same(calm_img, read_exr(tmp_path / "one.exr"))
     assert hit_img.metadata["merged_shards"] == "4" and hit_img.metadata["variance_dof"] == "3"
 
     # resumable: a finished shard is kept, a missing one rendered again

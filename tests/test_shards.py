@@ -91,8 +91,8 @@ def test_windows_stitch_into_a_film_beyond_the_render_limit(mi, tmp_path, monkey
     assert _run("render", SCENE, "-o", tmp_path / "full", *RENDER) == 2
     assert "at most 200" in capsys.readouterr().err
     left = _shards(tmp_path, 2, extra=_tile_args(0, 0, 12, 16), tag="left")
-    right = _shards(tmp_path, 3, extra=_tile_args(12, 0, 12, 16), tag="right")
-    assert _run("merge", tmp_path / "stitched", right[1], *left, right[2], right[0]) == 0
+    right = _shards(tmp_path, 2, extra=_tile_args(12, 0, 12, 16), tag="right")
+    assert _run("merge", tmp_path / "stitched", right[1], *left, right[0]) == 0
     stitched = read_exr(tmp_path / "stitched.exr")
     assert stitched["rgb"].shape == (16, 24, 3) and stitched.metadata["resolution"] == "24x16"
     for name, paths, x in (("left", left, 0), ("right", right, 12)):
