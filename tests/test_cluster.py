@@ -55,6 +55,7 @@ def _same(a, b):
     return sorted(a) == sorted(b) and all(np.array_equal(a[k], b[k]) for k in a)
 
 
+@pytest.mark.slow      # a local Ray instance and five renders in child processes: 70-100 s
 def test_killed_worker_is_retried_and_the_result_is_undisturbed(tmp_path):
     pytest.importorskip("ray", reason="Ray is in the test extra (mitsuba-fabric[cluster])")
     # the undisturbed result: every pass rendered once, single-threaded, unsplit
@@ -121,6 +122,7 @@ def test_ray_option_errors_are_one_line(mi, tmp_path, capsys, args, status, word
     assert err.startswith("error:") and "\n" not in err and words in err, err
 
 
+@pytest.mark.slow      # a local Ray instance and two reference runs: 25-30 s
 def test_references_on_ray_equal_a_single_threaded_render(tmp_path):
     """``references --ray``: a reference's shards on a local Ray instance give the reference a
     single-threaded render writes, bit for bit; the shards are removed once it is written."""
