@@ -157,11 +157,10 @@ def stale_reasons(entry: SceneEntry, meta: dict) -> list[str]:
     why = []
     if meta.get("scene_sha256") != entry.scene_sha256():
         why.append(f"scene file {entry.path.name} changed since the reference was rendered")
-    assets = meta.get("assets_sha256")
+    assets, now = meta.get("assets_sha256"), scene_assets(str(entry.path))
     if assets is None:
         why.append("no SHA-256 of the scene's files (masks, weave images) recorded")
-    elif assets != scene_assets(str(entry.path)):
-        now = scene_assets(str(entry.path))
+    elif assets != now:
         changed = sorted(k for k in set(now) | set(assets) if now.get(k) != assets.get(k))
         why.append(f"the scene's file(s) {', '.join(changed)} changed since the reference was rendered")
     recorded, current = meta.get("renderer_sources_sha256"), renderer_sources_sha256()
