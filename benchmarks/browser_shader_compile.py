@@ -55,7 +55,8 @@ __TEX__.forEach((t, u) => { const bin = atob(t.data); const by = new Uint8Array(
   for (let i = 0; i < bin.length; i++) by[i] = bin.charCodeAt(i);
   const [a, b, c, A] = F[t.kind]; const x = gl.createTexture(); gl.activeTexture(gl.TEXTURE0 + u); gl.bindTexture(gl.TEXTURE_2D, x);
   gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.NEAREST); gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
-  gl.texImage2D(gl.TEXTURE_2D, 0, a, t.w, t.h, 0, b, c, new A(by.buffer)); const l = gl.getUniformLocation(p, t.name); if (l) gl.uniform1i(l, u); });
+  gl.texImage2D(gl.TEXTURE_2D, 0, a, t.w, t.h, 0, b, c, new A(by.buffer)); const l = gl.getUniformLocation(p, t.name); if (l) gl.uniform1i(l, u);
+  const ln = gl.getUniformLocation(p, t.name + "_n"); if (ln) gl.uniform1ui(ln, t.n); });
 const vb = gl.createBuffer(); gl.bindBuffer(gl.ARRAY_BUFFER, vb);
 gl.bufferData(gl.ARRAY_BUFFER, new Float32Array([-1,-1,1,-1,-1,1,-1,1,1,-1,1,1]), gl.STATIC_DRAW);
 gl.enableVertexAttribArray(0); gl.vertexAttribPointer(0, 2, gl.FLOAT, false, 0, 0);
@@ -108,7 +109,7 @@ def shader_sources(scene_path: str, params: str, entry: str):
     vert = prelude("webgl2") + "in vec2 in_pos; void main() { gl_Position = vec4(in_pos, 0.0, 1.0); }\n"
     np_types = {"float": "<f4", "uint": "<u4", "int": "<i4"}
     import numpy as np
-    texs = [{"name": t.name, "kind": t.kind, "w": int(t.data.shape[1]), "h": int(t.data.shape[0]),
+    texs = [{"name": t.name, "kind": t.kind, "w": int(t.data.shape[1]), "h": int(t.data.shape[0]), "n": t.entries,
              "data": base64.b64encode(np.ascontiguousarray(t.data, np_types[t.kind]).tobytes()).decode()}
             for t in code.textures]
     return vert, frag, texs

@@ -143,6 +143,8 @@ BAD_OTHER = [
     (["convergence", "yarn_closeup_direct", "--resolution", "200000x200000"], 2, "16384"),
     (["convergence", "no_such_scene_or_file"], 2, "neither"),
     (["nosuchcommand"], 2, "invalid choice"),
+    (["viewer", "scenes/default.xml", "-o", "/tmp/mf-viewer-port-test", "--port", "70000"], 2, "[0, 65535]"),
+    (["viewer", "scenes/default.xml", "-o", "/nonexistent-dir/v"], 2, "does not exist"),
 ]
 
 

@@ -119,7 +119,7 @@ def test_viewer_controls_redraw(tmp_path):
             cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
             steps = [lambda: (page.mouse.move(cx, cy), page.mouse.down(), page.mouse.move(cx + 12, cy + 4), page.mouse.up()),
                      lambda: (page.mouse.move(cx, cy), page.mouse.wheel(0, -400)),
-                     lambda: page.locator("#warp").uncheck()]
+                     lambda: page.locator("[id='ctl:view.show.warp']").uncheck()]
             for k, act in enumerate(steps):
                 n = page.evaluate("window.framesDrawn")
                 act()
@@ -152,3 +152,219 @@ def test_viewer_canvas_fibre_mode_matches_headless_renderer(tmp_path):
     ok, mean, far = images_match(canvas, head)
     print(f"fibre canvas vs headless: mean |diff| {mean:.3f} codes, {far:.2%} pixels > {FAR_CODES} codes")
     assert ok, f"canvas vs headless: mean |diff| {mean:.2f} codes, {far:.1%} pixels > {FAR_CODES} codes"
+
+
+GRAB = """() => { const c = document.getElementById('c'); const gl = c.getContext('webgl2');
+    const a = new Uint8Array(c.width * c.height * 4); gl.readPixels(0, 0, c.width, c.height, gl.RGBA, gl.UNSIGNED_BYTE, a);
+    return [c.width, c.height, Array.from(a)]; }"""
+
+
+def _grab(page) -> np.ndarray:
+    w, h, data = page.evaluate(GRAB)
+    return np.array(data, np.uint8).reshape(h, w, 4)[::-1, :, :3]
+
+
+def _eight_bit(frame):
+    from mitsuba_fabric.imageio import srgb_oetf
+    return np.round(srgb_oetf(frame.rgb) * 255.0).astype(np.uint8)
+
+
+def _structural(p) -> bool:
+    """Edits that switch a feature on or off (model/parameters.py): they may compile a program."""
+    key = p["name"].rsplit(".", 1)[-1]
+    return ((key == "compression" and p["value"] == 0) or (key == "cover_bandwidth" and p["value"] == 0)
+            or (key == "plies" and p["value"] == 1))
+
+
+def _new_value(p):
+    """An edit of control ``p`` that keeps it in its allowed range."""
+    key, v = p["name"].rsplit(".", 1)[-1], p["value"]
+    if p["kind"] == "colour":
+        return [0.1, 0.6, 0.2]
+    if p["kind"] == "int":
+        return v + (1 if key == "plies" else 2)
+    if key == "compression":
+        return 0.3 if v == 0 else v * 0.5
+    if key == "cover_bandwidth":
+        return 0.6 if v == 0 else v * 0.7
+    if key in ("ply_radius", "fibre_radius") and v == 0:
+        return 0.09 if key == "ply_radius" else 0.04
+    if v == 0:
+        return 0.08 if key in ("z_offset", "gap") else 0.5
+    return v * (1.4 if key in ("spacing", "crimp") else 1.3)
+
+
+def test_viewer_every_parameter_is_a_live_control(tmp_path):
+    """Through the viewer's server: every number of the fabric and its yarn types is a control
+    with its range and group; each edit changes the canvas, and a value edit compiles no program
+    (an edit that switches a feature on may: counted separately). A refused value is one line on
+    the page and leaves the fabric as it was."""
+    _need_browser()
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    from playwright.sync_api import sync_playwright
+    from mitsuba_fabric.model.parameters import YARN
+    from mitsuba_fabric.realtime.viewer import ViewerSession, serve, write_viewer
+    session = ViewerSession(os.path.join(ROOT, "scenes", "reference", "plain_swatch_direct.xml"), (48, 36))
+    write_viewer(session.data, str(tmp_path), scene=session.scene)
+    server = serve(session, str(tmp_path), 0)
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
+            page = browser.new_page(viewport={"width": 500, "height": 400})
+            page.goto(f"http://127.0.0.1:{server.server_address[1]}/index.html?size=48x36")
+            page.wait_for_function("window.framesDrawn >= 1", timeout=600_000)
+            controls = page.evaluate("viewer.params()")
+            names = {c["name"] for c in controls}
+            for t in session.data.fabrics[0].inst.desc.yarn_types:     # every yarn key of every yarn type
+                assert {f"swatch.bsdf.{t.name}.{y.key}" for y in YARN} <= names
+                assert f"swatch.bsdf.{t.name}.bsdf.reflectance.value" in names
+            assert not any(n.startswith("view.show.zones") or n.startswith("view.show.binding") for n in names)
+            assert all({"name", "value", "min", "max", "group"} <= set(c) for c in controls)
+            assert {c["group"] for c in controls if ".warp_silk." in c["name"]} == {"warp_silk"}
+            # this swatch's yarns have no metal cover: its strip's numbers cannot change the image
+            # (a bandwidth from 0 adds a cover whose BSDF, Mitsuba's default roughconductor, the port
+            # does not draw); test_viewer_cover_controls edits them on a yarn with a cover
+            live = [c for c in controls if c["live"] and ".cover_" not in c["name"]]
+            later = []
+            live.sort(key=lambda c: c["name"] != "swatch.bsdf.crimp")   # before the layers' own crimps
+            order = ([c for c in live if not _structural(c) and c not in later] + [c for c in live if _structural(c)]
+                     + later + [c for c in controls if not c["live"]])
+            compiled = page.evaluate("viewer.stats().programs_compiled")
+            unchanged, compiled_by = [], []
+            for c in order:
+                c = next(q for q in page.evaluate("viewer.params()") if q["name"] == c["name"])   # current value
+                value = _new_value(c) if c["kind"] != "bool" else 0
+                if c["name"] == "view.section_axis":
+                    value = 1
+                before = _grab(page)
+                page.evaluate("([n, v]) => viewer.set(n, v)", [c["name"], value])
+                after = _grab(page)
+                if np.array_equal(before, after):
+                    unchanged.append(c["name"])
+                now = page.evaluate("viewer.stats().programs_compiled")
+                if now != compiled and not _structural(c):
+                    compiled_by.append(c["name"])
+                compiled = now
+                if c["kind"] == "bool":          # shown again, for the controls after it
+                    page.evaluate("([n, v]) => viewer.set(n, v)", [c["name"], 1])
+            assert not unchanged, f"controls that did not change the canvas: {unchanged}"
+            assert not compiled_by, f"value edits that compiled a program: {compiled_by}"
+            # a refused value: one line on the page, the fabric unchanged
+            before = _grab(page)
+            err = page.evaluate("viewer.set('swatch.bsdf.warp.spacing', -1).then(() => '', e => e.message)")
+            assert "warp.spacing" in err and "\n" not in err, err
+            assert page.inner_text("#error").strip() == err
+            page.evaluate("viewer.set('view.explode', viewer.params().find(p => p.name === 'view.explode').value)")
+            assert np.array_equal(before, _grab(page))             # redrawn: the fabric as it was
+            browser.close()
+    finally:
+        server.shutdown()
+
+
+def test_viewer_value_edits_send_no_program_and_a_literal_is_caught(monkeypatch):
+    """The server's reply to a value edit carries no new program; planted: BSDF colours baked as
+    literals, after which a colour edit sends one."""
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    from mitsuba_fabric.field.glsl import fl
+    from mitsuba_fabric.realtime import shading
+    from mitsuba_fabric.realtime.viewer import ViewerSession
+    scene = os.path.join(ROOT, "scenes", "reference", "plain_swatch_direct.xml")
+    session = ViewerSession(scene, SIZE)
+    for name, value in (("swatch.bsdf.warp_silk.bsdf.reflectance.value", [0.2, 0.3, 0.4]),
+                        ("swatch.bsdf.warp_silk.ply_twist", 0.6), ("swatch.bsdf.weft.count", 30),
+                        ("swatch.bsdf.warp.spacing", 0.61), ("swatch.bsdf.weft_silk.fibres", 7)):
+        reply = session.edit(name, value)
+        assert "fragment" not in reply, name
+    monkeypatch.setattr(shading.BsdfValues, "vec3", lambda self, v: "vec3(" + ", ".join(fl(x) for x in v) + ")")
+    session = ViewerSession(scene, SIZE)
+    assert "fragment" in session.edit("swatch.bsdf.warp_silk.bsdf.reflectance.value", [0.2, 0.3, 0.4])
+
+
+def test_viewer_pick_section_and_explode_match_the_headless_port(tmp_path):
+    """pick() names the yarn the headless renderer's yarn_index AOV has under a pixel (and its
+    type from the description's yarn sequence); a section along x and an explode drawn by the
+    page match the headless render of the scene with the same section (the XML's ``section``)
+    and the same z offsets (edited through mi.traverse)."""
+    _need_browser()
+    import mitsuba as mi
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    from playwright.sync_api import sync_playwright
+    from mitsuba_fabric.realtime.renderer import render
+    from mitsuba_fabric.realtime.scene_data import extract, load
+    from mitsuba_fabric.realtime.viewer import write_viewer
+    path = os.path.join(ROOT, "scenes", "reference", "plain_swatch_direct.xml")
+    scene, data = load(path, SIZE)
+    write_viewer(data, str(tmp_path / "page"), scene=scene)
+    head = render(data)
+    desc = data.fabrics[0].inst.desc
+    cut = 0.5 * desc.warp.spacing       # between two ends
+    src = open(path).read()
+    tag = '<shape type="fabric" id="swatch">'
+    assert tag in src
+    (tmp_path / "cut.xml").write_text(src.replace(tag, tag + f'<string name="section" value="x&lt;={cut}"/>'))
+    cut_head = render(load(str(tmp_path / "cut.xml"), SIZE)[1])
+    ex = 0.15
+    params = mi.traverse(scene)
+    params["swatch.bsdf.weft.z_offset"] = desc.weft.z_offset - ex
+    params.update()
+    exploded_head = render(extract(scene))
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
+        page = browser.new_page()
+        page.goto("file://" + str(tmp_path / "page" / "index.html") + "?scene_camera=1")
+        page.wait_for_function("window.framesDrawn >= 1", timeout=600_000)
+        ys, xs = np.nonzero(head.yarn_index >= 0)
+        picked = 0
+        for y, x in list(zip(ys, xs))[:: max(1, len(xs) // 12)]:
+            hit = page.evaluate(f"viewer.pick({x}, {y})")
+            index = int(head.yarn_index[y, x])
+            if hit is None or hit["index"] != index:      # a silhouette pixel may differ by a few ulps
+                continue
+            picked += 1
+            if index < desc.warp.count:
+                kind, seq, number = "warp end", desc.warp.yarns, index
+            else:
+                kind, seq, number = "weft pick", desc.weft.yarns, index - desc.warp.count
+            assert hit["kind"] == kind and hit["number"] == number
+            assert hit["yarn_type"] == desc.yarn_types[seq[number % len(seq)]].name
+        assert picked >= 8, f"only {picked} picks agreed with the yarn_index AOV"
+        off = np.argwhere(head.yarn_index < 0)
+        if len(off):
+            assert page.evaluate(f"viewer.pick({off[0][1]}, {off[0][0]})") is None
+        page.evaluate(f"viewer.set('view.section_axis', 1).then(() => viewer.set('view.section', {cut}))")
+        ok, mean, far = images_match(_grab(page), _eight_bit(cut_head))
+        assert ok, f"section: mean |diff| {mean:.2f} codes, {far:.1%} far pixels"
+        assert not images_match(_grab(page), _eight_bit(head))[0]          # the cut shows
+        page.evaluate(f"viewer.set('view.section_axis', 0).then(() => viewer.set('view.explode', {ex}))")
+        ok, mean, far = images_match(_grab(page), _eight_bit(exploded_head))
+        assert ok, f"explode: mean |diff| {mean:.2f} codes, {far:.1%} far pixels"
+        assert not images_match(_grab(page), _eight_bit(head))[0]
+        browser.close()
+
+
+def test_viewer_cover_controls():
+    """The metal strip's numbers of a yarn with a cover are live controls: each edit sends no
+    program and changes the port's image (headless, the page's own program and data)."""
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    from mitsuba_fabric.realtime.renderer import render
+    from mitsuba_fabric.realtime.shader import ShaderSource
+    from mitsuba_fabric.realtime.viewer import ViewerSession
+    session = ViewerSession(os.path.join(ROOT, "scenes", "reference", "metal_thread_direct.xml"), (48, 36))
+    covered = [c for c in session.state["params"] if c["live"] and c["name"].endswith(".cover_bandwidth")
+               and c["value"] > 0]
+    assert covered
+    stem = covered[0]["name"].rsplit(".", 1)[0]
+    src = ShaderSource(session.data, section=True)
+    before = render(session.data).rgb
+    for key, factor in (("cover_bandwidth", 0.6), ("cover_twist", 1.5), ("cover_thickness", 1.5)):
+        c = next(q for q in session.state["params"] if q["name"] == f"{stem}.{key}")
+        reply = session.edit(c["name"], c["value"] * factor)
+        assert "fragment" not in reply, key
+        assert ShaderSource(session.data, section=True).body == src.body
+        after = render(session.data).rgb
+        assert np.abs(after - before).max() > 1e-3, f"{key} did not change the image"
+        before = after

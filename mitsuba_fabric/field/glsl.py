@@ -282,12 +282,13 @@ class Table:
         return self.rec.temp(self.kind, f"{self.name}_at({i.code})", (i,))
 
     def declaration(self) -> str:
-        width = min(self.size, TEX_WIDTH)
-        n = self.size
-        comp = ".r"
+        """The sampler, its entry count ``{name}_n`` and the read function. The table's size is
+        data (a uniform and the texture's own width), so a table that grows compiles nothing."""
         return (f"uniform highp {self.sampler} {self.name};\n"
-                f"{self.kind} {self.name}_at(uint i) {{ i = min(i, {n - 1}u); "
-                f"return texelFetch({self.name}, ivec2(int(i % {width}u), int(i / {width}u)), 0){comp}; }}")
+                f"uniform uint {self.name}_n;\n"
+                f"{self.kind} {self.name}_at(uint i) {{ i = min(i, {self.name}_n - 1u); "
+                f"uint w = uint(textureSize({self.name}, 0).x); "
+                f"return texelFetch({self.name}, ivec2(int(i % w), int(i / w)), 0).r; }}")
 
 
 class Recorder:

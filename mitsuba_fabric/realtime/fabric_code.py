@@ -56,6 +56,11 @@ class Texture:
     name: str
     data: np.ndarray
     kind: str                 # float, uint or int
+    count: int = 0            # entries in use (the uniform ``{name}_n``); 0: every texel
+
+    @property
+    def entries(self) -> int:
+        return self.count or int(self.data.size)
 
     @property
     def shape(self):
@@ -108,7 +113,7 @@ def fabric_code(inst, prefix: str, hit_threshold: float, max_steps: int, relaxat
         rec.define(f"{prefix}_surface", surface, [F] * 3)
     _plant(rec, defects)
     pf, pu = rec.parameter_tables()
-    textures = [Texture(t.name, t.texture(), t.kind) for t in [pf, pu] + rec.tables]
+    textures = [Texture(t.name, t.texture(), t.kind, t.size) for t in [pf, pu] + rec.tables]
     slots: dict = {}
     for i, name in enumerate(rec.param_names):
         slots.setdefault(name, []).append(i)

@@ -75,8 +75,8 @@ def _draw(ctx, src, data, frames):
     targets = [ctx.texture((W, H), 4, dtype="f4") for _ in range(3)]
     fbo = ctx.framebuffer(color_attachments=targets)
     texs = upload_textures(ctx, prog, src.textures)
-    for k, code in enumerate(src.fields):
-        _set(prog, f"u_f{k}_box", tuple(float(h) for h in code.half_extents))
+    for name, value in src.uniforms().items():
+        _set(prog, name, value)
     for name, img, tiled in getattr(src, "lod_textures", []):
         unit = len(texs)
         tex = ctx.texture((img.shape[1], img.shape[0]), img.shape[2], np.ascontiguousarray(img, np.float32).tobytes(),
@@ -133,6 +133,7 @@ def upload_textures(ctx, prog, textures, first_unit=0):
         tex.use(location=unit)
         if t.name in prog:
             prog[t.name].value = unit
+        _set(prog, f"{t.name}_n", t.entries)
         out.append(tex)
     return out
 

@@ -20,11 +20,14 @@ sphere-tracing steps), ``o_normal`` (world shading normal) -- the AOV convention
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 
 from . import shading
 from ..field.glsl import fl
+from ..model.clip import ClipPlane
 from .fabric_code import check_defects, fabric_code
 
 #: ambient-occlusion rays per shaded point (cosine-distributed, rotated per pixel)
@@ -56,18 +59,52 @@ def _vec3(v) -> str:
     return "vec3(" + ", ".join(fl(x) for x in v) + ")"
 
 
+def far_clip_plane(half_extents) -> ClipPlane:
+    """A clip plane beyond a fabric's box: it removes nothing (the field is max(d, plane) with
+    the plane's distance below -1.5 box widths everywhere in the box)."""
+    return ClipPlane((4.0 * max(half_extents) + 1.0, 0.0, 0.0), (1.0, 0.0, 0.0))
+
+
+def with_clip_plane(inst):
+    """``inst`` with a clip plane in its field's structure: its own, or one that removes nothing,
+    so that a section control moves the plane by data (its point and normal are parameters)."""
+    if inst.desc.clip is not None:
+        return inst
+    return SimpleNamespace(desc=replace(inst.desc, clip=far_clip_plane(inst.box_half_extents)),
+                           box_half_extents=inst.box_half_extents)
+
+
 class ShaderSource:
     """Generated fragment shader body plus the textures it needs."""
 
     def __init__(self, data, defects=(), ao_rays: int = AO_RAYS, footprint: float | None = None,
-                 lod: bool = False):
+                 lod: bool = False, section: bool = False):
         self.data = data
         self.lod = lod
+        self.section = section
         self.defects = check_defects(defects)
         self.ao_rays = ao_rays
         self.footprint = data.footprint if footprint is None else footprint
         self.textures = []
         self.body = self._build()
+
+    def uniforms(self) -> dict:
+        """The values the program reads as uniforms besides the camera's (name -> number or
+        tuple, matrices column major): each fabric's placement, box and spawn offset, and each
+        texture's entry count."""
+        out = {}
+        for k, (fd, code) in enumerate(zip(self.data.fabrics, self.fields)):
+            m = np.asarray(fd.to_world, np.float64)
+            inv = np.linalg.inv(m)
+            p = f"f{k}"
+            out[f"{p}_TW"] = tuple(float(x) for x in m.T.ravel())
+            out[f"{p}_TL"] = tuple(float(x) for x in inv.T.ravel())
+            out[f"{p}_TN"] = tuple(float(x) for x in inv[:3, :3].ravel())    # inverse transpose
+            out[f"u_{p}_box"] = tuple(float(h) for h in code.half_extents)
+            out[f"u_{p}_spawn"] = float(code.values["spawn_offset"])
+        for t in self.textures:
+            out[f"{t.name}_n"] = t.entries
+        return out
 
     def fragment(self, target: str) -> str:
         return prelude(target) + self.body
@@ -84,7 +121,7 @@ class ShaderSource:
         o("uniform mat4 u_cam;          // camera to world (Mitsuba: +z forward, +x left, +y up)")
         o("uniform float u_tanx;        // tan(fov_x / 2)")
         o("uniform vec2 u_offset;       // pixel offset of this tile")
-        o("uniform int u_view;          // 0 radiance, 1 normals, 2 yarn index, 3 depth")
+        o("uniform int u_view;          // 0 radiance, 1 normals, 4 and 5 picking (yarn index; component, type, fabric)")
         o("uniform int u_display;       // 1: write display-encoded sRGB (viewer canvas)")
         o("layout(location = 0) out vec4 o_rgb;")
         o("layout(location = 1) out vec4 o_aux;")
@@ -94,11 +131,14 @@ class ShaderSource:
         # fabrics: field, traced segment and hit description from the reference's own source
         self.fields = []
         for k, fd in enumerate(d.fabrics):
-            code = fabric_code(fd.inst, f"f{k}", d.hit_threshold, d.max_steps, d.relaxation, self.defects)
+            inst = with_clip_plane(fd.inst) if self.section else fd.inst
+            code = fabric_code(inst, f"f{k}", d.hit_threshold, d.max_steps, d.relaxation, self.defects)
             self.fields.append(code)
             self.textures += code.textures
             o(code.source)
-        o(shading.glsl_bsdfs(d.bsdfs, self.defects))
+        bsdf_code, bsdf_values = shading.glsl_bsdfs(d.bsdfs, self.defects)
+        self.textures.append(bsdf_values)
+        o(bsdf_code)
         o(self._tracer())
         self.lod_textures = []
         if self.lod:
@@ -126,10 +166,11 @@ class ShaderSource:
             # the footprint band is divided by the field's Lipschitz factor inside the traced
             # segment; the defect multiplies it back
             cone = f"cone * {fl(code.values['lipschitz'])}" if "footprint_not_divided" in self.defects else "cone"
-            o(f"const mat4 {p}_TW = {_mat4(m)};")
-            o(f"const mat4 {p}_TL = {_mat4(inv)};")
-            o(f"const mat3 {p}_TN = {('mat3(' + ', '.join(fl(inv.T[r, c]) for c in range(3) for r in range(3)) + ')')};")
+            o(f"uniform mat4 {p}_TW;        // fabric to world")
+            o(f"uniform mat4 {p}_TL;        // world to fabric")
+            o(f"uniform mat3 {p}_TN;        // normals, fabric to world")
             o(f"uniform vec3 u_{p}_box;     // half extents of the fabric's box (fabric frame, mm)")
+            o(f"uniform float u_{p}_spawn;  // the segment's spawn offset (fabric frame, mm)")
             o(f"""
 // a world ray through fabric {k}: the slab test, then its traced segment (Segment.trace)
 bool {p}_trace_world(vec3 ow, vec3 dw, float tmax_w, float cone, bool locate, out float t_w, out vec3 pl,
@@ -167,7 +208,7 @@ void {p}_interaction(vec3 pl, ivec2 cell, vec3 dw, out vec3 pw, out vec3 nw, out
   }}
   sw = normalize(s);
   pw = ({p}_TW * vec4(qx, qy, qz, 1.0)).xyz;
-  offset_w = {fl(code.values['spawn_offset'])} / length(mat3({p}_TL) * dw);
+  offset_w = u_{p}_spawn / length(mat3({p}_TL) * dw);
 }}""")
         return "\n".join(out)
 
@@ -265,5 +306,11 @@ void main() {{
   o_normal = vec4(h.valid ? h.n : vec3(0.0), 1.0);
   if (u_view == 1) o_rgb = vec4(0.5 + 0.5 * o_normal.xyz, 1.0);
   if (u_display == 1) o_rgb = vec4(srgb_encode(o_rgb.rgb), 1.0);
+  // picking (the viewer): the yarn index + 1 in 24 bits, then component, yarn type and fabric
+  if (u_view == 4) {{
+    uint id = h.yarn ? uint(h.index + 1.0) : 0u;
+    o_rgb = vec4(float(id & 255u), float((id >> 8) & 255u), float((id >> 16) & 255u), 255.0) / 255.0;
+  }}
+  if (u_view == 5) o_rgb = vec4(float(h.comp), float(max(h.type_id, 0)), float(max(h.fabric, 0)), 255.0) / 255.0;
 }}
 """

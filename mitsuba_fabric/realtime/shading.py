@@ -38,7 +38,9 @@ from __future__ import annotations
 
 import math
 
-from ..field.glsl import fl
+import numpy as np
+
+from ..field.glsl import TEX_WIDTH, fl
 from .scene_data import FIBRE_ALBEDO_NODES
 
 
@@ -46,9 +48,41 @@ def _vec3(v):
     return "vec3(" + ", ".join(fl(x) for x in v) + ")"
 
 
-def _hair_args(p) -> str:
-    return (f"{_vec3(p.sigma_a)}, {fl(p.eta)}, {fl(p.hair_v)}, {fl(p.hair_s)}, "
-            f"{_vec3(p.tilt_sin)}, {_vec3(p.tilt_cos)}")
+class BsdfValues:
+    """The numbers of the BSDFs' GLSL: slots of one float texture (``u_bsdf_values``), so that a
+    colour, roughness or index edit uploads numbers and compiles nothing. :meth:`f` and
+    :meth:`vec3` return the GLSL that reads a value's slots, :meth:`array` the first slot of a
+    run of values."""
+
+    NAME = "u_bsdf_values"
+
+    def __init__(self):
+        self.values: list[float] = []
+
+    def array(self, values) -> int:
+        first = len(self.values)
+        self.values += [float(x) for x in values]
+        return first
+
+    def f(self, x) -> str:
+        return f"bsdf_value({self.array([x])})"
+
+    def vec3(self, v) -> str:
+        i = self.array(list(v)[:3])
+        return f"vec3(bsdf_value({i}), bsdf_value({i + 1}), bsdf_value({i + 2}))"
+
+    def declaration(self) -> str:
+        return (f"uniform highp sampler2D {self.NAME};\n"
+                f"float bsdf_value(int i) {{ int w = textureSize({self.NAME}, 0).x;"
+                f" return texelFetch({self.NAME}, ivec2(i % w, i / w), 0).r; }}")
+
+    def texture(self):
+        from .fabric_code import Texture
+        data = np.asarray(self.values or [0.0], np.float32)
+        width = min(data.size, TEX_WIDTH)
+        out = np.zeros(-(-data.size // width) * width, np.float32)
+        out[:data.size] = data
+        return Texture(self.NAME, out.reshape(-1, width), "float", int(data.size))
 
 
 #: Chiang et al. 2016 as Mitsuba's hair.cpp evaluates it (our local frame in, hair frame inside).
@@ -167,53 +201,60 @@ vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {
 }""")
     if any(p.kind == 3 for p in bsdfs):
         o(HAIR_GLSL)
+    V = BsdfValues()
     for b, p in enumerate(bsdfs):
         if p.kind in (0, 1):
-            o(f"const float B{b}_E[64] = float[64]({', '.join(fl(x) for x in p.albedo)});")
+            e = V.array(p.albedo)
             o(f"float B{b}_alb(float c) {{ float t = sqrt(clamp(c, 0.0, 1.0)) * 63.0;"
               f" int i = int(clamp(floor(t), 0.0, 62.0)); float f = t - float(i);"
-              f" return mix(B{b}_E[i], B{b}_E[i + 1], f); }}")
+              f" return mix(bsdf_value({e} + i), bsdf_value({e} + i + 1), f); }}")
         if p.kind == 3:
             nu, nv = FIBRE_ALBEDO_NODES
-            vals = ", ".join(_vec3(p.fibre_albedo[3 * i:3 * i + 3]) for i in range(nu * nv))
-            o(f"const vec3 B{b}_FA[{nu * nv}] = vec3[{nu * nv}]({vals});")
+            fa = V.array(p.fibre_albedo[:3 * nu * nv])
+            o(f"vec3 B{b}_FA(int i) {{ return vec3(bsdf_value({fa} + 3 * i), bsdf_value({fa} + 3 * i + 1),"
+              f" bsdf_value({fa} + 3 * i + 2)); }}")
             o(f"vec3 B{b}_fibre_alb(vec3 w) {{"
               f" float u = sqrt(clamp(w.z, 0.0, 1.0)) * {fl(nu - 1)}; int i = int(clamp(floor(u), 0.0, {fl(nu - 2)}));"
               f" float fu = u - float(i);"
               f" float v = fract(atan(w.y, w.x) / (2.0 * PI)) * {fl(nv)}; int j = int(floor(v)) % {nv}; float fv = v - floor(v);"
               f" int j1 = (j + 1) % {nv};"
-              f" return mix(mix(B{b}_FA[i * {nv} + j], B{b}_FA[i * {nv} + j1], fv),"
-              f" mix(B{b}_FA[(i + 1) * {nv} + j], B{b}_FA[(i + 1) * {nv} + j1], fv), fu); }}")
-    # eval and albedo dispatch
+              f" return mix(mix(B{b}_FA(i * {nv} + j), B{b}_FA(i * {nv} + j1), fv),"
+              f" mix(B{b}_FA((i + 1) * {nv} + j), B{b}_FA((i + 1) * {nv} + j1), fv), fu); }}")
+
+    def hair_args(p):
+        return (f"{V.vec3(p.sigma_a)}, {V.f(p.eta)}, {V.f(p.hair_v)}, {V.f(p.hair_s)}, "
+                f"{V.vec3(p.tilt_sin)}, {V.vec3(p.tilt_cos)}")
+
+    # eval and albedo dispatch; which lobes exist is code (a metallicity of 0 or 1 drops one),
+    # their numbers are slots of the value texture
     o("vec3 bsdf_eval(int b, vec3 wi, vec3 wo) {")
     o("  if (wi.z <= 0.0 || wo.z <= 0.0) return vec3(0.0);")
     o("  float wih; vec3 v = vec3(0.0);")
     for b, p in enumerate(bsdfs):
         o(f"  if (b == {b}) {{")
-        rho = _vec3(p.rho)
+        rho = V.vec3(p.rho)
+        m = p.metallicity
         if p.kind == 2:
             o(f"    return {rho} * (wo.z / PI);")
         elif p.kind == 3:
-            m = p.metallicity
             if m < 1.0:
-                o(f"    v += {fl(1.0 - m)} * hair_eval(wi, wo, {_hair_args(p)});")
+                o(f"    v += {V.f(1.0 - m)} * hair_eval(wi, wo, {hair_args(p)});")
             if m > 0.0:
-                o(f"    float base = mf_base(wi, wo, {fl(p.alpha_u)}, {fl(p.alpha_v)}, wih);")
-                o(f"    v += {fl(m)} * schlick({rho}, wih) * base;")
+                o(f"    float base = mf_base(wi, wo, {V.f(p.alpha_u)}, {V.f(p.alpha_v)}, wih);")
+                o(f"    v += {V.f(m)} * schlick({rho}, wih) * base;")
             o("    return v;")
         else:
-            o(f"    float base = mf_base(wi, wo, {fl(p.alpha_u)}, {fl(p.alpha_v)}, wih);")
-            m = p.metallicity
+            o(f"    float base = mf_base(wi, wo, {V.f(p.alpha_u)}, {V.f(p.alpha_v)}, wih);")
             if p.kind == 0:
                 if m > 0.0:
-                    o(f"    v += {fl(m)} * schlick({rho}, wih) * base;")
+                    o(f"    v += {V.f(m)} * schlick({rho}, wih) * base;")
             else:
                 for w, eta, k, tint in p.conductors:
-                    o(f"    v += {fl(m * w)} * {_vec3(tint)} * fresnel_cond(wih, {_vec3(eta)}, {_vec3(k)}) * base;")
+                    o(f"    v += {V.f(m * w)} * {V.vec3(tint)} * fresnel_cond(wih, {V.vec3(eta)}, {V.vec3(k)}) * base;")
             if m < 1.0:
-                o(f"    v += {fl(1.0 - m)} * fresnel_diel(wih, {fl(p.eta)}) * base;")
+                o(f"    v += {V.f(1.0 - m)} * fresnel_diel(wih, {V.f(p.eta)}) * base;")
                 inv = 1.0 / (math.pi * (1.0 - p.e_avg))
-                o(f"    v += {rho} * ({fl((1.0 - m) * inv)} * (1.0 - B{b}_alb(wi.z)) * (1.0 - B{b}_alb(wo.z)) * wo.z);")
+                o(f"    v += {rho} * ({V.f((1.0 - m) * inv)} * (1.0 - B{b}_alb(wi.z)) * (1.0 - B{b}_alb(wo.z)) * wo.z);")
             o("    return v;")
         o("  }")
     o("  return v;")
@@ -222,28 +263,27 @@ vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {
     o("  float ci = wi.z;")
     o("  if (ci <= 0.0) return vec3(0.0);")
     for b, p in enumerate(bsdfs):
-        rho = _vec3(p.rho)
+        rho = V.vec3(p.rho)
+        m = p.metallicity
         o(f"  if (b == {b}) {{")
         if p.kind == 2:
             o(f"    return {rho};")
         elif p.kind == 3:
-            m = p.metallicity
             o(f"    return B{b}_fibre_alb(wi);")
         else:
-            m = p.metallicity
             o("    vec3 a = vec3(0.0);")
             if p.kind == 0 and m > 0.0:
-                o(f"    a += {fl(m)} * schlick({rho}, ci);")
+                o(f"    a += {V.f(m)} * schlick({rho}, ci);")
             if p.kind == 1:
                 for w, eta, k, tint in p.conductors:
-                    o(f"    a += {fl(m * w)} * {_vec3(tint)} * fresnel_cond(ci, {_vec3(eta)}, {_vec3(k)});")
+                    o(f"    a += {V.f(m * w)} * {V.vec3(tint)} * fresnel_cond(ci, {V.vec3(eta)}, {V.vec3(k)});")
             if m < 1.0:
-                o(f"    float e = B{b}_alb(ci); a += {fl(1.0 - m)} * (e + {rho} * (1.0 - e));")
+                o(f"    float e = B{b}_alb(ci); a += {V.f(1.0 - m)} * (e + {rho} * (1.0 - e));")
             o("    return a;")
         o("  }")
     o("  return vec3(0.0);")
     o("}")
-    return "\n".join(out)
+    return V.declaration() + "\n" + "\n".join(out), V.texture()
 
 
 def glsl_lighting(data, ao_rays: int, defects=()) -> str:

@@ -1,235 +1,329 @@
-"""``mitsuba-fabric viewer SCENE.xml -o DIR``: a self-contained WebGL2 page of the real-time port.
+"""``mitsuba-fabric viewer SCENE.xml -o DIR [--serve]``: the real-time port in a WebGL2 page.
 
-DIR gets ``index.html`` (page + script), ``shader.frag`` / ``shader.vert`` (the generated GLSL with
-the WebGL2 prelude) and ``data.js`` (camera, fabric bounds and the pattern textures as base64
-uint32 words). No server is needed: open ``DIR/index.html`` (every file is loaded by ``<script>``
-tags, not fetched). Controls: drag = orbit about the target, shift-drag or right-drag = pan, wheel
-= zoom (exponential, from fibres to the whole fabric), checkboxes hide warp / weft / zones,
-the slider explodes the layers along z; the readout shows the frame time (ms, mean of the last
-30 frames). ``?scene_camera=1`` keeps the scene's own camera and renders one frame (used by the
-browser test); ``?size=WxH`` sets the canvas size."""
+DIR gets ``index.html`` (page and script), ``data.js`` (the viewer state: camera, the generated
+GLSL with the WebGL2 prelude, its textures and uniforms, the fabric's parameters) and
+``shader.frag`` / ``shader.vert``. Opened from disk (``file://``), the page draws the scene and its
+view controls work: orbit (drag), pan (shift- or right-drag), zoom (wheel), reset view, warp /
+weft / zone / binding toggles, explode (the zones up and the weft down, as ``scenes/exploded.xml``),
+a section along x or y (the reference's clip plane), picking (click a yarn) and a scale bar.
+With ``--serve`` the command also serves DIR on ``http://127.0.0.1:PORT/`` and every number of
+the fabric and its yarn types (``mi.traverse``'s keys: ``swatch.bsdf.silk.ply_twist``,
+``swatch.bsdf.silk.bsdf.reflectance.value``, ...) becomes a live control: an edit is applied
+to the loaded scene through Mitsuba's parameter interface, with the XML parser's checks, and
+the page receives new parameter textures and uniforms. Values are data of the generated program,
+so an edit compiles no shader program, except one that switches a feature on or off (a cover's
+bandwidth from or to 0, plies from or to 1: structure), which sends a new program.
+
+``window.viewer`` (for tests and users' scripts):
+
+* ``params()``: ``[{name, value, min, max, group, kind, unit, doc, live}]`` (``min`` / ``max``: the
+  allowed range, ``null`` where open-ended; ``kind`` float, int, colour or bool; ``live``: needs
+  the server);
+* ``set(name, value)``: a promise resolved after the next frame (rejected with the one-line
+  reason for a bad value);
+* ``pick(x, y)``: the yarn under drawing-buffer pixel (x, y) (y down), or ``null``;
+* ``stats()``: ``programs_compiled``, ``frames``, ``last_frame_ms``, ``mean_frame_ms``, ``scale``.
+
+While the view moves the page draws at a quarter of the pixels and refines when it stops. A
+shader, WebGL or server error is shown on the page. ``?scene_camera=1`` draws one frame at the
+scene camera's film size; ``?size=WxH`` fixes the canvas size.
+"""
 from __future__ import annotations
 
 import base64
+import hashlib
+import http.server
 import json
+import math
 import os
 import sys
+import threading
 
 import numpy as np
 
 from ..jobs.arguments import resolution
-from .shader import ShaderSource
+from ..model.parameters import FABRIC, YARN
+from .shader import ShaderSource, far_clip_plane
 
-PAGE = r"""<!DOCTYPE html>
-<html><head><meta charset="utf-8"><title>mitsuba-fabric viewer: __TITLE__</title>
-<style>
- body { margin: 0; background: #222; color: #ddd; font: 13px sans-serif; }
- #ui { padding: 6px 8px; }
- canvas { display: block; }
-</style></head>
-<body>
-<canvas id="c"></canvas>
-<div id="ui">
- <label><input type="checkbox" id="warp" checked> warp</label>
- <label><input type="checkbox" id="weft" checked> weft</label>
- <label><input type="checkbox" id="zones" checked> zones</label>
- <label>explode <input type="range" id="explode" min="0" max="100" value="0"></label>
- <span id="ms">-- ms</span>
-</div>
-<script src="data.js"></script>
-<script id="vs" type="x-shader/x-vertex">__VERT__</script>
-<script id="fs" type="x-shader/x-fragment">__FRAG__</script>
-<script>
-"use strict";
-const D = window.FABRIC_DATA;
-const params = new URLSearchParams(location.search);
-const fixedCamera = params.get("scene_camera") === "1";
-const canvas = document.getElementById("c");
-const size = (params.get("size") || "").split("x").map(Number);
-canvas.width = fixedCamera ? D.width : (size[0] || Math.min(window.innerWidth, 1280));
-canvas.height = fixedCamera ? D.height : (size[1] || Math.round(canvas.width * D.height / D.width));
-window.framesDrawn = 0;
-const gl = canvas.getContext("webgl2", {preserveDrawingBuffer: true, antialias: false});
-window.viewerStatus = "starting";
-if (!gl) { window.viewerStatus = "error: no WebGL2"; throw new Error("no WebGL2"); }
-function compile(type, src) {
-  const s = gl.createShader(type); gl.shaderSource(s, src); gl.compileShader(s);
-  if (!gl.getShaderParameter(s, gl.COMPILE_STATUS)) { window.viewerStatus = "error: " + gl.getShaderInfoLog(s); throw new Error(gl.getShaderInfoLog(s)); }
-  return s;
-}
-const prog = gl.createProgram();
-gl.attachShader(prog, compile(gl.VERTEX_SHADER, document.getElementById("vs").textContent.trim()));
-gl.attachShader(prog, compile(gl.FRAGMENT_SHADER, document.getElementById("fs").textContent.trim()));
-gl.bindAttribLocation(prog, 0, "in_pos");
-gl.linkProgram(prog);
-if (!gl.getProgramParameter(prog, gl.LINK_STATUS)) { window.viewerStatus = "error: " + gl.getProgramInfoLog(prog); throw new Error("link"); }
-gl.useProgram(prog);
-const vbo = gl.createBuffer();
-gl.bindBuffer(gl.ARRAY_BUFFER, vbo);
-gl.bufferData(gl.ARRAY_BUFFER, new Float32Array([-1,-1, 1,-1, -1,1, -1,1, 1,-1, 1,1]), gl.STATIC_DRAW);
-gl.enableVertexAttribArray(0);
-gl.vertexAttribPointer(0, 2, gl.FLOAT, false, 0, 0);
-// textures: the generated code's tables (float, uint, int texels); the parameter textures stay
-// editable (a control writes its slots and uploads the row again: no shader is compiled)
-const FORMATS = {float: [gl.R32F, gl.RED, gl.FLOAT, Float32Array], uint: [gl.R32UI, gl.RED_INTEGER, gl.UNSIGNED_INT, Uint32Array],
-                 int: [gl.R32I, gl.RED_INTEGER, gl.INT, Int32Array]};
-const TEX = {};
-D.textures.forEach((t, unit) => {
-  const bin = atob(t.data); const bytes = new Uint8Array(bin.length);
-  for (let i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
-  const [ifmt, fmt, type, Arr] = FORMATS[t.kind];
-  const tex = gl.createTexture();
-  gl.activeTexture(gl.TEXTURE0 + unit);
-  gl.bindTexture(gl.TEXTURE_2D, tex);
-  gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
-  gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
-  gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
-  const values = new Arr(bytes.buffer);
-  gl.texImage2D(gl.TEXTURE_2D, 0, ifmt, t.width, t.rows, 0, fmt, type, values);
-  const loc = gl.getUniformLocation(prog, t.name);
-  if (loc) gl.uniform1i(loc, unit);
-  TEX[t.name] = {tex, unit, values, t, fmt, type};
-});
-function setParams(fabric, name, value) {
-  // every slot of parameter `name` of fabric `fabric` (float parameter texture)
-  const slots = D.fabrics[fabric].slots[name] || [];
-  if (!slots.length) return;
-  const e = TEX["u_" + D.fabrics[fabric].prefix + "_params"];
-  slots.forEach(i => { e.values[i] = value; });
-  gl.activeTexture(gl.TEXTURE0 + e.unit);
-  gl.bindTexture(gl.TEXTURE_2D, e.tex);
-  gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, e.t.width, e.t.rows, e.fmt, e.type, e.values);
-}
-const U = n => gl.getUniformLocation(prog, n);
-// camera: Mitsuba to_world columns = (left, up, forward, origin); orbit about a target
-const M = D.to_world;   // row-major 4x4
-let left = [M[0][0], M[1][0], M[2][0]], up = [M[0][1], M[1][1], M[2][1]], fwd = [M[0][2], M[1][2], M[2][2]];
-let origin = [M[0][3], M[1][3], M[2][3]];
-const sub = (a, b) => a.map((x, i) => x - b[i]), add = (a, b) => a.map((x, i) => x + b[i]);
-const mul = (a, s) => a.map(x => x * s), dot = (a, b) => a[0]*b[0] + a[1]*b[1] + a[2]*b[2];
-const cross = (a, b) => [a[1]*b[2]-a[2]*b[1], a[2]*b[0]-a[0]*b[2], a[0]*b[1]-a[1]*b[0]];
-const norm = a => mul(a, 1 / Math.sqrt(dot(a, a)));
-let dist = Math.max(dot(sub(D.centre, origin), fwd), 1e-3);
-let target = add(origin, mul(fwd, dist));
-const worldUp = up.slice();
-let yaw = 0, pitch = 0;
-const fwd0 = fwd.slice(), left0 = left.slice(), up0 = up.slice();
-function cameraMatrix() {
-  // rotate the initial frame by yaw about worldUp, then pitch about the rotated left axis
-  const rot = (v, k, a) => add(add(mul(v, Math.cos(a)), mul(cross(k, v), Math.sin(a))), mul(k, dot(k, v) * (1 - Math.cos(a))));
-  let f = rot(fwd0, worldUp, yaw), l = rot(left0, worldUp, yaw), u = rot(up0, worldUp, yaw);
-  f = rot(f, l, pitch); u = rot(u, l, pitch);
-  fwd = norm(f); left = norm(l); up = norm(u);
-  origin = sub(target, mul(fwd, dist));
-  return [left[0], left[1], left[2], 0, up[0], up[1], up[2], 0, fwd[0], fwd[1], fwd[2], 0, origin[0], origin[1], origin[2], 1];
-}
-let drag = null;
-canvas.addEventListener("contextmenu", e => e.preventDefault());
-canvas.addEventListener("mousedown", e => { drag = {x: e.clientX, y: e.clientY, pan: e.shiftKey || e.button === 2}; });
-window.addEventListener("mouseup", () => { drag = null; });
-window.addEventListener("mousemove", e => {
-  if (!drag) return;
-  const dx = e.clientX - drag.x, dy = e.clientY - drag.y; drag.x = e.clientX; drag.y = e.clientY;
-  if (drag.pan) {
-    const s = 2 * dist * D.tan_x / canvas.width;
-    target = add(target, add(mul(left, dx * s), mul(up, dy * s)));
-  } else { yaw -= dx * 0.005; pitch = Math.max(-1.5, Math.min(1.5, pitch + dy * 0.005)); }
-  dirty = true;
-});
-canvas.addEventListener("wheel", e => { e.preventDefault(); dist *= Math.exp(e.deltaY * 0.001); dist = Math.max(dist, D.min_dist); dirty = true; }, {passive: false});
-["warp", "weft", "zones", "explode"].forEach(id => document.getElementById(id).addEventListener("input", () => { dirty = true; }));
-let dirty = true; const times = [];
-function frame() {
-  if (dirty) {
-    dirty = false;
-    const t0 = performance.now();
-    gl.viewport(0, 0, canvas.width, canvas.height);
-    gl.uniform2f(U("u_res"), canvas.width, canvas.height);
-    gl.uniformMatrix4fv(U("u_cam"), false, new Float32Array(cameraMatrix()));
-    gl.uniform1f(U("u_tanx"), D.tan_x);
-    gl.uniform2f(U("u_offset"), 0, 0);
-    gl.uniform1i(U("u_view"), 0);
-    gl.uniform1i(U("u_display"), 1);
-    const ex = document.getElementById("explode").value / 100 * D.explode_max;
-    D.fabrics.forEach((f, k) => {
-      // layers shown or hidden, and exploded as scenes/exploded.xml: the zones up, the weft down
-      const show = {"warp": "warp", "weft": "weft", "zones": "zones", "binding warp": "warp"};
-      Object.entries(show).forEach(([kind, box]) => setParams(k, kind + ".shown", document.getElementById(box).checked ? 1 : 0));
-      setParams(k, "zones.z_offset", f.z_offsets["zones"] + ex);
-      setParams(k, "weft.z_offset", f.z_offsets["weft"] - ex);
-      gl.uniform3f(U("u_" + f.prefix + "_box"), f.box[0], f.box[1], f.box[2] + ex);
-    });
-    gl.drawArrays(gl.TRIANGLES, 0, 6);
-    const px = new Uint8Array(4); gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);   // wait for the frame
-    times.push(performance.now() - t0); if (times.length > 30) times.shift();
-    document.getElementById("ms").textContent = (times.reduce((a, b) => a + b, 0) / times.length).toFixed(1) + " ms";
-    window.viewerStatus = "drawn"; window.framesDrawn += 1;
-  }
-  if (!fixedCamera) requestAnimationFrame(frame);
-}
-frame();
-</script></body></html>
-"""
+PAGE_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "viewer_page.html")
+#: the yarn BSDFs' traversed colours and weights (key tail -> kind): colours are RGB in [0, 1]
+BSDF_KEYS = {"reflectance.value": "colour", "dielectric_reflectance.value": "float", "tint.value": "float"}
+DTYPES = {"float": "<f4", "uint": "<u4", "int": "<i4"}
 
 
-def write_viewer(data, out_dir: str, title: str = "") -> list[str]:
-    src = ShaderSource(data)
-    os.makedirs(out_dir, exist_ok=True)
+def _fabric_ids(data) -> list[str]:
+    return [fd.inst.proxy.id() or f"fabric{k}" for k, fd in enumerate(data.fabrics)]
+
+
+def _yarn_layout(desc) -> list:
+    """The AOV's yarn numbering of ``desc`` (field/fabric.py): [kind, first index, count] runs."""
+    n_ends, n_picks = desc.warp.count, desc.weft.count
+    out = [["warp end", 0, n_ends], ["weft pick", n_ends, n_picks]]
+    zones = desc.pattern.zones if desc.pattern is not None else ()
+    for k, _ in enumerate(zones):
+        out.append([f"zone {k} weft", n_ends + n_picks * (1 + k), n_picks])
+    if desc.binding is not None:
+        first = n_ends + n_picks * (1 + len(zones))
+        out.append(["binding end", first, n_ends])
+    return out
+
+
+def _slider_range(p, value) -> list:
+    """A slider's range: the allowed range where it is finite, else one around the value."""
+    span = max(4.0 * abs(value), 1.0 if p.kind is int else 0.5)
+    lo = p.lo if p.lo is not None else -span
+    hi = p.hi if p.hi is not None else max(span, (lo or 0.0) + span)
+    if p.kind is int:
+        hi = min(hi, max(4 * int(value), int(lo) + 16))
+    return [lo, hi]
+
+
+def parameter_controls(scene, data) -> list[dict]:
+    """The viewer's live controls: every number of the parameter table each fabric uses and its
+    yarn types' BSDF colours, under their ``mi.traverse`` keys, grouped by yarn type."""
+    import mitsuba as mi
+    from ..plugins.fabric_params import numbers_of
+    params = mi.traverse(scene)
+    keys = set(params.keys())
+    table = {p.key: p for p in FABRIC} | {p.key: p for p in YARN}
+    out = []
+    ids = _fabric_ids(data)
+    for fid, fd in zip(ids, data.fabrics):
+        prefix = f"{fid}.bsdf."
+        label = f"{fid}: " if len(ids) > 1 else ""
+        types = [t.name for t in fd.inst.desc.yarn_types]
+        for key, (p, value) in numbers_of(fd.inst.desc).items():
+            name = prefix + key
+            if name not in keys:
+                continue
+            tname = key.split(".", 1)[0] if key.split(".", 1)[0] in types else None
+            p = table[key.split(".", 1)[1]] if tname else p
+            out.append({"name": name, "value": float(value), "min": p.lo, "max": p.hi,
+                        "lo_open": p.lo_open, "hi_open": p.hi_open, "slider": _slider_range(p, float(value)),
+                        "group": label + (tname or p.group), "kind": "int" if p.kind is int else "float",
+                        "unit": p.unit, "doc": p.doc, "live": True})
+        for name in sorted(keys):
+            parts = name[len(prefix):].split(".", 2) if name.startswith(prefix) else []
+            kind = next((k for tail, k in BSDF_KEYS.items() if name.endswith("." + tail)), None)
+            if len(parts) < 3 or parts[0] not in types or parts[1] not in ("bsdf", "cover_bsdf") or kind is None:
+                continue
+            tname = parts[0]
+            v = np.array(params[name], np.float64).ravel()
+            value = [float(x) for x in v[:3]] if kind == "colour" else float(v[0])
+            out.append({"name": name, "value": value, "min": 0.0, "max": 1.0, "lo_open": False, "hi_open": False,
+                        "slider": [0.0, 1.0], "group": label + tname, "kind": kind, "unit": "",
+                        "doc": f"{parts[1]} {parts[2].removesuffix('.value')}", "live": True})
+    return out
+
+
+def view_controls(data, src) -> list[dict]:
+    """Controls of the view only (applied in the page, no server): layer toggles, explode,
+    section."""
+    ext = max((max(c.half_extents) for c in src.fields), default=1.0)
+    descs = [fd.inst.desc for fd in data.fabrics]
+    parts = ["warp", "weft"]
+    parts += ["zones"] if any(d.pattern is not None and d.pattern.zones for d in descs) else []
+    parts += ["binding warp"] if any(d.binding is not None for d in descs) else []
+    out = [{"name": f"view.show.{k}", "value": 1, "min": 0, "max": 1, "slider": [0, 1], "group": "view",
+            "kind": "bool", "unit": "", "doc": f"show the {k}", "live": False} for k in parts]
+    out += [{"name": "view.explode", "value": 0.0, "min": 0.0, "max": round(0.5 * ext, 6), "slider": [0.0, round(0.5 * ext, 6)],
+             "group": "view", "kind": "float", "unit": "mm", "doc": "zones up and weft down by this much",
+             "live": False},
+            {"name": "view.section_axis", "value": 0, "min": 0, "max": 2, "slider": [0, 2], "group": "view",
+             "kind": "int", "unit": "", "doc": "section: 0 none (the scene's own), 1 along x (keep x <= c), "
+             "2 along y (keep y <= c)", "live": False},
+            {"name": "view.section", "value": 0.0, "min": round(-ext, 6), "max": round(ext, 6),
+             "slider": [round(-ext, 6), round(ext, 6)], "group": "view", "kind": "float", "unit": "mm",
+             "doc": "section position c (fabric frame)", "live": False}]
+    for p in out:
+        p.setdefault("lo_open", False)
+        p.setdefault("hi_open", False)
+    return out
+
+
+def _texture_json(t) -> dict:
+    return {"name": t.name, "kind": t.kind, "width": int(t.data.shape[1]), "rows": int(t.data.shape[0]),
+            "data": base64.b64encode(np.ascontiguousarray(t.data, DTYPES[t.kind]).tobytes()).decode()}
+
+
+def viewer_state(scene, data) -> tuple[dict, ShaderSource]:
+    """Everything the page draws from: camera, program, textures, uniforms, fabrics, controls."""
+    src = ShaderSource(data, section=True)
     cam = data.camera
-    import math
     m = np.asarray(cam.to_world, np.float64)
     centres = [np.asarray(f.to_world, np.float64)[:3, 3] for f in data.fabrics] or [np.zeros(3)]
     ext = max((max(c.half_extents) for c in src.fields), default=1.0)
-    dtypes = {"float": "<f4", "uint": "<u4", "int": "<i4"}
-    texs = [{"name": t.name, "kind": t.kind, "width": int(t.data.shape[1]), "rows": int(t.data.shape[0]),
-             "data": base64.b64encode(np.ascontiguousarray(t.data, dtypes[t.kind]).tobytes()).decode()}
-            for t in src.textures]
     fabrics = []
-    for fd, code in zip(data.fabrics, src.fields):
+    for fid, fd, code in zip(_fabric_ids(data), data.fabrics, src.fields):
         desc = fd.inst.desc
-        z = {"warp": desc.warp.z_offset, "weft": desc.weft.z_offset,
-             "zones": desc.pattern.z_offset if desc.pattern is not None else 0.0}
-        fabrics.append({"prefix": code.prefix, "slots": code.parameter_slots, "box": list(code.half_extents),
-                        "z_offsets": z})
-    payload = {"width": cam.width, "height": cam.height, "to_world": m.tolist(),
-               "tan_x": math.tan(math.radians(cam.fov_x) * 0.5), "centre": np.mean(centres, 0).tolist(),
-               "min_dist": 1e-3 * ext, "explode_max": 0.5 * ext / 10.0 if ext > 0 else 1.0, "textures": texs,
-               "fabrics": fabrics}
-    vert, frag = src.vertex("webgl2"), src.fragment("webgl2")
-    files = {"data.js": "window.FABRIC_DATA = " + json.dumps(payload) + ";\n",
-             "shader.vert": vert, "shader.frag": frag,
-             "index.html": PAGE.replace("__TITLE__", title).replace("__VERT__", vert).replace("__FRAG__", frag)}
+        clip = desc.clip or far_clip_plane(code.half_extents)
+        fabrics.append({
+            "id": fid, "prefix": code.prefix, "slots": code.parameter_slots, "box": list(code.half_extents),
+            "z_offsets": {"warp": desc.warp.z_offset, "weft": desc.weft.z_offset,
+                          "zones": desc.pattern.z_offset if desc.pattern is not None else 0.0},
+            "clip": {"point": list(clip.point), "normal": list(clip.normal)},
+            "layout": _yarn_layout(desc), "types": [t.name for t in desc.yarn_types]})
+    params = (parameter_controls(scene, data) if scene is not None else []) + view_controls(data, src)
+    state = {"camera": {"width": cam.width, "height": cam.height, "to_world": m.tolist(),
+                        "tan_x": math.tan(math.radians(cam.fov_x) * 0.5)},
+             "centre": np.mean(centres, 0).tolist(), "min_dist": 1e-3 * ext,
+             "vertex": src.vertex("webgl2"), "fragment": src.fragment("webgl2"),
+             "textures": [_texture_json(t) for t in src.textures], "uniforms": src.uniforms(),
+             "fabrics": fabrics, "params": params}
+    return state, src
+
+
+def write_viewer(data, out_dir: str, title: str = "", scene=None) -> list[str]:
+    """Write the page for ``data`` (and ``scene``, the loaded Mitsuba scene, for the parameter
+    controls) into ``out_dir``; returns the files written."""
+    state, src = viewer_state(scene, data)
+    os.makedirs(out_dir, exist_ok=True)
+    with open(PAGE_FILE, encoding="utf-8") as f:
+        page = f.read().replace("__TITLE__", title)
+    files = {"data.js": "window.FABRIC_DATA = " + json.dumps(state) + ";\n",
+             "shader.vert": state["vertex"], "shader.frag": state["fragment"], "index.html": page}
     for name, text in files.items():
         tmp = os.path.join(out_dir, f".{name}.tmp")
-        with open(tmp, "w") as f:
+        with open(tmp, "w", encoding="utf-8") as f:
             f.write(text)
         os.replace(tmp, os.path.join(out_dir, name))
     return [os.path.join(out_dir, n) for n in files]
 
 
+class ViewerSession:
+    """A loaded scene that the page edits: each edit goes through ``mi.traverse`` (the parser's
+    checks, the proxy refitted) and answers with what changed for the page: the program only when
+    its code changed, the textures whose texels changed, the uniforms and the controls."""
+
+    def __init__(self, scene_path: str, res=None):
+        from .scene_data import load
+        self.scene_path = scene_path
+        self.scene, self.data = load(scene_path, res)
+        self.state, _ = viewer_state(self.scene, self.data)
+        self._sent = {t["name"]: self._digest(t) for t in self.state["textures"]}
+        self.lock = threading.Lock()
+
+    @staticmethod
+    def _digest(t) -> str:
+        return hashlib.sha256((t["data"] + f'{t["width"]}x{t["rows"]}').encode()).hexdigest()
+
+    def edit(self, name: str, value) -> dict:
+        """Apply one edit; a refused value raises FabricError (the scene is left as it was)."""
+        import mitsuba as mi
+        from .. import FabricError
+        from .scene_data import extract
+        control = next((p for p in self.state["params"] if p["name"] == name and p["live"]), None)
+        if control is None:
+            raise FabricError(f"viewer: no live parameter {name!r}")
+        params = mi.traverse(self.scene)
+        old = params[name]
+        try:
+            if control["kind"] == "colour":
+                rgb = [float(x) for x in value]
+                if len(rgb) != 3 or not all(0.0 <= x <= 1.0 for x in rgb):
+                    raise FabricError(f"viewer: {name} must be three numbers in [0, 1], got {value!r}")
+                params[name] = mi.Color3f(*rgb)
+            elif control["kind"] == "int":
+                if float(value) != int(float(value)):
+                    raise FabricError(f"viewer: {name} must be an integer, got {value!r}")
+                params[name] = int(float(value))
+            else:
+                params[name] = float(value)
+            params.update()
+        except (FabricError, ValueError, TypeError) as e:
+            params[name] = old
+            params.update()
+            raise FabricError(str(e) if isinstance(e, FabricError) else f"viewer: {name}: {e}") from None
+        self.data = extract(self.scene)
+        state, _ = viewer_state(self.scene, self.data)
+        reply = {k: state[k] for k in ("uniforms", "fabrics", "params", "camera", "centre", "min_dist")}
+        if state["fragment"] != self.state["fragment"]:
+            reply["vertex"], reply["fragment"] = state["vertex"], state["fragment"]
+        reply["textures"] = [t for t in state["textures"] if self._sent.get(t["name"]) != self._digest(t)]
+        self._sent = {t["name"]: self._digest(t) for t in state["textures"]}
+        self.state = state
+        return reply
+
+
+class _Handler(http.server.SimpleHTTPRequestHandler):
+    session: ViewerSession = None
+
+    def log_message(self, *args):          # quiet: the page shows errors
+        pass
+
+    def do_POST(self):
+        from .. import FabricError
+        if self.path.rstrip("/") != "/edit":
+            self.send_error(404)
+            return
+        try:
+            body = json.loads(self.rfile.read(int(self.headers.get("Content-Length", 0))) or b"{}")
+            with self.session.lock:
+                reply, code = self.session.edit(str(body.get("name")), body.get("value")), 200
+        except FabricError as e:
+            reply, code = {"error": str(e).splitlines()[0]}, 400
+        except (ValueError, TypeError) as e:
+            reply, code = {"error": f"viewer: bad edit request ({e})"}, 400
+        data = json.dumps(reply).encode()
+        self.send_response(code)
+        self.send_header("Content-Type", "application/json")
+        self.send_header("Content-Length", str(len(data)))
+        self.end_headers()
+        self.wfile.write(data)
+
+
+def serve(session: ViewerSession, out_dir: str, port: int = 0):
+    """An HTTP server on 127.0.0.1 for ``out_dir`` and the session's edits (``POST /edit``);
+    returns it (``server.server_address[1]`` is the port), serving in a background thread."""
+    handler = type("ViewerHandler", (_Handler,), {"session": session})
+
+    def make(*args, **kw):
+        return handler(*args, directory=out_dir, **kw)
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", port), make)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return server
+
+
 def add_subparser(sub):
-    p = sub.add_parser("viewer", help="write a self-contained WebGL2 viewer page of SCENE.xml",
+    p = sub.add_parser("viewer", help="write (and with --serve, serve) a WebGL2 viewer page of SCENE.xml",
                        description="Write DIR/index.html (+ data.js, shader.frag, shader.vert): the real-time "
-                       "port in the browser, with orbit / pan / zoom, warp / weft / zone toggles, an exploded "
-                       "view and a frame-time readout.")
+                       "port in the browser, with orbit / pan / zoom, layer toggles, explode, section, picking and "
+                       "a frame-time readout; with --serve, every parameter of the fabric and its yarn types is a "
+                       "live control (edits compile no shader program).")
     p.add_argument("scene", help="Mitsuba scene XML")
     p.add_argument("-o", "--output", required=True, help="output directory (created if absent)")
     p.add_argument("--resolution", type=resolution, help="canvas size for the scene camera (default: the film)")
+    p.add_argument("--serve", action="store_true", help="serve the page with live parameter edits")
+    p.add_argument("--port", type=int, default=8765, help="port for --serve (0: any free port; default 8765)")
     p.set_defaults(func=cmd_viewer)
 
 
 def cmd_viewer(args) -> int:
     from .. import FabricError
-    from .scene_data import load
     parent = os.path.dirname(os.path.abspath(args.output))
     if not os.path.isdir(parent):
         print(f"error: parent directory does not exist: {parent}", file=sys.stderr)
         return 2
+    if not 0 <= args.port <= 65535:
+        print(f"error: --port must be in [0, 65535], got {args.port}", file=sys.stderr)
+        return 2
     try:
-        _, data = load(args.scene, args.resolution)
-        files = write_viewer(data, args.output, os.path.basename(args.scene))
+        session = ViewerSession(args.scene, args.resolution)
+        files = write_viewer(session.data, args.output, os.path.basename(args.scene), session.scene)
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     print(f"wrote {', '.join(files)}")
+    if not args.serve:
+        return 0
+    try:
+        server = serve(session, args.output, args.port)
+    except OSError as e:
+        print(f"error: cannot serve on 127.0.0.1:{args.port} ({e.strerror or e})", file=sys.stderr)
+        return 1
+    print(f"serving http://127.0.0.1:{server.server_address[1]}/ (Ctrl-C to stop)")
+    try:
+        threading.Event().wait()
+    except KeyboardInterrupt:
+        server.shutdown()
     return 0
