@@ -368,3 +368,76 @@ def test_viewer_cover_controls():
         after = render(session.data).rgb
         assert np.abs(after - before).max() > 1e-3, f"{key} did not change the image"
         before = after
+
+
+def _twill_png(path, n=4):
+    """A point-paper weave image (black = warp over) of an n-shaft twill."""
+    from mitsuba_fabric.imageio import write_png_uint8
+    i, j = np.mgrid[0:n, 0:n]
+    over = ((j - i) % n) < n // 2
+    write_png_uint8(str(path), np.where(over, 0, 255).astype(np.uint8)[..., None].repeat(3, axis=2))
+    return path.read_bytes()
+
+
+def test_viewer_loads_a_weave_image_and_a_zone_mask(tmp_path):
+    """A user's weave image and zone mask replace the scene's (the XML's conventions): the image
+    changes, the new data arrives without a program where only data changed, and a mask that
+    does not fit the yarn counts or an unknown key is refused in one line, the scene kept."""
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    from mitsuba_fabric import FabricError
+    from mitsuba_fabric.realtime.renderer import render
+    from mitsuba_fabric.realtime.viewer import ViewerSession
+    session = ViewerSession(os.path.join(ROOT, "scenes", "reference", "plain_swatch_direct.xml"), (48, 36))
+    before = render(session.data)
+    reply = session.load_image("swatch.weave", "twill.png", _twill_png(tmp_path / "twill.png"))
+    after = render(session.data)
+    assert np.mean(after.yarn_index != before.yarn_index) > 0.05
+    assert any(t["name"].startswith("u_f0_tab") for t in reply["textures"])
+    with pytest.raises(FabricError) as e:
+        session.load_image("swatch.no_such.mask", "m.png", b"")
+    assert "allowed" in str(e.value) and "\n" not in str(e.value)
+    with pytest.raises(FabricError) as e:
+        session.load_image("swatch.weave", "bad.png", b"not a png")
+    assert "\n" not in str(e.value)
+    assert np.array_equal(render(session.data).yarn_index, after.yarn_index)     # kept as it was
+    # a zone mask: espolín's petals replaced by its leaves (same size), data only
+    session = ViewerSession(os.path.join(ROOT, "scenes", "reference", "espolin.xml"), (48, 36))
+    zone_key = next(k for k in session.state["image_keys"] if k.endswith(".mask"))
+    other = os.path.join(ROOT, "scenes", "masks", "espolin_leaves.png")
+    before = render(session.data)
+    reply = session.load_image(zone_key, "leaves.png", open(other, "rb").read())
+    assert "fragment" not in reply
+    assert np.any(render(session.data).yarn_index != before.yarn_index)
+    with pytest.raises(FabricError) as e:
+        session.load_image(zone_key, "twill.png", _twill_png(tmp_path / "small.png"))
+    assert "\n" not in str(e.value)
+
+
+def test_viewer_page_loads_an_image(tmp_path):
+    """The page's loadImage through the server redraws with the new weave."""
+    _need_browser()
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    import base64
+    from playwright.sync_api import sync_playwright
+    from mitsuba_fabric.realtime.viewer import ViewerSession, serve, write_viewer
+    session = ViewerSession(os.path.join(ROOT, "scenes", "reference", "plain_swatch_direct.xml"), SIZE)
+    write_viewer(session.data, str(tmp_path / "page"), scene=session.scene)
+    server = serve(session, str(tmp_path / "page"), 0)
+    png = base64.b64encode(_twill_png(tmp_path / "twill.png")).decode()
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
+            page = browser.new_page()
+            page.goto(f"http://127.0.0.1:{server.server_address[1]}/index.html?size={SIZE[0]}x{SIZE[1]}")
+            page.wait_for_function("window.framesDrawn >= 1", timeout=600_000)
+            assert "swatch.weave" in page.evaluate("viewer.imageKeys()")
+            before = _grab(page)
+            page.evaluate("([k, f, d]) => viewer.loadImage(k, f, d)", ["swatch.weave", "twill.png", png])
+            assert not np.array_equal(before, _grab(page))
+            err = page.evaluate("viewer.loadImage('swatch.weave', 'x.png', 'AAAA').then(() => '', e => e.message)")
+            assert err and page.inner_text("#error").strip() == err
+            browser.close()
+    finally:
+        server.shutdown()

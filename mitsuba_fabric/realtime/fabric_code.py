@@ -12,7 +12,8 @@ Entry points (``p`` the fabric's prefix, every argument a scalar, the results ``
 * ``{p}_describe(p_stop, cell, run -> moved, q, comp, index, type, tangent, gradient)``:
   :meth:`~mitsuba_fabric.tracing.segment.Segment.describe`;
 * ``{p}_dist(p -> d)`` and ``{p}_surface(p -> d, comp, index, type, tangent)``: the field at a
-  fabric-frame point (probes and tests).
+  fabric-frame point, and ``{p}_along(p, d, cell -> bound)``: the bound a ray along ``d`` marches
+  by, at a point relative to ``cell`` (probes and tests).
 
 Port defects (for the oracle's tests only) are switched on by name in :data:`DEFECTS`: each
 changes the generated code or the uploaded data the way a plausible porting bug would.
@@ -102,6 +103,9 @@ def fabric_code(inst, prefix: str, hit_threshold: float, max_steps: int, relaxat
         def dist(x, y, z):
             return ff.distance(Vec3(x, y, z))
 
+        def along(x, y, z, dx, dy, dz, cx, cy):
+            return ff.distance(Vec3(x, y, z), Vec3(dx, dy, dz), (cx, cy))
+
         def surface(x, y, z):
             d, comp, index, type_id, tan = ff.surface(Vec3(x, y, z))
             return d, comp, index, type_id, tan.x, tan.y, tan.z
@@ -110,6 +114,7 @@ def fabric_code(inst, prefix: str, hit_threshold: float, max_steps: int, relaxat
         rec.define(f"{prefix}_trace", trace, [F] * 9 + [B, B])
         rec.define(f"{prefix}_describe", describe, [F] * 3 + [I, I, B])
         rec.define(f"{prefix}_dist", dist, [F] * 3)
+        rec.define(f"{prefix}_along", along, [F] * 6 + [I, I])
         rec.define(f"{prefix}_surface", surface, [F] * 3)
     _plant(rec, defects)
     pf, pu = rec.parameter_tables()

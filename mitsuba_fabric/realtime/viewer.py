@@ -12,7 +12,9 @@ the fabric and its yarn types (``mi.traverse``'s keys: ``swatch.bsdf.silk.ply_tw
 to the loaded scene through Mitsuba's parameter interface, with the XML parser's checks, and
 the page receives new parameter textures and uniforms. Values are data of the generated program,
 so an edit compiles no shader program, except one that switches a feature on or off (a cover's
-bandwidth from or to 0, plies from or to 1: structure), which sends a new program.
+bandwidth from or to 0, plies from or to 1: structure), which sends a new program. The user's own
+weave image or zone mask replaces the scene's (``weave``, ``background``, ``figure_weave``,
+``binding.weave``, ``ZONE.mask``, with the XML's conventions): the server reloads the scene.
 
 ``window.viewer`` (for tests and users' scripts):
 
@@ -22,7 +24,8 @@ bandwidth from or to 0, plies from or to 1: structure), which sends a new progra
 * ``set(name, value)``: a promise resolved after the next frame (rejected with the one-line
   reason for a bad value);
 * ``pick(x, y)``: the yarn under drawing-buffer pixel (x, y) (y down), or ``null``;
-* ``stats()``: ``programs_compiled``, ``frames``, ``last_frame_ms``, ``mean_frame_ms``, ``scale``.
+* ``stats()``: ``programs_compiled``, ``frames``, ``last_frame_ms``, ``mean_frame_ms``, ``scale``;
+* ``imageKeys()`` and ``loadImage(key, filename, base64)`` (server only).
 
 While the view moves the page draws at a quarter of the pixels and refines when it stops. A
 shader, WebGL or server error is shown on the page. ``?scene_camera=1`` draws one frame at the
@@ -169,8 +172,23 @@ def viewer_state(scene, data) -> tuple[dict, ShaderSource]:
              "centre": np.mean(centres, 0).tolist(), "min_dist": 1e-3 * ext,
              "vertex": src.vertex("webgl2"), "fragment": src.fragment("webgl2"),
              "textures": [_texture_json(t) for t in src.textures], "uniforms": src.uniforms(),
-             "fabrics": fabrics, "params": params}
+             "fabrics": fabrics, "params": params, "image_keys": image_keys(data) if scene is not None else []}
     return state, src
+
+
+def image_keys(data) -> list[str]:
+    """The fabric parameters a loaded image may replace (as in the scene XML): the weave, the
+    damask background and figure weave, the binding weave and each zone's mask."""
+    out = []
+    for fid, fd in zip(_fabric_ids(data), data.fabrics):
+        desc = fd.inst.desc
+        keys = ["weave"]
+        if desc.pattern is not None:
+            keys += ["background", "figure_weave"] + [f"{z.name}.mask" for z in desc.pattern.zones]
+        if desc.binding is not None:
+            keys.append("binding.weave")
+        out += [f"{fid}.{k}" for k in keys]
+    return out
 
 
 def write_viewer(data, out_dir: str, title: str = "", scene=None) -> list[str]:
@@ -196,12 +214,47 @@ class ViewerSession:
     its code changed, the textures whose texels changed, the uniforms and the controls."""
 
     def __init__(self, scene_path: str, res=None):
-        from .scene_data import load
-        self.scene_path = scene_path
-        self.scene, self.data = load(scene_path, res)
+        import mitsuba_fabric as mf
+        from ..jobs.render import SceneXML
+        from .scene_data import extract
+        mf.set_variant("llvm_ad_rgb")
+        self.doc = SceneXML(scene_path)
+        if res is not None:
+            self.doc.set_resolution(*res)
+        self.scene = self.doc.load()
+        self.data = extract(self.scene)
         self.state, _ = viewer_state(self.scene, self.data)
         self._sent = {t["name"]: self._digest(t) for t in self.state["textures"]}
         self.lock = threading.Lock()
+        self._uploads = None             # folder of the user's loaded images (made on first use)
+
+    def load_image(self, key: str, filename: str, payload: bytes) -> dict:
+        """Reload the scene with ``key`` (``FABRIC_ID.weave``, ``FABRIC_ID.ZONE.mask``, ...) set to
+        the uploaded image; a refused image raises FabricError and keeps the scene as it was."""
+        import tempfile
+        from .. import FabricError
+        from .scene_data import extract
+        if key not in image_keys(self.data):
+            raise FabricError(f"viewer: no image parameter {key!r}; allowed: {', '.join(image_keys(self.data))}")
+        ext = os.path.splitext(filename)[1].lower()
+        if ext not in (".png", ".bmp", ".jpg", ".jpeg", ".tga", ".exr", ".txt"):
+            raise FabricError(f"viewer: {filename!r}: allowed image types .png, .bmp, .jpg, .tga, .exr "
+                              "(and .txt for a weave)")
+        if self._uploads is None:
+            self._uploads = tempfile.mkdtemp(prefix="mitsuba-fabric-viewer-")
+        path = os.path.join(self._uploads, f"upload{len(os.listdir(self._uploads))}{ext}")
+        with open(path, "wb") as f:
+            f.write(payload)
+        fid, name = key.split(".", 1)
+        doc = self.doc.copy()
+        shapes = [el for el in doc.root.iter("shape") if el.get("type") == "fabric"
+                  and (el.get("id") or "") in (fid, "")]
+        if not shapes:
+            raise FabricError(f"viewer: the scene file has no fabric {fid!r}")
+        doc._set(shapes[0], "string", name, path)
+        scene = doc.load()                       # FabricError: one line naming the problem
+        self.doc, self.scene, self.data = doc, scene, extract(scene)
+        return self._reply()
 
     @staticmethod
     def _digest(t) -> str:
@@ -235,8 +288,13 @@ class ViewerSession:
             params.update()
             raise FabricError(str(e) if isinstance(e, FabricError) else f"viewer: {name}: {e}") from None
         self.data = extract(self.scene)
+        return self._reply()
+
+    def _reply(self) -> dict:
+        """The new state as the page needs it: the program only when its code changed, and the
+        textures whose texels changed."""
         state, _ = viewer_state(self.scene, self.data)
-        reply = {k: state[k] for k in ("uniforms", "fabrics", "params", "camera", "centre", "min_dist")}
+        reply = {k: state[k] for k in ("uniforms", "fabrics", "params", "camera", "centre", "min_dist", "image_keys")}
         if state["fragment"] != self.state["fragment"]:
             reply["vertex"], reply["fragment"] = state["vertex"], state["fragment"]
         reply["textures"] = [t for t in state["textures"] if self._sent.get(t["name"]) != self._digest(t)]
@@ -253,17 +311,23 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
 
     def do_POST(self):
         from .. import FabricError
-        if self.path.rstrip("/") != "/edit":
+        route = self.path.rstrip("/")
+        if route not in ("/edit", "/load"):
             self.send_error(404)
             return
         try:
             body = json.loads(self.rfile.read(int(self.headers.get("Content-Length", 0))) or b"{}")
             with self.session.lock:
-                reply, code = self.session.edit(str(body.get("name")), body.get("value")), 200
+                if route == "/edit":
+                    reply = self.session.edit(str(body.get("name")), body.get("value"))
+                else:
+                    payload = base64.b64decode(str(body.get("data", "")), validate=True)
+                    reply = self.session.load_image(str(body.get("name")), str(body.get("filename", "")), payload)
+                code = 200
         except FabricError as e:
             reply, code = {"error": str(e).splitlines()[0]}, 400
         except (ValueError, TypeError) as e:
-            reply, code = {"error": f"viewer: bad edit request ({e})"}, 400
+            reply, code = {"error": f"viewer: bad request ({str(e).splitlines()[0]})"}, 400
         data = json.dumps(reply).encode()
         self.send_response(code)
         self.send_header("Content-Type", "application/json")
