@@ -62,8 +62,10 @@ def main(argv=None) -> int:
 
     sizes = [tuple(int(x) for x in s.split("x")) for s in args.sizes.split(",")]
     ctx = create_context()
-    print(f"device: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}); {os.cpu_count()} CPUs (shared machine); "
-          f"footprint {'the scene' if args.footprint is None else args.footprint}")
+    from mitsuba_fabric.jobs.provenance import git_commit
+    print(f"commit {git_commit() or 'unknown'}; device: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}); "
+          f"{os.cpu_count()} CPUs; footprint {'the scene' if args.footprint is None else args.footprint}; "
+          f"command: {' '.join(['python benchmarks/realtime_speed.py'] + list(argv if argv is not None else sys.argv[1:]))}")
     rows = []
     tmp = None
     for name in args.scenes.split(","):
