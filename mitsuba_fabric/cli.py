@@ -180,6 +180,8 @@ def main(argv=None) -> int:
     add_import(sub)
     from .jobs.shards import add_subparser as add_merge
     add_merge(sub)
+    from .jobs.conformance import add_subparser as add_conformance
+    add_conformance(sub)
     from mitsuba_fabric.realtime.cli import add_subparsers as add_realtime_commands
     add_realtime_commands(sub)
     argv = sys.argv[1:] if argv is None else list(argv)

@@ -50,7 +50,7 @@ def test_catalogue_covers_the_required_scenes():
         assert 'rfilter type="box"' in text, f"{e.path.name}: the pooled Z-test needs a box filter"
         if e.lighting == "direct":
             assert re.search(r'name="max_depth" value="2"', text)
-            assert re.search(r'emitter type="(point|directional)"', text)
+            assert re.search(r'emitter type="(point|spot|directional)"', text)
 
 
 @pytest.mark.parametrize("entry", ENTRIES, ids=[e.name for e in ENTRIES])

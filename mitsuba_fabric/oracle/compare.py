@@ -32,7 +32,7 @@ __all__ = [
 ]
 
 #: Metric groups selectable with ``--metric``.
-METRICS = ("ztest", "flip", "psnr", "relmse", "deltae", "aov")
+METRICS = ("ztest", "flip", "psnr", "relmse", "deltae", "radiometry", "aov")
 
 #: Default thresholds and parameters.  A gate set to None is computed and reported but not checked.
 DEFAULT_THRESHOLDS: dict[str, float | None] = {
@@ -51,6 +51,11 @@ DEFAULT_THRESHOLDS: dict[str, float | None] = {
     "relmse_eps": 0.01,             # parameter
     "deltae_mean_max": 1.0,         # CIEDE2000
     "deltae_p95_max": 3.0,
+    # radiometry: mean radiance per channel over the image, and luminance over the reference's
+    # brightest pixels (relative deviations of candidate / reference; see radiometry())
+    "channel_ratio_dev_max": None,
+    "highlight_ratio_dev_max": None,
+    "highlight_fraction": 0.01,     # parameter: the brightest fraction of the reference's pixels
     # AOV gates (only when both images carry the layers)
     "coverage_iou_min": 0.95,
     "depth_rel_p95_max": 0.01,
@@ -60,7 +65,7 @@ DEFAULT_THRESHOLDS: dict[str, float | None] = {
     "nonfinite_max": 0,             # non-finite candidate values allowed
 }
 _PARAMETERS = {"ztest_alpha", "ztest_max_fail_fraction", "ztest_rel_tol", "ztest_abs_var_floor",
-               "flip_ppd", "psnr_peak", "relmse_eps"}
+               "flip_ppd", "psnr_peak", "relmse_eps", "highlight_fraction"}
 
 
 class CompareInputError(ValueError):
@@ -215,6 +220,8 @@ def parse_thresholds(items: Iterable[str] | Mapping[str, Any] | None) -> dict[st
     for k in ("ztest_rel_tol", "ztest_abs_var_floor"):
         if out[k] < 0:
             raise CompareInputError(f"{k} must be >= 0")
+    if not 0 < out["highlight_fraction"] <= 1:
+        raise CompareInputError(f"highlight_fraction must be in (0, 1], got {out['highlight_fraction']}")
     return out
 
 
@@ -616,6 +623,11 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
         mets["flip"] = {"mean": fmean, "p95": float(np.percentile(fmap, 95)),
                         "max": float(fmap.max()), "mode": dr.upper(), "ppd": th["flip_ppd"]}
         gate("flip_mean", fmean, "<=", "flip_mean_max", decides)
+    if "radiometry" in wanted:
+        r = radiometry(c_cmp, r_cmp, th["highlight_fraction"])
+        mets["radiometry"] = r
+        gate("channel_ratio_dev", r["channel_ratio_dev"], "<=", "channel_ratio_dev_max")
+        gate("highlight_ratio_dev", r["highlight_ratio_dev"], "<=", "highlight_ratio_dev_max")
     if z_decides and any(m in wanted for m in ("psnr", "relmse", "deltae", "flip")):
         notes.append("the Z-test decides: PSNR, relMSE (and relMSE minus its expected noise), CIEDE2000 "
                      "and FLIP are reported, not gated")
@@ -631,6 +643,24 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
                   shape=(shape[0], shape[1]), dynamic_range=dr.upper(),
                   candidate=getattr(cand, "path", None), reference=getattr(ref, "path", None),
                   notes=notes, maps=maps)
+
+
+def radiometry(c_rgb: np.ndarray, r_rgb: np.ndarray, highlight_fraction: float) -> dict:
+    """Whole-image radiometric agreement, blind to where the light falls: per channel, the mean
+    radiance of the candidate over the reference's (an exposure error or a colour cast moves these
+    ratios by its size); and the mean luminance over the reference's brightest
+    ``highlight_fraction`` of pixels (a missing, clipped or misplaced specular lobe moves this).
+    ``*_dev`` are the largest deviations from 1."""
+    ref_mean = r_rgb.reshape(-1, 3).mean(axis=0)
+    cand_mean = c_rgb.reshape(-1, 3).mean(axis=0)
+    ratios = np.where(ref_mean > 0, cand_mean / np.maximum(ref_mean, 1e-30), np.inf)
+    lum_r, lum_c = (x @ np.array([0.2126, 0.7152, 0.0722]) for x in (r_rgb, c_rgb))
+    n = max(1, int(round(highlight_fraction * lum_r.size)))
+    top = np.argsort(lum_r.ravel())[-n:]
+    h_ref, h_cand = float(lum_r.ravel()[top].mean()), float(lum_c.ravel()[top].mean())
+    h_ratio = h_cand / h_ref if h_ref > 0 else float("inf")
+    return {"channel_ratios": [float(x) for x in ratios], "channel_ratio_dev": float(np.max(np.abs(ratios - 1.0))),
+            "highlight_pixels": n, "highlight_ratio": h_ratio, "highlight_ratio_dev": abs(h_ratio - 1.0)}
 
 
 def _aov_checks(cand, ref, shape, th, mets, gate, unavailable):
@@ -815,7 +845,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         cand = mio.read_image(args.candidate)
         ref = mio.read_image(args.reference)
-        from .profiles import PROFILES, profile_metrics, with_overrides
+        from .profiles import PROFILES, profile_metrics, profile_skips, with_overrides
         profile = getattr(args, "profile", "default")
         if profile not in PROFILES:
             return _err(f"--profile {profile}: unknown; allowed: {', '.join(PROFILES)}")
@@ -826,6 +856,8 @@ def run(args: argparse.Namespace) -> int:
                                 dynamic_range=args.dynamic_range,
                                 variance_mode=getattr(args, "variance_mode", "auto"))
         report.notes[:0] = fit_notes
+        if not args.metric:
+            report.skipped.update(profile_skips(profile, cand, ref))
         report.candidate, report.reference = args.candidate, args.reference
         if args.heatmap:
             info = write_heatmap(report, args.heatmap, args.heatmap_kind,

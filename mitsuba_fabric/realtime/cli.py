@@ -14,6 +14,8 @@ from .fabric_code import DEFECTS
 MAX_FRAMES = 10000
 #: Ambient-occlusion rays per shaded point (beyond 64 the estimate's noise is below 8-bit steps).
 MAX_AO_RAYS = 64
+#: subpixel samples per axis at most (K x K per pixel)
+MAX_SUPERSAMPLE = 16
 _FOOTPRINT = SETTINGS["footprint"]      # the same range as the integrator's parameter
 
 
@@ -29,6 +31,8 @@ def add_subparsers(sub):
     p.add_argument("--footprint", type=float_in(_FOOTPRINT.lo, _FOOTPRINT.hi, "a footprint factor", closed=True), default=None,
                    help="pixel-footprint factor of the hit test, divided by the field's Lipschitz factor "
                         "(default: the scene integrator's 'footprint'; 0 = exact geometry)")
+    p.add_argument("--supersample", type=int_in(1, MAX_SUPERSAMPLE, "a subpixel count per axis"), default=1,
+                   help="K: antialias with K x K subpixel samples per pixel (the box filter; AOVs stay pixel centres)")
     p.add_argument("--ao-rays", type=int_in(0, MAX_AO_RAYS, "a ray count"), default=None,
                    help="ambient-occlusion rays per shaded point, 0-64 (default 8)")
     p.add_argument("--defect", action="append", default=[], choices=sorted(DEFECTS),
@@ -56,7 +60,7 @@ def cmd_realtime(args) -> int:
         _, data = load(args.scene, args.resolution, args.defines)
         from .renderer import render
         frame = render(data, frames=args.frames, defects=args.defect, footprint=args.footprint,
-                       ao_rays=args.ao_rays)
+                       ao_rays=args.ao_rays, supersample=args.supersample)
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
@@ -64,7 +68,8 @@ def cmd_realtime(args) -> int:
     fp = data.footprint if args.footprint is None else args.footprint
     meta = {"scene": os.path.abspath(args.scene), "renderer": f"mitsuba-fabric realtime ({frame.renderer})",
             "resolution": f"{w}x{h}", "frames": str(len(frame.ms)), "ms_per_frame_median": f"{frame.ms_median:.3f}",
-            "footprint": f"{fp:g}", "defects": ",".join(args.defect) or "none"}
+            "footprint": f"{fp:g}", "defects": ",".join(args.defect) or "none",
+            "supersample": str(args.supersample)}
     write_exr(out + ".exr", frame.layers(), meta)
     write_png_srgb(out + ".png", frame.rgb)
     print(f"wrote {out}.exr and {out}.png ({w}x{h}, {frame.renderer})")

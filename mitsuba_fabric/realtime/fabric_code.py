@@ -40,6 +40,11 @@ DEFECTS = {
     "mask_flipped": "pattern grids uploaded top row first (image order instead of pick 0 first)",
     "footprint_not_divided": "the footprint cone is not divided by the field's Lipschitz factor",
     "srgb_twice": "the shader writes sRGB-encoded colour into the linear output",
+    "exposure_5": "the output radiance 5 % too bright (a wrong light unit or exposure)",
+    "cast_red_5": "the red channel 5 % too bright (a colour cast)",
+    "highlights_clipped": "the output radiance clipped at 1 (an LDR clamp before a linear output)",
+    "no_specular": "the specular (microfacet) lobes left out",
+    "no_fresnel": "every Fresnel factor taken as 1",
 }
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 import statistics
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -47,15 +47,26 @@ def create_context():
                           "install libegl1 libgl1-mesa-dri (Mesa llvmpipe) or a GPU driver") from None
 
 
-def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=None, lod=False) -> Frame:
+def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=None, lod=False,
+           supersample: int = 1) -> Frame:
     """Render the scene's sensor ``frames`` times; returns the last frame and per-frame times.
-    ``lod``: prefiltered far field where a pixel covers whole crossings (see ``lod.py``)."""
+    ``lod``: prefiltered far field where a pixel covers whole crossings (see ``lod.py``).
+    ``supersample`` K: the radiance is the mean of K x K pixel-centre samples on a regular grid
+    in each pixel (the box filter, antialiased); the AOVs stay the pixel centres' (a second draw)."""
     kw = {} if ao_rays is None else {"ao_rays": ao_rays}
     src = ShaderSource(data, defects, footprint=footprint, lod=lod, **kw)
     own = ctx is None
     ctx = ctx or create_context()
     try:
-        return _draw(ctx, src, data, frames)
+        frame = _draw(ctx, src, data, frames)
+        if supersample > 1:
+            cam = data.camera
+            fine = replace(data, camera=replace(cam, width=cam.width * supersample, height=cam.height * supersample))
+            big = _draw(ctx, src, fine, frames)
+            k = supersample
+            frame.rgb = big.rgb.reshape(cam.height, k, cam.width, k, 3).mean(axis=(1, 3))
+            frame.ms = big.ms
+        return frame
     finally:
         if own:
             ctx.release()

@@ -301,6 +301,9 @@ void main() {{
   Hit h = scene_intersect(ow, dw, cone);
   vec3 rgb = shade(h, ow, dw, px);
   {'rgb = srgb_encode(rgb);' if srgb else ''}
+  {'rgb *= 1.05;' if 'exposure_5' in self.defects else ''}
+  {'rgb.r *= 1.05;' if 'cast_red_5' in self.defects else ''}
+  {'rgb = min(rgb, vec3(1.0));' if 'highlights_clipped' in self.defects else ''}
   o_rgb = vec4(rgb, 1.0);
   o_aux = vec4(h.valid ? h.dist : 0.0, h.yarn ? h.index : -1.0, float(h.comp), float(h.steps));
   o_normal = vec4(h.valid ? h.n : vec3(0.0), 1.0);

@@ -199,6 +199,12 @@ float fresnel_cond1(float ci, float eta, float k) {
 vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {
   return vec3(fresnel_cond1(ci, eta.x, k.x), fresnel_cond1(ci, eta.y, k.y), fresnel_cond1(ci, eta.z, k.z));
 }""")
+    if "no_fresnel" in defects:            # planted port defect: F = 1 everywhere
+        for head, one in (("float fresnel_diel(float ci, float eta) {", "1.0"),
+                          ("vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {", "vec3(1.0)"),
+                          ("vec3 schlick(vec3 f0, float c) {", "vec3(1.0)")):
+            assert head in out[0]
+            out[0] = out[0].replace(head, head + f" return {one};")
     if any(p.kind == 3 for p in bsdfs):
         o(HAIR_GLSL)
     V = BsdfValues()
@@ -221,6 +227,8 @@ vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {
               f" return mix(mix(B{b}_FA(i * {nv} + j), B{b}_FA(i * {nv} + j1), fv),"
               f" mix(B{b}_FA((i + 1) * {nv} + j), B{b}_FA((i + 1) * {nv} + j1), fv), fu); }}")
 
+    spec = "0.0 * " if "no_specular" in defects else ""      # planted port defect: no microfacet lobe
+
     def hair_args(p):
         return (f"{V.vec3(p.sigma_a)}, {V.f(p.eta)}, {V.f(p.hair_v)}, {V.f(p.hair_s)}, "
                 f"{V.vec3(p.tilt_sin)}, {V.vec3(p.tilt_cos)}")
@@ -241,18 +249,18 @@ vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {
                 o(f"    v += {V.f(1.0 - m)} * hair_eval(wi, wo, {hair_args(p)});")
             if m > 0.0:
                 o(f"    float base = mf_base(wi, wo, {V.f(p.alpha_u)}, {V.f(p.alpha_v)}, wih);")
-                o(f"    v += {V.f(m)} * schlick({rho}, wih) * base;")
+                o(f"    v += {spec}{V.f(m)} * schlick({rho}, wih) * base;")
             o("    return v;")
         else:
             o(f"    float base = mf_base(wi, wo, {V.f(p.alpha_u)}, {V.f(p.alpha_v)}, wih);")
             if p.kind == 0:
                 if m > 0.0:
-                    o(f"    v += {V.f(m)} * schlick({rho}, wih) * base;")
+                    o(f"    v += {spec}{V.f(m)} * schlick({rho}, wih) * base;")
             else:
                 for w, eta, k, tint in p.conductors:
-                    o(f"    v += {V.f(m * w)} * {V.vec3(tint)} * fresnel_cond(wih, {V.vec3(eta)}, {V.vec3(k)}) * base;")
+                    o(f"    v += {spec}{V.f(m * w)} * {V.vec3(tint)} * fresnel_cond(wih, {V.vec3(eta)}, {V.vec3(k)}) * base;")
             if m < 1.0:
-                o(f"    v += {V.f(1.0 - m)} * fresnel_diel(wih, {V.f(p.eta)}) * base;")
+                o(f"    v += {spec}{V.f(1.0 - m)} * fresnel_diel(wih, {V.f(p.eta)}) * base;")
                 inv = 1.0 / (math.pi * (1.0 - p.e_avg))
                 o(f"    v += {rho} * ({V.f((1.0 - m) * inv)} * (1.0 - B{b}_alb(wi.z)) * (1.0 - B{b}_alb(wo.z)) * wo.z);")
             o("    return v;")

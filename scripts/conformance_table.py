@@ -1,0 +1,56 @@
+"""Write the conformance table of docs/oracle.md: the in-tree port through
+``mitsuba-fabric conformance`` on every conformance scene, honest and with each planted radiance
+defect (``realtime --defect``), one row per (port, scene).
+
+Usage: python scripts/conformance_table.py [--doc docs/oracle.md]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+BEGIN, END = "<!-- conformance table: begin -->", "<!-- conformance table: end -->"
+DEFECTS = ["exposure_5", "cast_red_5", "highlights_clipped", "no_specular", "no_fresnel"]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--doc", default=os.path.join(ROOT, "docs", "oracle.md"))
+    a = ap.parse_args(argv)
+    from mitsuba_fabric.jobs import conformance as CF
+    from mitsuba_fabric.jobs.provenance import git_commit
+    port = CF.IN_TREE_PORT.replace("{python}", sys.executable)
+    lines = [f"Written by `python scripts/conformance_table.py` on commit {(git_commit() or 'unknown')[:12]}:", "",
+             "| port | scene | measured (deviations of means; CIEDE2000, FLIP means) | result |", "|---|---|---|---|"]
+    with tempfile.TemporaryDirectory() as tmp:
+        for defect in [None] + DEFECTS:
+            cmd = port + (f" --defect {defect}" if defect else "")
+            for e in CF.scenes():
+                r = CF.run_scene(cmd, e, os.path.join(tmp, "out.exr"), None, 600.0)
+                if "error" in r:
+                    lines.append(f"| {defect or 'honest'} | {r['scene']} | {r['error']} | FAIL |")
+                    continue
+                by = {c["name"]: c for c in r["checks"]}
+                shown = ", ".join(f"{label} {by[k]['value']:.3g}" for k, label in CF.SHOWN[:4] if k in by)
+                failed = [c["name"] for c in r["checks"] if not c["passed"]]
+                lines.append(f"| {defect or 'honest'} | {r['scene']} | {shown} | "
+                             f"{'PASS' if r['passed'] else 'FAIL: ' + ', '.join(failed)} |")
+                print(lines[-1], flush=True)
+    text = open(a.doc).read()
+    if BEGIN not in text or END not in text:
+        raise SystemExit(f"{a.doc}: no {BEGIN} ... {END} section to replace")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    with open(a.doc + ".tmp", "w") as f:
+        f.write(head + BEGIN + "\n" + "\n".join(lines) + "\n" + END + tail)
+    os.replace(a.doc + ".tmp", a.doc)
+    print(f"wrote the conformance table of {a.doc}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
