@@ -113,8 +113,9 @@ def _judge(cand, entry):
 
 @pytest.mark.parametrize("defect,scale", [("exposure_5", (1.05, 1.05, 1.05)), ("cast_red_5", (1.05, 1.0, 1.0))])
 def test_exposure_and_cast_fail_every_scene(honest, defect, scale):
-    """The port's output scaled (the planted defect's effect exactly: the shader scales each
-    subpixel sample, and the mean of the samples scales with them)."""
+    """The honest port's images scaled as the shader defects scale each subpixel sample (the mean
+    of the samples scales with them), on every scene; the shader defects themselves run in
+    test_shader_defect_fails."""
     from mitsuba_fabric.imageio import read_exr
     _, out = honest
     for e in ENTRIES:
@@ -132,7 +133,7 @@ def _port_render(entry, defects):
     return render(data, defects=defects, supersample=4).layers()
 
 
-SHADER_DEFECTS = ["highlights_clipped", "no_specular", "no_fresnel"]
+SHADER_DEFECTS = ["exposure_5", "cast_red_5", "highlights_clipped", "no_specular", "no_fresnel"]
 # the fast suite tries each shader defect on one scene (a different one each); the slow tests on all
 FAST_PAIRS = {(d, ENTRIES[k % len(ENTRIES)].name) for k, d in enumerate(SHADER_DEFECTS)}
 PAIRS = [pytest.param(d, e, marks=() if (d, e.name) in FAST_PAIRS else pytest.mark.slow, id=f"{d}-{e.name}")

@@ -468,7 +468,8 @@ def test_far_field_mean_normals_match_the_field():
 # (t 2.0965 against 2.0943 mm, 96 against 58 steps). So the distance and normal gates hold for
 # all but 0.5 % of the common hits (the grazing budget above), and the normal gates widen by the
 # angle a position error of 16 ulps of the extent makes over the finest normal scale.
-BUNDLED_SCENES = sorted(f"scenes/{n}" for n in os.listdir(os.path.join(ROOT, "scenes")) if n.endswith(".xml"))
+BUNDLED_SCENES = sorted(f"scenes/{n}" for n in os.listdir(os.path.join(ROOT, "scenes"))
+                        if n.endswith(".xml") and not n.startswith("."))
 # in the fast suite: one scene of each structure (ground layers, zones, zones with a binding warp,
 # a clip plane, the largest fabric and its far corner); the other bundled scenes repeat those
 # structures with other values and run with the slow tests (pytest -m slow)
@@ -480,17 +481,12 @@ TRACE_RAYS = 2048
 
 def _trace_case(path, case, tmp_path):
     from mitsuba_fabric.tracing.registry import fabrics_in
-    if case == "section":        # the clip plane through pick 20, along the pick
-        src = open(os.path.join(ROOT, path)).read()
-        tag = '<shape type="fabric" id="espolin">'
-        assert tag in src
-        edited = os.path.join(ROOT, "scenes", f".trace_section_{os.getpid()}.xml")
-        with open(edited, "w") as f:
-            f.write(src.replace(tag, tag + '<string name="section" value="y&lt;=0.25"/>'))
-        try:
-            scene, _ = _load(edited, (8, 8))
-        finally:
-            os.remove(edited)
+    if case == "section":        # a clip plane along a pick, set on the parsed scene (paths resolve as the file's)
+        from mitsuba_fabric.jobs.render import SceneXML
+        doc = SceneXML(os.path.join(ROOT, path)).set_resolution(8, 8)
+        fabric = next(el for el in doc.root.iter("shape") if el.get("type") == "fabric")
+        doc._set(fabric, "string", "section", "y<=0.25")
+        scene = doc.load()
     else:
         scene, _ = _load(os.path.join(ROOT, path), (8, 8))
     inst = fabrics_in(scene)[0]

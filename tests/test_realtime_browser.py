@@ -17,6 +17,8 @@ CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARGS = ["--headless=new", "--use-gl=angle", "--use-angle=gl-egl", "--ignore-gpu-blocklist", "--no-sandbox",
         "--disable-background-networking", "--disable-component-update", "--no-first-run"]
 SIZE = (32, 24)
+#: picking needs pixels inside a yarn's image (a yarn a few pixels wide)
+PICK_SIZE = (96, 72)
 
 # Gate (fixed before measuring): two different float implementations (ANGLE's translation in
 # the browser, the GLSL 330 program headless) may move a sphere-tracing stop by a few ulps, which flips a pixel
@@ -226,10 +228,9 @@ def test_viewer_every_parameter_is_a_live_control(tmp_path):
             # (a bandwidth from 0 adds a cover whose BSDF, Mitsuba's default roughconductor, the port
             # does not draw); test_viewer_cover_controls edits them on a yarn with a cover
             live = [c for c in controls if c["live"] and ".cover_" not in c["name"]]
-            later = []
             live.sort(key=lambda c: c["name"] != "swatch.bsdf.crimp")   # before the layers' own crimps
-            order = ([c for c in live if not _structural(c) and c not in later] + [c for c in live if _structural(c)]
-                     + later + [c for c in controls if not c["live"]])
+            order = ([c for c in live if not _structural(c)] + [c for c in live if _structural(c)]
+                     + [c for c in controls if not c["live"]])
             compiled = page.evaluate("viewer.stats().programs_compiled")
             unchanged, compiled_by = [], []
             for c in order:
@@ -296,7 +297,7 @@ def test_viewer_pick_section_and_explode_match_the_headless_port(tmp_path):
     from mitsuba_fabric.realtime.scene_data import extract, load
     from mitsuba_fabric.realtime.viewer import write_viewer
     path = os.path.join(ROOT, "scenes", "reference", "plain_swatch_direct.xml")
-    scene, data = load(path, SIZE)
+    scene, data = load(path, PICK_SIZE)
     write_viewer(data, str(tmp_path / "page"), scene=scene)
     head = render(data)
     desc = data.fabrics[0].inst.desc
@@ -305,7 +306,7 @@ def test_viewer_pick_section_and_explode_match_the_headless_port(tmp_path):
     tag = '<shape type="fabric" id="swatch">'
     assert tag in src
     (tmp_path / "cut.xml").write_text(src.replace(tag, tag + f'<string name="section" value="x&lt;={cut}"/>'))
-    cut_head = render(load(str(tmp_path / "cut.xml"), SIZE)[1])
+    cut_head = render(load(str(tmp_path / "cut.xml"), PICK_SIZE)[1])
     ex = 0.15
     params = mi.traverse(scene)
     params["swatch.bsdf.weft.z_offset"] = desc.weft.z_offset - ex
@@ -316,13 +317,21 @@ def test_viewer_pick_section_and_explode_match_the_headless_port(tmp_path):
         page = browser.new_page()
         page.goto("file://" + str(tmp_path / "page" / "index.html") + "?scene_camera=1")
         page.wait_for_function("window.framesDrawn >= 1", timeout=600_000)
-        ys, xs = np.nonzero(head.yarn_index >= 0)
+        # pixels inside a yarn's image: the same index on the pixel and its 8 neighbours (a
+        # silhouette pixel may differ by a few ulps between the two drivers); every one must agree
+        yi = head.yarn_index
+        inner = np.ones_like(yi, bool)
+        inner[0, :] = inner[-1, :] = inner[:, 0] = inner[:, -1] = False
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                inner &= np.roll(np.roll(yi, dy, 0), dx, 1) == yi
+        ys, xs = np.nonzero(inner & (yi >= 0))
+        assert len(xs) >= 12
         picked = 0
-        for y, x in list(zip(ys, xs))[:: max(1, len(xs) // 12)]:
+        for y, x in list(zip(ys, xs))[:: max(1, len(xs) // 24)]:
             hit = page.evaluate(f"viewer.pick({x}, {y})")
-            index = int(head.yarn_index[y, x])
-            if hit is None or hit["index"] != index:      # a silhouette pixel may differ by a few ulps
-                continue
+            index = int(yi[y, x])
+            assert hit is not None and hit["index"] == index, (x, y, index, hit)
             picked += 1
             if index < desc.warp.count:
                 kind, seq, number = "warp end", desc.warp.yarns, index
@@ -330,7 +339,7 @@ def test_viewer_pick_section_and_explode_match_the_headless_port(tmp_path):
                 kind, seq, number = "weft pick", desc.weft.yarns, index - desc.warp.count
             assert hit["kind"] == kind and hit["number"] == number
             assert hit["yarn_type"] == desc.yarn_types[seq[number % len(seq)]].name
-        assert picked >= 8, f"only {picked} picks agreed with the yarn_index AOV"
+        assert picked >= 12
         off = np.argwhere(head.yarn_index < 0)
         if len(off):
             assert page.evaluate(f"viewer.pick({off[0][1]}, {off[0][0]})") is None
@@ -441,3 +450,75 @@ def test_viewer_page_loads_an_image(tmp_path):
             browser.close()
     finally:
         server.shutdown()
+
+
+def test_viewer_server_answers_only_its_page_and_refuses_in_one_line(tmp_path):
+    """The server: its page's files only (data.js as edited), requests to its loopback address
+    only, edits as same-origin JSON only; every refusal is one line and leaves the scene as it
+    was; a loaded image keeps the edits made before it."""
+    import http.client
+    import json as _json
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    from mitsuba_fabric.realtime.viewer import ViewerSession, serve, write_viewer
+    session = ViewerSession(os.path.join(ROOT, "scenes", "reference", "metal_thread_direct.xml"), SIZE)
+    write_viewer(session.data, str(tmp_path), scene=session.scene, state=session.state)
+    (tmp_path / "secret.txt").write_text("not served")
+    server = serve(session, str(tmp_path), 0)
+    port = server.server_address[1]
+
+    def request(method, path, body=None, headers=None):
+        c = http.client.HTTPConnection("127.0.0.1", port, timeout=60)
+        h = {"Host": f"127.0.0.1:{port}", "Content-Type": "application/json"} | (headers or {})
+        c.request(method, path, body=None if body is None else (body if isinstance(body, bytes) else _json.dumps(body).encode()),
+                  headers=h)
+        r = c.getresponse()
+        data = r.read()
+        c.close()
+        return r.status, data
+
+    try:
+        assert request("GET", "/index.html")[0] == 200
+        assert request("GET", "/secret.txt")[0] == 404 and request("GET", "/../secret.txt")[0] == 404
+        assert request("GET", "/index.html", headers={"Host": "evil.example:80"})[0] == 403
+        colour = next(p for p in session.state["params"] if p["kind"] == "colour")
+        edit = {"name": colour["name"], "value": [0.1, 0.2, 0.3]}
+        assert request("POST", "/edit", edit, {"Origin": "http://evil.example"})[0] == 403
+        assert request("POST", "/edit", edit, {"Content-Type": "text/plain"})[0] == 403
+        status, data = request("POST", "/edit", edit)
+        assert status == 200, data
+        # data.js is the scene as edited (a reload shows the edit)
+        js = request("GET", "/data.js")[1].decode()
+        state = _json.loads(js[js.index("=") + 1:].rstrip().rstrip(";"))
+        assert next(p for p in state["params"] if p["name"] == colour["name"])["value"] == pytest.approx([0.1, 0.2, 0.3], abs=1e-6)
+        scalar = next(p for p in session.state["params"] if p["kind"] == "float" and ".cover_bsdf." in p["name"])
+        count = next(p for p in session.state["params"] if p["name"].endswith("warp.count"))
+        for body in ([1, 2], {"name": count["name"], "value": 1e999}, {"name": scalar["name"], "value": -3.0},
+                     {"name": colour["name"], "value": [2.0, 0.0, 0.0]}, {"name": "no.such", "value": 1}):
+            status, data = request("POST", "/edit", body)
+            err = _json.loads(data)["error"]
+            assert status == 400 and "\n" not in err, (body, err)
+        status, data = request("POST", "/edit", b"x" * 10, {"Content-Length": "-5"})
+        assert status in (400, 413)
+        # refused edits left the colour as edited before them
+        cur = next(p for p in session.edit(count["name"], count["value"])["params"] if p["name"] == colour["name"])
+        assert cur["value"] == pytest.approx([0.1, 0.2, 0.3], abs=1e-6)
+        # a loaded weave keeps the colour edit
+        reply = session.load_image(next(k for k in session.state["image_keys"] if k.endswith(".weave")), "t.png",
+                                   _twill_png(tmp_path / "t.png"))
+        assert next(p for p in reply["params"] if p["name"] == colour["name"])["value"] == pytest.approx([0.1, 0.2, 0.3], abs=1e-6)
+    finally:
+        server.shutdown()
+        session.close()
+
+
+def test_viewer_fabric_without_id_says_why_it_has_no_controls(tmp_path):
+    import mitsuba_fabric as mf
+    mf.set_variant("llvm_ad_rgb")
+    from mitsuba_fabric.realtime.viewer import ViewerSession
+    src = open(os.path.join(ROOT, "scenes", "reference", "plain_swatch_direct.xml")).read()
+    scene = tmp_path / "noid.xml"
+    scene.write_text(src.replace('<shape type="fabric" id="swatch">', '<shape type="fabric">'))
+    session = ViewerSession(str(scene), SIZE)
+    assert not any(p["live"] for p in session.state["params"])
+    assert any("has no id" in n for n in session.state["notes"])

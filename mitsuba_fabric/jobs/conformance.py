@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import shlex
+import signal
 import string
 import subprocess
 import sys
@@ -75,14 +76,19 @@ def run_scene(command: str, entry, out_path: str, refs_dir, timeout: float) -> d
     row = {"scene": entry.name.removeprefix(PREFIX), "command": line, "passed": False, "checks": [], "skipped": {}}
     if os.path.exists(out_path):
         os.remove(out_path)
+    # the port in its own process group: a timeout ends everything it started, not only the shell
+    p = subprocess.Popen(line, shell=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
     try:
-        r = subprocess.run(line, shell=True, capture_output=True, text=True, timeout=timeout)
+        stdout, stderr = p.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        p.communicate()
         row["error"] = f"the port ran past {timeout:g} s"
         return row
-    if r.returncode != 0:
-        last = (r.stderr.strip() or r.stdout.strip() or "(no output)").splitlines()[-1]
-        row["error"] = f"the port exited with {r.returncode}: {last}"
+    if p.returncode != 0:
+        last = (stderr.strip() or stdout.strip() or "(no output)").splitlines()[-1]
+        row["error"] = f"the port exited with {p.returncode}: {last}"
         return row
     if not os.path.isfile(out_path):
         row["error"] = f"the port wrote no {os.path.basename(out_path)}"
@@ -91,7 +97,7 @@ def run_scene(command: str, entry, out_path: str, refs_dir, timeout: float) -> d
         cand = read_image(out_path)
         ref, _ = C.read_reference(entry, refs_dir or C.DEFAULT_OUT)
         report = compare_images(cand, ref, profile_thresholds("conformance"), profile_metrics("conformance", cand, ref))
-    except (ImageIOError, CompareInputError) as e:
+    except (ImageIOError, CompareInputError, FabricError) as e:
         row["error"] = str(e).splitlines()[0]
         return row
     report.skipped.update(profile_skips("conformance", cand, ref))
@@ -151,10 +157,14 @@ def cmd_conformance(args) -> int:
     try:
         check_command(args.port)
         entries = scenes(args.catalog, args.only)
+        refs = args.references or C.DEFAULT_OUT
+        for e in entries:                  # every reference there before any port runs
+            if not e.exr(refs).is_file():
+                raise FabricError(f"conformance: no reference for {e.name} in {refs}; render it with "
+                                  f"mitsuba-fabric references --only {e.name}")
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    refs = args.references or C.DEFAULT_OUT
     with tempfile.TemporaryDirectory(prefix="mitsuba-fabric-conformance-") as tmp:
         out_dir = args.out or tmp
         os.makedirs(out_dir, exist_ok=True)

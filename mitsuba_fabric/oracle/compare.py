@@ -627,7 +627,12 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
         r = radiometry(c_cmp, r_cmp, th["highlight_fraction"])
         mets["radiometry"] = r
         gate("channel_ratio_dev", r["channel_ratio_dev"], "<=", "channel_ratio_dev_max")
-        gate("highlight_ratio_dev", r["highlight_ratio_dev"], "<=", "highlight_ratio_dev_max")
+        if dr == "ldr" and th["highlight_ratio_dev_max"] is not None:
+            # both images clipped to [0, 1]: a clipped highlight looks like the reference's
+            skipped["highlight_ratio_dev"] = ("an 8-bit (LDR) comparison clips both images at 1, where the "
+                                              "highlights are judged; give the candidate as EXR")
+        else:
+            gate("highlight_ratio_dev", r["highlight_ratio_dev"], "<=", "highlight_ratio_dev_max")
     if z_decides and any(m in wanted for m in ("psnr", "relmse", "deltae", "flip")):
         notes.append("the Z-test decides: PSNR, relMSE (and relMSE minus its expected noise), CIEDE2000 "
                      "and FLIP are reported, not gated")
@@ -653,12 +658,13 @@ def radiometry(c_rgb: np.ndarray, r_rgb: np.ndarray, highlight_fraction: float) 
     ``*_dev`` are the largest deviations from 1."""
     ref_mean = r_rgb.reshape(-1, 3).mean(axis=0)
     cand_mean = c_rgb.reshape(-1, 3).mean(axis=0)
-    ratios = np.where(ref_mean > 0, cand_mean / np.maximum(ref_mean, 1e-30), np.inf)
+    # a channel black in both images agrees; black in the reference only is an infinite ratio
+    ratios = np.where(ref_mean > 0, cand_mean / np.maximum(ref_mean, 1e-30), np.where(cand_mean > 0, np.inf, 1.0))
     lum_r, lum_c = (x @ np.array([0.2126, 0.7152, 0.0722]) for x in (r_rgb, c_rgb))
     n = max(1, int(round(highlight_fraction * lum_r.size)))
     top = np.argsort(lum_r.ravel())[-n:]
     h_ref, h_cand = float(lum_r.ravel()[top].mean()), float(lum_c.ravel()[top].mean())
-    h_ratio = h_cand / h_ref if h_ref > 0 else float("inf")
+    h_ratio = h_cand / h_ref if h_ref > 0 else (1.0 if h_cand == 0 else float("inf"))
     return {"channel_ratios": [float(x) for x in ratios], "channel_ratio_dev": float(np.max(np.abs(ratios - 1.0))),
             "highlight_pixels": n, "highlight_ratio": h_ratio, "highlight_ratio_dev": abs(h_ratio - 1.0)}
 

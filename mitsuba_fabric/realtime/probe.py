@@ -99,10 +99,13 @@ def _run_probe(inst, frag_main: str, inputs: list, n_out: int, ctx=None, hit_thr
     frag = prelude("gl330") + code.source + decl + frag_main
     own = ctx is None
     ctx = ctx or create_context()
+    made = []                       # released afterwards: a shared context outlives the probe
     try:
         prog = ctx.program(vertex_shader=prelude("gl330") + VERTEX_BODY, fragment_shader=frag)
         quad = np.array([-1, -1, 1, -1, -1, 1, -1, 1, 1, -1, 1, 1], np.float32)
-        vao = ctx.vertex_array(prog, [(ctx.buffer(quad.tobytes()), "2f", "in_pos")])
+        vbo = ctx.buffer(quad.tobytes())
+        vao = ctx.vertex_array(prog, [(vbo, "2f", "in_pos")])
+        made += [prog, vbo, vao]
         for k, a in enumerate(inputs):
             buf = np.zeros((H * W, 4), np.float32)
             buf[:n] = a
@@ -110,15 +113,19 @@ def _run_probe(inst, frag_main: str, inputs: list, n_out: int, ctx=None, hit_thr
             tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
             tex.use(location=k)
             prog[f"u_in{k}"].value = k
-        upload_textures(ctx, prog, code.textures, len(inputs))
+            made.append(tex)
+        made += upload_textures(ctx, prog, code.textures, len(inputs))
         outs = [ctx.texture((W, H), 4, dtype="f4") for _ in range(n_out)]
         fbo = ctx.framebuffer(color_attachments=outs)
+        made += outs + [fbo]
         fbo.use()
         ctx.viewport = (0, 0, W, H)
         vao.render(moderngl.TRIANGLES)
         return [np.frombuffer(fbo.read(components=4, attachment=k, dtype="f4"), np.float32).reshape(-1, 4)[:n].copy()
                 for k in range(n_out)]
     finally:
+        for obj in reversed(made):
+            obj.release()
         if own:
             ctx.release()
 

@@ -58,9 +58,15 @@ def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=
     own = ctx is None
     ctx = ctx or create_context()
     try:
-        frame = _draw(ctx, src, data, frames)
+        cam = data.camera
         if supersample > 1:
-            cam = data.camera
+            limit = int(ctx.info.get("GL_MAX_TEXTURE_SIZE", 16384))
+            if max(cam.width, cam.height) * supersample > limit:
+                raise FabricError(f"realtime: --supersample {supersample} at {cam.width}x{cam.height} draws "
+                                  f"{cam.width * supersample}x{cam.height * supersample} pixels, above this driver's "
+                                  f"largest target ({limit}); use a smaller K or resolution")
+        frame = _draw(ctx, src, data, 1 if supersample > 1 else frames)
+        if supersample > 1:
             fine = replace(data, camera=replace(cam, width=cam.width * supersample, height=cam.height * supersample))
             big = _draw(ctx, src, fine, frames)
             k = supersample

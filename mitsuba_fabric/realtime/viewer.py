@@ -6,13 +6,15 @@ GLSL with the WebGL2 prelude, its textures and uniforms, the fabric's parameters
 view controls work: orbit (drag), pan (shift- or right-drag), zoom (wheel), reset view, warp /
 weft / zone / binding toggles, explode (the zones up and the weft down, as ``scenes/exploded.xml``),
 a section along x or y (the reference's clip plane), picking (click a yarn) and a scale bar.
-With ``--serve`` the command also serves DIR on ``http://127.0.0.1:PORT/`` and every number of
+With ``--serve`` the command also serves the page on ``http://127.0.0.1:PORT/`` (loopback only; its
+files only, ``data.js`` from the scene as edited; edits only from the page itself) and every number of
 the fabric and its yarn types (``mi.traverse``'s keys: ``swatch.bsdf.silk.ply_twist``,
 ``swatch.bsdf.silk.bsdf.reflectance.value``, ...) becomes a live control: an edit is applied
 to the loaded scene through Mitsuba's parameter interface, with the XML parser's checks, and
 the page receives new parameter textures and uniforms. Values are data of the generated program,
 so an edit compiles no shader program, except one that switches a feature on or off (a cover's
-bandwidth from or to 0, plies from or to 1: structure), which sends a new program. The user's own
+bandwidth from or to 0, plies from or to 1, a layer's compression from or to 0: structure), which
+sends a new program. The user's own
 weave image or zone mask replaces the scene's (``weave``, ``background``, ``figure_weave``,
 ``binding.weave``, ``ZONE.mask``, with the XML's conventions): the server reloads the scene.
 
@@ -35,6 +37,7 @@ from __future__ import annotations
 
 import base64
 import hashlib
+import html
 import http.server
 import json
 import math
@@ -54,8 +57,14 @@ BSDF_KEYS = {"reflectance.value": "colour", "dielectric_reflectance.value": "flo
 DTYPES = {"float": "<f4", "uint": "<u4", "int": "<i4"}
 
 
-def _fabric_ids(data) -> list[str]:
-    return [fd.inst.proxy.id() or f"fabric{k}" for k, fd in enumerate(data.fabrics)]
+def _fabric_ids(data) -> list[str | None]:
+    """Each fabric's id in the scene (its mi.traverse prefix), None for a fabric without one."""
+    return [fd.inst.proxy.id() or None for fd in data.fabrics]
+
+
+def _notes(data) -> list[str]:
+    return [f"fabric {k} has no id, so its parameters are not controls: give it one "
+            f'(<shape type="fabric" id="...">)' for k, fid in enumerate(_fabric_ids(data)) if fid is None]
 
 
 def _yarn_layout(desc) -> list:
@@ -92,6 +101,8 @@ def parameter_controls(scene, data) -> list[dict]:
     out = []
     ids = _fabric_ids(data)
     for fid, fd in zip(ids, data.fabrics):
+        if fid is None:
+            continue
         prefix = f"{fid}.bsdf."
         label = f"{fid}: " if len(ids) > 1 else ""
         types = [t.name for t in fd.inst.desc.yarn_types]
@@ -112,6 +123,7 @@ def parameter_controls(scene, data) -> list[dict]:
                 continue
             tname = parts[0]
             v = np.array(params[name], np.float64).ravel()
+            kind = "colour" if v.size == 3 else "float"          # as the scene gives it: RGB or one value
             value = [float(x) for x in v[:3]] if kind == "colour" else float(v[0])
             out.append({"name": name, "value": value, "min": 0.0, "max": 1.0, "lo_open": False, "hi_open": False,
                         "slider": [0.0, 1.0], "group": label + tname, "kind": kind, "unit": "",
@@ -157,7 +169,8 @@ def viewer_state(scene, data) -> tuple[dict, ShaderSource]:
     centres = [np.asarray(f.to_world, np.float64)[:3, 3] for f in data.fabrics] or [np.zeros(3)]
     ext = max((max(c.half_extents) for c in src.fields), default=1.0)
     fabrics = []
-    for fid, fd, code in zip(_fabric_ids(data), data.fabrics, src.fields):
+    for k, (fid, fd, code) in enumerate(zip(_fabric_ids(data), data.fabrics, src.fields)):
+        fid = fid or f"fabric {k}"
         desc = fd.inst.desc
         clip = desc.clip or far_clip_plane(code.half_extents)
         fabrics.append({
@@ -172,7 +185,8 @@ def viewer_state(scene, data) -> tuple[dict, ShaderSource]:
              "centre": np.mean(centres, 0).tolist(), "min_dist": 1e-3 * ext,
              "vertex": src.vertex("webgl2"), "fragment": src.fragment("webgl2"),
              "textures": [_texture_json(t) for t in src.textures], "uniforms": src.uniforms(),
-             "fabrics": fabrics, "params": params, "image_keys": image_keys(data) if scene is not None else []}
+             "fabrics": fabrics, "params": params, "image_keys": image_keys(data) if scene is not None else [],
+             "notes": _notes(data) if scene is not None else []}
     return state, src
 
 
@@ -181,6 +195,8 @@ def image_keys(data) -> list[str]:
     damask background and figure weave, the binding weave and each zone's mask."""
     out = []
     for fid, fd in zip(_fabric_ids(data), data.fabrics):
+        if fid is None:
+            continue
         desc = fd.inst.desc
         keys = ["weave"]
         if desc.pattern is not None:
@@ -191,13 +207,13 @@ def image_keys(data) -> list[str]:
     return out
 
 
-def write_viewer(data, out_dir: str, title: str = "", scene=None) -> list[str]:
+def write_viewer(data, out_dir: str, title: str = "", scene=None, state=None) -> list[str]:
     """Write the page for ``data`` (and ``scene``, the loaded Mitsuba scene, for the parameter
-    controls) into ``out_dir``; returns the files written."""
-    state, src = viewer_state(scene, data)
+    controls; ``state`` if already built) into ``out_dir``; returns the files written."""
+    state = state or viewer_state(scene, data)[0]
     os.makedirs(out_dir, exist_ok=True)
     with open(PAGE_FILE, encoding="utf-8") as f:
-        page = f.read().replace("__TITLE__", title)
+        page = f.read().replace("__TITLE__", html.escape(title))
     files = {"data.js": "window.FABRIC_DATA = " + json.dumps(state) + ";\n",
              "shader.vert": state["vertex"], "shader.frag": state["fragment"], "index.html": page}
     for name, text in files.items():
@@ -211,7 +227,8 @@ def write_viewer(data, out_dir: str, title: str = "", scene=None) -> list[str]:
 class ViewerSession:
     """A loaded scene that the page edits: each edit goes through ``mi.traverse`` (the parser's
     checks, the proxy refitted) and answers with what changed for the page: the program only when
-    its code changed, the textures whose texels changed, the uniforms and the controls."""
+    its code changed, the textures whose texels changed, the uniforms and the controls. The edits
+    are kept, so a loaded image (a reload of the scene) keeps them."""
 
     def __init__(self, scene_path: str, res=None):
         import mitsuba_fabric as mf
@@ -226,11 +243,24 @@ class ViewerSession:
         self.state, _ = viewer_state(self.scene, self.data)
         self._sent = {t["name"]: self._digest(t) for t in self.state["textures"]}
         self.lock = threading.Lock()
+        self.edits: dict = {}            # name -> value, in the order applied
         self._uploads = None             # folder of the user's loaded images (made on first use)
+
+    def data_js(self) -> str:
+        """The page's state as it is now (a page loading it has every texture)."""
+        self._sent = {t["name"]: self._digest(t) for t in self.state["textures"]}
+        return "window.FABRIC_DATA = " + json.dumps(self.state) + ";\n"
+
+    def close(self):
+        import shutil
+        if self._uploads:
+            shutil.rmtree(self._uploads, ignore_errors=True)
+            self._uploads = None
 
     def load_image(self, key: str, filename: str, payload: bytes) -> dict:
         """Reload the scene with ``key`` (``FABRIC_ID.weave``, ``FABRIC_ID.ZONE.mask``, ...) set to
-        the uploaded image; a refused image raises FabricError and keeps the scene as it was."""
+        the uploaded image, and the edits so far applied again; a refused image raises
+        FabricError and keeps the scene as it was."""
         import tempfile
         from .. import FabricError
         from .scene_data import extract
@@ -247,12 +277,15 @@ class ViewerSession:
             f.write(payload)
         fid, name = key.split(".", 1)
         doc = self.doc.copy()
-        shapes = [el for el in doc.root.iter("shape") if el.get("type") == "fabric"
-                  and (el.get("id") or "") in (fid, "")]
+        shapes = [el for el in doc.root.iter("shape") if el.get("type") == "fabric" and el.get("id") == fid]
         if not shapes:
-            raise FabricError(f"viewer: the scene file has no fabric {fid!r}")
+            raise FabricError(f"viewer: the scene file has no fabric with id {fid!r}")
         doc._set(shapes[0], "string", name, path)
         scene = doc.load()                       # FabricError: one line naming the problem
+        controls = {p["name"]: p for p in viewer_state(scene, extract(scene))[0]["params"] if p["live"]}
+        for edit_name, value in self.edits.items():
+            if edit_name in controls:
+                self._apply(scene, controls[edit_name], value)
         self.doc, self.scene, self.data = doc, scene, extract(scene)
         return self._reply()
 
@@ -260,33 +293,53 @@ class ViewerSession:
     def _digest(t) -> str:
         return hashlib.sha256((t["data"] + f'{t["width"]}x{t["rows"]}').encode()).hexdigest()
 
+    @staticmethod
+    def _apply(scene, control: dict, value) -> None:
+        """Set one control's value through mi.traverse; a refused value raises FabricError and
+        leaves the scene as it was."""
+        import mitsuba as mi
+        from .. import FabricError
+        name = control["name"]
+        params = mi.traverse(scene)
+        current = params[name]
+        old = type(current)(current) if hasattr(current, "__len__") else current    # a copy, not the live value
+        try:
+            values = [float(x) for x in value] if control["kind"] == "colour" else [float(value)]
+            if control["kind"] == "colour" and len(values) != 3:
+                raise FabricError(f"viewer: {name} must be three numbers, got {value!r}")
+            lo, hi = control.get("min"), control.get("max")
+            for v in values:
+                if not math.isfinite(v) or (lo is not None and (v < lo or (control.get("lo_open") and v == lo))) \
+                        or (hi is not None and (v > hi or (control.get("hi_open") and v == hi))):
+                    rng = f"{'(' if control.get('lo_open') else '['}{'-inf' if lo is None else lo}, " \
+                          f"{'inf' if hi is None else hi}{')' if control.get('hi_open') else ']'}"
+                    raise FabricError(f"viewer: {name} must be in {rng}, got {value!r}")
+            if control["kind"] == "colour":
+                params[name] = mi.Color3f(*values)
+            elif control["kind"] == "int":
+                if values[0] != int(values[0]):
+                    raise FabricError(f"viewer: {name} must be an integer, got {value!r}")
+                params[name] = int(values[0])
+            else:
+                params[name] = values[0]
+            params.update()
+        except Exception as e:  # noqa: BLE001 -- any refusal: the scene back as it was, one line
+            params[name] = old
+            params.update()
+            if isinstance(e, FabricError):
+                raise
+            raise FabricError(f"viewer: {name}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+
     def edit(self, name: str, value) -> dict:
         """Apply one edit; a refused value raises FabricError (the scene is left as it was)."""
-        import mitsuba as mi
         from .. import FabricError
         from .scene_data import extract
         control = next((p for p in self.state["params"] if p["name"] == name and p["live"]), None)
         if control is None:
             raise FabricError(f"viewer: no live parameter {name!r}")
-        params = mi.traverse(self.scene)
-        old = params[name]
-        try:
-            if control["kind"] == "colour":
-                rgb = [float(x) for x in value]
-                if len(rgb) != 3 or not all(0.0 <= x <= 1.0 for x in rgb):
-                    raise FabricError(f"viewer: {name} must be three numbers in [0, 1], got {value!r}")
-                params[name] = mi.Color3f(*rgb)
-            elif control["kind"] == "int":
-                if float(value) != int(float(value)):
-                    raise FabricError(f"viewer: {name} must be an integer, got {value!r}")
-                params[name] = int(float(value))
-            else:
-                params[name] = float(value)
-            params.update()
-        except (FabricError, ValueError, TypeError) as e:
-            params[name] = old
-            params.update()
-            raise FabricError(str(e) if isinstance(e, FabricError) else f"viewer: {name}: {e}") from None
+        self._apply(self.scene, control, value)
+        self.edits.pop(name, None)
+        self.edits[name] = value
         self.data = extract(self.scene)
         return self._reply()
 
@@ -294,7 +347,8 @@ class ViewerSession:
         """The new state as the page needs it: the program only when its code changed, and the
         textures whose texels changed."""
         state, _ = viewer_state(self.scene, self.data)
-        reply = {k: state[k] for k in ("uniforms", "fabrics", "params", "camera", "centre", "min_dist", "image_keys")}
+        reply = {k: state[k] for k in ("uniforms", "fabrics", "params", "camera", "centre", "min_dist", "image_keys",
+                                       "notes")}
         if state["fragment"] != self.state["fragment"]:
             reply["vertex"], reply["fragment"] = state["vertex"], state["fragment"]
         reply["textures"] = [t for t in state["textures"] if self._sent.get(t["name"]) != self._digest(t)]
@@ -303,47 +357,99 @@ class ViewerSession:
         return reply
 
 
-class _Handler(http.server.SimpleHTTPRequestHandler):
+#: the largest request body the server reads (an uploaded image, base64)
+MAX_REQUEST_BYTES = 64 << 20
+PAGE_FILES = {"/": "index.html", "/index.html": "index.html", "/shader.frag": "shader.frag",
+              "/shader.vert": "shader.vert"}
+
+
+class _Handler(http.server.BaseHTTPRequestHandler):
+    """The page's files (``data.js`` from the session's current state, so a reload or a second tab
+    shows the scene as edited) and its edits. Only requests addressed to this server on the
+    loopback host, and edits sent by its own page (JSON, same origin), are answered: another web
+    page the user visits cannot edit the scene or read files."""
+
     session: ViewerSession = None
+    out_dir: str = ""
 
     def log_message(self, *args):          # quiet: the page shows errors
         pass
 
+    def _local(self) -> bool:
+        port = self.server.server_address[1]
+        allowed = {f"127.0.0.1:{port}", f"localhost:{port}"}
+        origin = self.headers.get("Origin")
+        return self.headers.get("Host") in allowed and (origin is None or origin in {f"http://{a}" for a in allowed})
+
+    def _send(self, code: int, body: bytes, kind: str):
+        self.send_response(code)
+        self.send_header("Content-Type", kind)
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.end_headers()
+        self.wfile.write(body)
+
+    def _reply(self, code: int, reply: dict):
+        self._send(code, json.dumps(reply, allow_nan=False).encode(), "application/json")
+
+    def do_GET(self):
+        if not self._local():
+            self.send_error(403)
+            return
+        route = self.path.split("?", 1)[0]
+        if route == "/data.js":
+            with self.session.lock:
+                body = self.session.data_js()
+            self._send(200, body.encode(), "text/javascript; charset=utf-8")
+            return
+        name = PAGE_FILES.get(route)
+        if name is None:
+            self.send_error(404)
+            return
+        with open(os.path.join(self.out_dir, name), "rb") as f:
+            self._send(200, f.read(), "text/html; charset=utf-8" if name.endswith(".html") else "text/plain")
+
     def do_POST(self):
         from .. import FabricError
         route = self.path.rstrip("/")
+        if not self._local() or self.headers.get("Content-Type", "").split(";")[0].strip() != "application/json":
+            self.send_error(403)
+            return
         if route not in ("/edit", "/load"):
             self.send_error(404)
             return
         try:
-            body = json.loads(self.rfile.read(int(self.headers.get("Content-Length", 0))) or b"{}")
+            size = int(self.headers.get("Content-Length", "0"))
+        except ValueError:
+            size = -1
+        if not 0 <= size <= MAX_REQUEST_BYTES:
+            self._reply(413, {"error": f"viewer: a request body must be 0 to {MAX_REQUEST_BYTES} bytes"})
+            return
+        try:
+            body = json.loads(self.rfile.read(size) or b"{}")
+            if not isinstance(body, dict):
+                raise ValueError("the body must be a JSON object")
             with self.session.lock:
                 if route == "/edit":
                     reply = self.session.edit(str(body.get("name")), body.get("value"))
                 else:
                     payload = base64.b64decode(str(body.get("data", "")), validate=True)
                     reply = self.session.load_image(str(body.get("name")), str(body.get("filename", "")), payload)
-                code = 200
+            self._reply(200, reply)
         except FabricError as e:
-            reply, code = {"error": str(e).splitlines()[0]}, 400
+            self._reply(400, {"error": str(e).splitlines()[0]})
         except (ValueError, TypeError) as e:
-            reply, code = {"error": f"viewer: bad request ({str(e).splitlines()[0]})"}, 400
-        data = json.dumps(reply).encode()
-        self.send_response(code)
-        self.send_header("Content-Type", "application/json")
-        self.send_header("Content-Length", str(len(data)))
-        self.end_headers()
-        self.wfile.write(data)
+            self._reply(400, {"error": f"viewer: bad request ({str(e).splitlines()[0]})"})
+        except Exception as e:  # noqa: BLE001 -- the page gets one line, never a dropped connection
+            self._reply(500, {"error": f"viewer: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"})
 
 
 def serve(session: ViewerSession, out_dir: str, port: int = 0):
-    """An HTTP server on 127.0.0.1 for ``out_dir`` and the session's edits (``POST /edit``);
-    returns it (``server.server_address[1]`` is the port), serving in a background thread."""
-    handler = type("ViewerHandler", (_Handler,), {"session": session})
-
-    def make(*args, **kw):
-        return handler(*args, directory=out_dir, **kw)
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", port), make)
+    """An HTTP server on 127.0.0.1 for the page in ``out_dir`` and the session's edits
+    (``POST /edit``, ``POST /load``); returns it (``server.server_address[1]`` is the port),
+    serving in a background thread."""
+    handler = type("ViewerHandler", (_Handler,), {"session": session, "out_dir": os.path.abspath(out_dir)})
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", port), handler)
     threading.Thread(target=server.serve_forever, daemon=True).start()
     return server
 
@@ -373,7 +479,8 @@ def cmd_viewer(args) -> int:
         return 2
     try:
         session = ViewerSession(args.scene, args.resolution)
-        files = write_viewer(session.data, args.output, os.path.basename(args.scene), session.scene)
+        files = write_viewer(session.data, args.output, os.path.basename(args.scene), session.scene,
+                             state=session.state)
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
@@ -390,4 +497,6 @@ def cmd_viewer(args) -> int:
         threading.Event().wait()
     except KeyboardInterrupt:
         server.shutdown()
+    finally:
+        session.close()
     return 0
