@@ -207,14 +207,14 @@ def test_viewer_every_parameter_is_a_live_control(tmp_path):
     from playwright.sync_api import sync_playwright
     from mitsuba_fabric.model.parameters import YARN
     from mitsuba_fabric.realtime.viewer import ViewerSession, serve, write_viewer
-    session = ViewerSession(os.path.join(ROOT, "scenes", "reference", "plain_swatch_direct.xml"), (48, 36))
+    session = ViewerSession(os.path.join(ROOT, "scenes", "reference", "plain_swatch_direct.xml"), SIZE)
     write_viewer(session.data, str(tmp_path), scene=session.scene)
     server = serve(session, str(tmp_path), 0)
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
             page = browser.new_page(viewport={"width": 500, "height": 400})
-            page.goto(f"http://127.0.0.1:{server.server_address[1]}/index.html?size=48x36")
+            page.goto(f"http://127.0.0.1:{server.server_address[1]}/index.html?size={SIZE[0]}x{SIZE[1]}")
             page.wait_for_function("window.framesDrawn >= 1", timeout=600_000)
             controls = page.evaluate("viewer.params()")
             names = {c["name"] for c in controls}
