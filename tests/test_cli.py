@@ -145,6 +145,9 @@ BAD_OTHER = [
     (["nosuchcommand"], 2, "invalid choice"),
     (["viewer", "scenes/default.xml", "-o", "/tmp/mf-viewer-port-test", "--port", "70000"], 2, "[0, 65535]"),
     (["viewer", "scenes/default.xml", "-o", "/nonexistent-dir/v"], 2, "does not exist"),
+    (["realtime", "scenes/reference/plain_swatch_direct.xml", "--supersample", "0"], 2, "subpixel"),
+    (["realtime", "scenes/reference/plain_swatch_direct.xml", "--resolution", "4096x4096", "--supersample", "16",
+      "-o", "/tmp/mf-supersample-test"], 1, "largest target"),
 ]
 
 
