@@ -31,14 +31,8 @@ def main(argv=None) -> int:
             cmd = port + (f" --defect {defect}" if defect else "")
             for e in CF.scenes():
                 r = CF.run_scene(cmd, e, os.path.join(tmp, "out.exr"), None, 600.0)
-                if "error" in r:
-                    lines.append(f"| {defect or 'honest'} | {r['scene']} | {r['error']} | FAIL |")
-                    continue
-                by = {c["name"]: c for c in r["checks"]}
-                shown = ", ".join(f"{label} {by[k]['value']:.3g}" for k, label in CF.SHOWN[:4] if k in by)
-                failed = [c["name"] for c in r["checks"] if not c["passed"]]
-                lines.append(f"| {defect or 'honest'} | {r['scene']} | {shown} | "
-                             f"{'PASS' if r['passed'] else 'FAIL: ' + ', '.join(failed)} |")
+                verdict = "PASS" if r["passed"] else ("FAIL: " + ", ".join(CF.failed_checks(r))).rstrip(": ")
+                lines.append(f"| {defect or 'honest'} | {r['scene']} | {CF.measured(r, CF.SHOWN[:4])} | {verdict} |")
                 print(lines[-1], flush=True)
     text = open(a.doc).read()
     if BEGIN not in text or END not in text:

@@ -105,10 +105,9 @@ def test_in_tree_port_passes(honest):
 
 
 def _judge(cand, entry):
-    from mitsuba_fabric.oracle.compare import compare_images
-    from mitsuba_fabric.oracle.profiles import profile_metrics
+    from mitsuba_fabric.oracle.compare import compare_with_profile
     ref, _ = C.read_reference(entry)
-    return compare_images(cand, ref, profile_thresholds("conformance"), profile_metrics("conformance", cand, ref))
+    return compare_with_profile(cand, ref, "conformance")
 
 
 @pytest.mark.parametrize("defect,scale", [("exposure_5", (1.05, 1.05, 1.05)), ("cast_red_5", (1.05, 1.0, 1.0))])

@@ -68,8 +68,7 @@ def scenes(catalog=None, only=None):
 def run_scene(command: str, entry, out_path: str, refs_dir, timeout: float) -> dict:
     """Run the port on one scene and judge its image: a row of the table."""
     from ..imageio import ImageIOError, read_image
-    from ..oracle.compare import CompareInputError, compare_images
-    from ..oracle.profiles import profile_metrics, profile_skips, profile_thresholds
+    from ..oracle.compare import CompareInputError, compare_with_profile
     from .reference import catalog as C
     w, h = entry.resolution
     line = command.format(scene=shlex.quote(str(entry.path)), width=w, height=h, out=shlex.quote(out_path))
@@ -96,11 +95,10 @@ def run_scene(command: str, entry, out_path: str, refs_dir, timeout: float) -> d
     try:
         cand = read_image(out_path)
         ref, _ = C.read_reference(entry, refs_dir or C.DEFAULT_OUT)
-        report = compare_images(cand, ref, profile_thresholds("conformance"), profile_metrics("conformance", cand, ref))
+        report = compare_with_profile(cand, ref, "conformance")
     except (ImageIOError, CompareInputError, FabricError) as e:
         row["error"] = str(e).splitlines()[0]
         return row
-    report.skipped.update(profile_skips("conformance", cand, ref))
     row["passed"] = report.passed
     row["checks"] = [{"name": c.name, "value": c.value, "op": c.op, "threshold": c.threshold, "passed": c.passed}
                      for c in report.checks]
@@ -108,18 +106,24 @@ def run_scene(command: str, entry, out_path: str, refs_dir, timeout: float) -> d
     return row
 
 
+def measured(row, shown=SHOWN) -> str:
+    """A row's measured values (``shown``: (check, label) pairs), or its error."""
+    if "error" in row:
+        return row["error"]
+    by = {c["name"]: c for c in row["checks"]}
+    return ", ".join(f"{label} {by[k]['value']:.3g}" for k, label in shown if k in by)
+
+
+def failed_checks(row) -> list[str]:
+    return [c["name"] for c in row["checks"] if not c["passed"]]
+
+
 def table(rows) -> str:
     """scene | checks | measured values | PASS/FAIL (failed checks named), then what did not run."""
     out = ["| scene | checks | measured | result |", "|---|---|---|---|"]
     for r in rows:
-        if "error" in r:
-            out.append(f"| {r['scene']} | 0 | {r['error']} | FAIL |")
-            continue
-        by = {c["name"]: c for c in r["checks"]}
-        shown = ", ".join(f"{label} {by[k]['value']:.3g}" for k, label in SHOWN if k in by)
-        failed = [c["name"] for c in r["checks"] if not c["passed"]]
-        verdict = "PASS" if r["passed"] else "FAIL (" + ", ".join(failed) + ")"
-        out.append(f"| {r['scene']} | {len(r['checks'])} | {shown} | {verdict} |")
+        verdict = "PASS" if r["passed"] else "FAIL" + (f" ({', '.join(failed_checks(r))})" if failed_checks(r) else "")
+        out.append(f"| {r['scene']} | {len(r['checks'])} | {measured(r)} | {verdict} |")
     skipped = {k: why for r in rows for k, why in r.get("skipped", {}).items()}
     for k, why in skipped.items():
         out.append(f"not run: {k}: {why}")

@@ -27,7 +27,7 @@ from .multiscale import DEFAULT_SCALES, VARIANCE_MODES, candidate_variance, mode
 from .ztest import variance_of_mean_from_moments
 
 __all__ = [
-    "DEFAULT_THRESHOLDS", "METRICS", "Check", "Report", "CompareInputError", "compare_images",
+    "DEFAULT_THRESHOLDS", "METRICS", "Check", "Report", "CompareInputError", "compare_images", "compare_with_profile",
     "compare_files", "write_heatmap", "parse_thresholds", "add_subparser", "run", "main",
 ]
 
@@ -650,6 +650,18 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
                   notes=notes, maps=maps)
 
 
+def compare_with_profile(cand, ref, profile: str, thresholds=None, metrics=None, **kw) -> Report:
+    """:func:`compare_images` under a named profile (``oracle/profiles.py``): its thresholds (or
+    ``thresholds``, already merged with it), its metrics for these images (or ``metrics``), and
+    every check it does not run listed in the report's ``skipped`` with the reason."""
+    from .profiles import profile_metrics, profile_skips, profile_thresholds
+    th = profile_thresholds(profile) if thresholds is None else thresholds
+    report = compare_images(cand, ref, th, metrics or profile_metrics(profile, cand, ref), **kw)
+    if not metrics:
+        report.skipped.update(profile_skips(profile, cand, ref))
+    return report
+
+
 def radiometry(c_rgb: np.ndarray, r_rgb: np.ndarray, highlight_fraction: float) -> dict:
     """Whole-image radiometric agreement, blind to where the light falls: per channel, the mean
     radiance of the candidate over the reference's (an exposure error or a colour cast moves these
@@ -851,19 +863,16 @@ def run(args: argparse.Namespace) -> int:
     try:
         cand = mio.read_image(args.candidate)
         ref = mio.read_image(args.reference)
-        from .profiles import PROFILES, profile_metrics, profile_skips, with_overrides
+        from .profiles import PROFILES, with_overrides
         profile = getattr(args, "profile", "default")
         if profile not in PROFILES:
             return _err(f"--profile {profile}: unknown; allowed: {', '.join(PROFILES)}")
         th = with_overrides(profile, args.thresholds, parse_thresholds)
         # (fitted first: the profile's metrics depend on the layers that remain)
         cand, ref, fit_notes = fit_to_reference(cand, ref, getattr(args, "crop", None))
-        report = compare_images(cand, ref, th, args.metric or profile_metrics(profile, cand, ref),
-                                dynamic_range=args.dynamic_range,
-                                variance_mode=getattr(args, "variance_mode", "auto"))
+        report = compare_with_profile(cand, ref, profile, th, args.metric, dynamic_range=args.dynamic_range,
+                                      variance_mode=getattr(args, "variance_mode", "auto"))
         report.notes[:0] = fit_notes
-        if not args.metric:
-            report.skipped.update(profile_skips(profile, cand, ref))
         report.candidate, report.reference = args.candidate, args.reference
         if args.heatmap:
             info = write_heatmap(report, args.heatmap, args.heatmap_kind,

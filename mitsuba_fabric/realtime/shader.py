@@ -156,12 +156,9 @@ class ShaderSource:
     def _tracer(self) -> str:
         """Per fabric: its placement, the slab test against its box and the calls of its traced
         segment and hit description (world <-> fabric frame)."""
-        d = self.data
         out = []
         o = out.append
-        for k, (fd, code) in enumerate(zip(d.fabrics, self.fields)):
-            m = np.asarray(fd.to_world, np.float64)
-            inv = np.linalg.inv(m)
+        for k, code in enumerate(self.fields):
             p = f"f{k}"
             # the footprint band is divided by the field's Lipschitz factor inside the traced
             # segment; the defect multiplies it back

@@ -48,12 +48,12 @@ import threading
 import numpy as np
 
 from ..jobs.arguments import resolution
-from ..model.parameters import FABRIC, YARN
 from .shader import ShaderSource, far_clip_plane
 
 PAGE_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "viewer_page.html")
-#: the yarn BSDFs' traversed colours and weights (key tail -> kind): colours are RGB in [0, 1]
-BSDF_KEYS = {"reflectance.value": "colour", "dielectric_reflectance.value": "float", "tint.value": "float"}
+#: the yarn BSDFs' traversed values that are controls (key tails), in [0, 1]: RGB or one value, as
+#: the scene gives them
+BSDF_KEYS = ("reflectance.value", "dielectric_reflectance.value", "tint.value")
 DTYPES = {"float": "<f4", "uint": "<u4", "int": "<i4"}
 
 
@@ -97,7 +97,6 @@ def parameter_controls(scene, data) -> list[dict]:
     from ..plugins.fabric_params import numbers_of
     params = mi.traverse(scene)
     keys = set(params.keys())
-    table = {p.key: p for p in FABRIC} | {p.key: p for p in YARN}
     out = []
     ids = _fabric_ids(data)
     for fid, fd in zip(ids, data.fabrics):
@@ -110,16 +109,15 @@ def parameter_controls(scene, data) -> list[dict]:
             name = prefix + key
             if name not in keys:
                 continue
-            tname = key.split(".", 1)[0] if key.split(".", 1)[0] in types else None
-            p = table[key.split(".", 1)[1]] if tname else p
+            tname = key.split(".", 1)[0] if key.split(".", 1)[0] in types else None   # a yarn type's number
             out.append({"name": name, "value": float(value), "min": p.lo, "max": p.hi,
                         "lo_open": p.lo_open, "hi_open": p.hi_open, "slider": _slider_range(p, float(value)),
                         "group": label + (tname or p.group), "kind": "int" if p.kind is int else "float",
                         "unit": p.unit, "doc": p.doc, "live": True})
         for name in sorted(keys):
             parts = name[len(prefix):].split(".", 2) if name.startswith(prefix) else []
-            kind = next((k for tail, k in BSDF_KEYS.items() if name.endswith("." + tail)), None)
-            if len(parts) < 3 or parts[0] not in types or parts[1] not in ("bsdf", "cover_bsdf") or kind is None:
+            if len(parts) < 3 or parts[0] not in types or parts[1] not in ("bsdf", "cover_bsdf") \
+                    or not any(name.endswith("." + tail) for tail in BSDF_KEYS):
                 continue
             tname = parts[0]
             v = np.array(params[name], np.float64).ravel()
@@ -207,6 +205,11 @@ def image_keys(data) -> list[str]:
     return out
 
 
+def data_js(state: dict) -> str:
+    """``data.js``: the page's state as a script (the page loads it with a script tag)."""
+    return "window.FABRIC_DATA = " + json.dumps(state) + ";\n"
+
+
 def write_viewer(data, out_dir: str, title: str = "", scene=None, state=None) -> list[str]:
     """Write the page for ``data`` (and ``scene``, the loaded Mitsuba scene, for the parameter
     controls; ``state`` if already built) into ``out_dir``; returns the files written."""
@@ -214,7 +217,7 @@ def write_viewer(data, out_dir: str, title: str = "", scene=None, state=None) ->
     os.makedirs(out_dir, exist_ok=True)
     with open(PAGE_FILE, encoding="utf-8") as f:
         page = f.read().replace("__TITLE__", html.escape(title))
-    files = {"data.js": "window.FABRIC_DATA = " + json.dumps(state) + ";\n",
+    files = {"data.js": data_js(state),
              "shader.vert": state["vertex"], "shader.frag": state["fragment"], "index.html": page}
     for name, text in files.items():
         tmp = os.path.join(out_dir, f".{name}.tmp")
@@ -249,7 +252,7 @@ class ViewerSession:
     def data_js(self) -> str:
         """The page's state as it is now (a page loading it has every texture)."""
         self._sent = {t["name"]: self._digest(t) for t in self.state["textures"]}
-        return "window.FABRIC_DATA = " + json.dumps(self.state) + ";\n"
+        return data_js(self.state)
 
     def close(self):
         import shutil
@@ -282,11 +285,12 @@ class ViewerSession:
             raise FabricError(f"viewer: the scene file has no fabric with id {fid!r}")
         doc._set(shapes[0], "string", name, path)
         scene = doc.load()                       # FabricError: one line naming the problem
-        controls = {p["name"]: p for p in viewer_state(scene, extract(scene))[0]["params"] if p["live"]}
+        data = extract(scene)
+        controls = {p["name"]: p for p in parameter_controls(scene, data)}
         for edit_name, value in self.edits.items():
             if edit_name in controls:
                 self._apply(scene, controls[edit_name], value)
-        self.doc, self.scene, self.data = doc, scene, extract(scene)
+        self.doc, self.scene, self.data = doc, scene, extract(scene) if self.edits else data
         return self._reply()
 
     @staticmethod
