@@ -128,6 +128,9 @@ def test_viewer_controls_redraw(tmp_path):
                 page.wait_for_function(f"window.framesDrawn > {n}", timeout=600_000)
                 images.append(np.array(page.evaluate(grab)))
                 assert np.any(images[-1] != images[-2]), f"control {k} did not change the image"
+                if k == 0:      # the orbit drew at reduced resolution while moving, then refined
+                    page.wait_for_function("viewer.stats().scale === 1 && viewer.stats().reduced_frames >= 1",
+                                           timeout=600_000)
         finally:
             browser.close()
 

@@ -26,7 +26,8 @@ weave image or zone mask replaces the scene's (``weave``, ``background``, ``figu
 * ``set(name, value)``: a promise resolved after the next frame (rejected with the one-line
   reason for a bad value);
 * ``pick(x, y)``: the yarn under drawing-buffer pixel (x, y) (y down), or ``null``;
-* ``stats()``: ``programs_compiled``, ``frames``, ``last_frame_ms``, ``mean_frame_ms``, ``scale``;
+* ``stats()``: ``programs_compiled``, ``frames``, ``reduced_frames``, ``last_frame_ms``, ``mean_frame_ms``,
+  ``scale``;
 * ``imageKeys()`` and ``loadImage(key, filename, base64)`` (server only).
 
 While the view moves the page draws at a quarter of the pixels and refines when it stops. A
