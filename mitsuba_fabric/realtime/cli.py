@@ -14,6 +14,8 @@ from .fabric_code import DEFECTS
 MAX_FRAMES = 10000
 #: Ambient-occlusion rays per shaded point (beyond 64 the estimate's noise is below 8-bit steps).
 MAX_AO_RAYS = 64
+#: shadow rays per area light at most (beyond 256 the lattice's error is below the references' noise)
+MAX_LIGHT_SAMPLES = 256
 #: subpixel samples per axis at most (K x K per pixel)
 MAX_SUPERSAMPLE = 16
 _FOOTPRINT = SETTINGS["footprint"]      # the same range as the integrator's parameter
@@ -35,6 +37,8 @@ def add_subparsers(sub):
                    help="K: antialias with K x K subpixel samples per pixel (the box filter; AOVs stay pixel centres)")
     p.add_argument("--ao-rays", type=int_in(0, MAX_AO_RAYS, "a ray count"), default=None,
                    help="ambient-occlusion rays per shaded point, 0-64 (default 8)")
+    p.add_argument("--light-samples", type=int_in(1, MAX_LIGHT_SAMPLES, "a shadow-ray count"), default=None,
+                   help="shadow rays per area light and shaded point, 1-256 (default 8)")
     p.add_argument("--defect", action="append", default=[], choices=sorted(DEFECTS),
                    help="plant a port defect (for testing the oracle)")
     p.add_argument("-D", dest="defines", action="append", default=[], metavar="NAME=VALUE",
@@ -60,7 +64,8 @@ def cmd_realtime(args) -> int:
         _, data = load(args.scene, args.resolution, args.defines)
         from .renderer import render
         frame = render(data, frames=args.frames, defects=args.defect, footprint=args.footprint,
-                       ao_rays=args.ao_rays, supersample=args.supersample)
+                       ao_rays=args.ao_rays, supersample=args.supersample,
+                       light_samples=args.light_samples)
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1

@@ -48,12 +48,14 @@ def create_context():
 
 
 def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=None, lod=False,
-           supersample: int = 1) -> Frame:
+           supersample: int = 1, light_samples=None) -> Frame:
     """Render the scene's sensor ``frames`` times; returns the last frame and per-frame times.
     ``lod``: prefiltered far field where a pixel covers whole crossings (see ``lod.py``).
     ``supersample`` K: the radiance is the mean of K x K pixel-centre samples on a regular grid
     in each pixel (the box filter, antialiased); the AOVs stay the pixel centres' (a second draw)."""
     kw = {} if ao_rays is None else {"ao_rays": ao_rays}
+    if light_samples is not None:
+        kw["light_samples"] = light_samples
     src = ShaderSource(data, defects, footprint=footprint, lod=lod, **kw)
     own = ctx is None
     ctx = ctx or create_context()

@@ -7,9 +7,7 @@ Supported (anything else is refused with one line naming it):
 
 * sensor ``perspective`` (``fov`` on any axis is converted to the horizontal one by Mitsuba);
 * emitters ``point``, ``directional``, ``spot``, ``constant`` and ``envmap`` (its mean radiance,
-  used as a constant ambient), and ``area`` emitters on rectangles (approximated as one point
-  light at the rectangle's centre with the intensity cos-weighted over its area: exact in the
-  far field, within a few percent once the light is farther than about twice its size);
+  used as a constant ambient), and ``area`` emitters on rectangles (sampled over their area);
 * native shapes: ``rectangle`` with a ``diffuse`` (or any BSDF exposing ``reflectance``) BSDF;
 * fabric BSDFs ``yarn`` (both modes are rendered with the surface model, see
   :mod:`mitsuba_fabric.realtime.shading`) and ``metal_cover``.
@@ -59,6 +57,13 @@ class Light:
     value: list = field(default_factory=lambda: [0.0, 0.0, 0.0])        # intensity or irradiance
     cos_cutoff: float = -1.0
     cos_beam: float = -1.0
+    axes: list = field(default_factory=list)   # area: the rectangle's two half-side vectors
+
+    def intensity_scale(self) -> float:
+        """The area's factor from radiance to the far-field intensity L A cos (1 for delta lights)."""
+        if self.kind != "area":
+            return 1.0
+        return float(4.0 * np.linalg.norm(np.cross(self.axes[0], self.axes[1])))
 
 
 @dataclass
@@ -110,6 +115,7 @@ class SceneData:
     hit_threshold: float
     max_steps: int
     relaxation: float
+    max_depth: int = 2       # the integrator's path length (2: direct light only; -1: unbounded)
 
 
 def bsdf_params(b) -> BSDFParams:
@@ -279,12 +285,10 @@ def extract(scene) -> SceneData:
             m = _mat(mi.traverse(shape)["to_world"])
             ex, ey = m[:3, 0], m[:3, 1]
             n = np.cross(ex, ey)
-            area = 4.0 * np.linalg.norm(n)
             n = n / np.linalg.norm(n)
-            rad = _rgb(p["radiance.value"])
-            # far-field point approximation: I(theta) = L A cos(theta); the shader applies the cos
+            # the rectangle spans centre +- ex +- ey and emits radiance L from its +n side
             lights.append(Light("area", position=m[:3, 3].tolist(), direction=n.tolist(),
-                                value=[float(r * area) for r in rad]))
+                                value=_rgb(p["radiance.value"]), axes=[ex.tolist(), ey.tolist()]))
         else:
             raise FabricError(f"realtime: emitter {name} is not supported "
                               "(point, directional, spot, constant, envmap, area on a rectangle)")
@@ -312,8 +316,10 @@ def extract(scene) -> SceneData:
 
     from ..plugins.integrator import tracer_settings
     st = tracer_settings(scene)
+    depth = getattr(scene.integrator(), "max_depth", 2)
+    depth = 2 ** 31 - 1 if depth < 0 or depth >= 0xFFFFFFFF else int(depth)
     return SceneData(cam, lights, ambient, rects, fdata, bsdfs, float(st.footprint), float(st.hit_threshold),
-                     int(st.max_steps), float(st.relaxation))
+                     int(st.max_steps), float(st.relaxation), depth)
 
 
 def load(scene_path, resolution=None, defines=()):

@@ -11,8 +11,8 @@ One GLSL body compiles as ``#version 330 core`` (desktop / Mesa llvmpipe) and as
    march and located; with one, a stop in the band ``footprint * pixel angle / L``;
 3. at a yarn hit the reference's hit description (:meth:`~mitsuba_fabric.tracing.segment.Segment.describe`:
    the projection onto the surface, the yarn's component, index, type, tangent and normal);
-4. shading by direct light (see :mod:`mitsuba_fabric.realtime.shading`), shadows by a secondary
-   sphere trace towards each light, ambient light occluded by a few traced rays.
+4. shading (see :mod:`mitsuba_fabric.realtime.shading`): direct light with shadows by secondary
+   sphere traces, ambient light occluded by a few traced rays that also gather one bounce.
 
 Render targets: ``o_rgb`` (linear radiance), ``o_aux`` = (depth, yarn_index, component,
 sphere-tracing steps), ``o_normal`` (world shading normal) -- the AOV conventions of ``render``.
@@ -32,6 +32,8 @@ from .fabric_code import check_defects, fabric_code
 
 #: ambient-occlusion rays per shaded point (cosine-distributed, rotated per pixel)
 AO_RAYS = 8
+#: shadow rays per area light and shaded point (a lattice over the rectangle, rotated per pixel)
+LIGHT_SAMPLES = 8
 
 
 def prelude(target: str) -> str:
@@ -78,12 +80,13 @@ class ShaderSource:
     """Generated fragment shader body plus the textures it needs."""
 
     def __init__(self, data, defects=(), ao_rays: int = AO_RAYS, footprint: float | None = None,
-                 lod: bool = False, section: bool = False):
+                 lod: bool = False, section: bool = False, light_samples: int = LIGHT_SAMPLES):
         self.data = data
         self.lod = lod
         self.section = section
         self.defects = check_defects(defects)
         self.ao_rays = ao_rays
+        self.light_samples = light_samples
         self.footprint = data.footprint if footprint is None else footprint
         self.textures = []
         self.body = self._build()
@@ -149,7 +152,7 @@ class ShaderSource:
                 self.lod_textures.append((f"u_f{k}_lodn", tex[..., 4:7], tiled))
                 o(lod.glsl(k, fd, tex.shape[:2], scale, tiled))
         o(self._scene())
-        o(shading.glsl_lighting(d, self.ao_rays, self.defects))
+        o(shading.glsl_lighting(d, self.ao_rays, self.light_samples, self.defects))
         o(self._main())
         return "\n".join(out) + "\n"
 
@@ -263,13 +266,26 @@ Hit scene_intersect(vec3 ow, vec3 dw, float cone) {
         o("  if (h.valid && !h.yarn) h.p = ow + dw * h.dist;")
         o("  return h;")
         o("}")
-        o("bool scene_occluded(vec3 ow, vec3 dw, float maxt) {")
-        o("  float tw; vec3 pl; ivec2 cl; int st;")
+        # the shading's one traced query: occlusion only (any hit below maxt) or, with
+        # ``describe``, the nearest hit below maxt described
+        o("bool scene_probe(vec3 ow, vec3 dw, float maxt, bool describe, out Hit h) {")
+        o("  h.valid = false; h.yarn = false; h.p = vec3(0.0); h.n = vec3(0.0); h.s = vec3(1.0, 0.0, 0.0);")
+        o("  h.far = false; h.stat = vec4(0.0); h.mn = vec3(0.0);")
+        o("  h.comp = 0u; h.index = -1.0; h.type_id = -1; h.fabric = -1; h.rect = -1; h.dist = maxt; h.offset = 0.0; h.steps = 0;")
+        o("  float tw, tr; vec3 pl; ivec2 cl; int st;")
         for r in range(len(d.rects)):
-            o(f"  if (R{r}_hit(ow, dw) < maxt) return true;")
+            o(f"  tr = R{r}_hit(ow, dw);")
+            o(f"  if (tr < h.dist) {{ if (!describe) return true; h.dist = tr; h.rect = {r}; h.valid = true; h.n = R{r}_N; }}")
         for k in range(len(d.fabrics)):
-            o(f"  if (f{k}_trace_world(ow, dw, maxt, 0.0, false, tw, pl, cl, st)) return true;")
-        o("  return false;")
+            o(f"""  if (f{k}_trace_world(ow, dw, h.dist, 0.0, describe, tw, pl, cl, st)) {{
+    if (!describe) return true;
+    vec3 pw, nw, sw; uint comp; float index; int tid; float off;
+    f{k}_interaction(pl, cl, dw, pw, nw, sw, comp, index, tid, off);
+    h.valid = true; h.yarn = true; h.p = pw; h.n = nw; h.s = sw; h.comp = comp; h.index = index;
+    h.type_id = tid; h.fabric = {k}; h.rect = -1; h.dist = length(pw - ow); h.offset = off;
+  }}""")
+        o("  if (h.valid && !h.yarn) h.p = ow + dw * h.dist;")
+        o("  return h.valid;")
         o("}")
         return "\n".join(out)
 

@@ -1,5 +1,5 @@
-"""Real-time shading of the port: direct light only, the configuration of the ``*_direct``
-reference scenes (``fabric_path`` with ``max_depth = 2``).
+"""Real-time shading of the port: direct light, ambient light with BSDF-weighted occlusion and,
+where the scene's paths bounce, one bounce of indirect light.
 
 BSDFs (local frame: x = fibre / strip tangent, z = shading normal; all values are f * cos_o):
 
@@ -27,12 +27,17 @@ BSDFs (local frame: x = fibre / strip tangent, z = shading normal; all values ar
     rho cos_o / pi.
 
 Lights: point, spot and directional exactly (delta lights, traced shadow); rectangle area
-lights as one point light at the centre with intensity L A cos (far-field approximation);
-constant / envmap light as ambient: L_env * albedo(wi) * V, with albedo(wi) the BSDF's
+lights by ``light_samples`` shadow rays on a lattice over the rectangle (rotated per pixel).
+Constant / envmap light (its mean) as ambient: L_env * albedo(wi) * V, with albedo(wi) the BSDF's
 directional albedo (exact for the dielectric and diffuse parts from the same table; the metal
-parts use F(cos_i) in place of the rough-conductor albedo) and V the cosine-weighted visibility
-from ``AO_RAYS`` traced rays (per-pixel rotated stratified directions, so the ambient term has
-a little deterministic noise instead of the reference's Monte Carlo noise).
+parts use F(cos_i) in place of the rough-conductor albedo) and V the BSDF-weighted visibility
+from ``ao_rays`` traced rays: half sample the microfacet lobe (visible normals), half the
+cosine, each weighted by f cos over the two strategies' summed density (balance heuristic), so
+a glossy lobe is occluded where its own directions are. Where the scene's integrator bounces
+(``max_depth`` > 2) an ambient ray that meets a surface brings one bounce of indirect light:
+that surface's BSDF times one light sample there (with its own shadow ray) plus its ambient term
+with this point's visibility. Per-pixel rotated stratified directions give a little
+deterministic noise instead of the reference's Monte Carlo noise.
 """
 from __future__ import annotations
 
@@ -198,6 +203,27 @@ float fresnel_cond1(float ci, float eta, float k) {
 }
 vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {
   return vec3(fresnel_cond1(ci, eta.x, k.x), fresnel_cond1(ci, eta.y, k.y), fresnel_cond1(ci, eta.z, k.z));
+}
+// GGX visible-normal sampling (Heitz 2018) and the density of the reflected direction it gives
+vec3 ggx_sample_visible(vec3 wi, float au, float av, vec2 u) {
+  vec3 vh = normalize(vec3(au * wi.x, av * wi.y, wi.z));
+  float l2 = vh.x * vh.x + vh.y * vh.y;
+  vec3 t1 = l2 > 0.0 ? vec3(-vh.y, vh.x, 0.0) * inversesqrt(l2) : vec3(1.0, 0.0, 0.0);
+  vec3 t2 = cross(vh, t1);
+  float r = sqrt(u.x), phi = 2.0 * PI * u.y;
+  float p1 = r * cos(phi), p2 = r * sin(phi);
+  float sh = 0.5 * (1.0 + vh.z);
+  p2 = (1.0 - sh) * sqrt(max(1.0 - p1 * p1, 0.0)) + sh * p2;
+  vec3 nh = p1 * t1 + p2 * t2 + sqrt(max(1.0 - p1 * p1 - p2 * p2, 0.0)) * vh;
+  return normalize(vec3(au * nh.x, av * nh.y, max(nh.z, 1e-6)));
+}
+float ggx_pdf_visible(vec3 wi, vec3 wo, float au, float av) {
+  vec3 h = wi + wo;
+  if (dot(h, h) <= 1e-12 || wi.z <= 0.0) return 0.0;
+  h = normalize(h);
+  float wih = dot(wi, h);
+  if (wih <= 0.0) return 0.0;
+  return ggx_G1(wi, h, au, av) * wih * ggx_D(h, au, av) / wi.z / (4.0 * wih);
 }""")
     if "no_fresnel" in defects:            # planted port defect: F = 1 everywhere
         for head, one in (("float fresnel_diel(float ci, float eta) {", "1.0"),
@@ -267,6 +293,13 @@ vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {
         o("  }")
     o("  return v;")
     o("}")
+    o("bool bsdf_lobe(int b, out float au, out float av) {   // the microfacet lobe ambient rays sample")
+    o("  au = 1.0; av = 1.0;")
+    for b, p in enumerate(bsdfs):
+        if p.kind in (0, 1):
+            o(f"  if (b == {b}) {{ au = {V.f(p.alpha_u)}; av = {V.f(p.alpha_v)}; return true; }}")
+    o("  return false;")
+    o("}")
     o("vec3 bsdf_albedo(int b, vec3 wi) {")
     o("  float ci = wi.z;")
     o("  if (ci <= 0.0) return vec3(0.0);")
@@ -294,16 +327,19 @@ vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {
     return V.declaration() + "\n" + "\n".join(out), V.texture()
 
 
-def glsl_lighting(data, ao_rays: int, defects=()) -> str:
+def glsl_lighting(data, ao_rays: int, light_samples: int, defects=()) -> str:
+    """``shade(hit)``: the lights, the ambient light and, where the scene's paths bounce
+    (``max_depth`` > 2), one bounce of indirect light, with every traced query (shadow rays,
+    ambient rays, the ambient rays' own shadow rays) through one call of ``scene_probe`` in one
+    loop: the traced segment's code appears once (a software rasteriser such as SwiftShader
+    inlines every call site)."""
     out = []
     o = out.append
-    fab_tables = []
     for k, fd in enumerate(data.fabrics):
         o(f"const int F{k}_FIB[{len(fd.fibre_bsdf)}] = int[{len(fd.fibre_bsdf)}]({', '.join(map(str, fd.fibre_bsdf))});")
         o(f"const int F{k}_COV[{len(fd.cover_bsdf)}] = int[{len(fd.cover_bsdf)}]({', '.join(map(str, fd.cover_bsdf))});")
-        fab_tables.append(k)
     o("int hit_bsdf(Hit h) {")
-    for k in fab_tables:
+    for k in range(len(data.fabrics)):
         o(f"  if (h.fabric == {k}) {{ int t = max(h.type_id, 0); return h.comp == 2u ? F{k}_COV[t] : F{k}_FIB[t]; }}")
     o("  return -1;")
     o("}")
@@ -313,24 +349,69 @@ def glsl_lighting(data, ao_rays: int, defects=()) -> str:
     o("  return vec3(0.0);")
     o("}")
     o(f"const vec3 AMBIENT = {_vec3(data.ambient)};")
-    o("""
-float hash12(vec2 p) {
+    o("""float hash12(vec2 p) {
   vec3 p3 = fract(vec3(p.xyx) * 0.1031);
   p3 += dot(p3, p3.yzx + 33.33);
   return fract((p3.x + p3.y) * p3.z);
 }
-vec3 shade_far(Hit h, vec3 dw);
-vec3 shade(Hit h, vec3 ow, vec3 dw, vec2 px) {
-  if (!h.valid) return AMBIENT;
-  if (h.far) return shade_far(h, dw);
-  vec3 n = h.n;
-  vec3 s = h.s;
+// the shading frame of a hit seen along dw: (s, t, n), n facing the viewer
+void shading_frame(Hit h, vec3 dw, out vec3 s, out vec3 t, out vec3 n) {
+  n = h.n;
+  s = h.s;
   // one sample per pixel: a silhouette normal facing away from the camera (the reference
   // averages such pixels with their neighbours) is bent to face it slightly
   float cv = dot(-dw, n);
   if (h.yarn && cv < 0.05) { n = normalize(n + (0.05 - cv) * (-dw)); s = normalize(s - n * dot(s, n)); }
   if (!h.yarn) s = abs(n.x) > 0.9 ? normalize(cross(n, vec3(0.0, 1.0, 0.0))) : normalize(cross(n, vec3(1.0, 0.0, 0.0)));
-  vec3 t = cross(n, s);
+  t = cross(n, s);
+}
+// f cos of a hit's BSDF (yarn table entry b, or a board's diffuse rho)
+vec3 hit_eval(Hit h, int b, vec3 rho, vec3 wi, vec3 wo) {
+  if (!h.yarn) return wo.z > 0.0 && wi.z > 0.0 ? rho * (wo.z / PI) : vec3(0.0);
+  return bsdf_eval(b, wi, wo);
+}""")
+    lights = data.lights
+    n = len(lights)
+    # the light queries: one per delta light, ``light_samples`` per area light (stratified over
+    # the rectangle, the lattice rotated per pixel)
+    query_light = [i for i, lt in enumerate(lights) for _ in range(light_samples if lt.kind == "area" else 1)]
+    query_sample = [k for lt in lights for k in range(light_samples if lt.kind == "area" else 1)]
+    n_lights = len(query_light)
+    amb = any(a > 0.0 for a in data.ambient)
+    bounce = data.max_depth > 2 and n > 0          # paths of three vertices or more: indirect light
+    n_ao = ao_rays if (amb or bounce) and ao_rays > 0 else 0
+    bounce = bounce and n_ao > 0
+    if n:
+        kinds = {"point": 0, "spot": 1, "area": 2, "directional": 3}
+        o(f"const int LK[{n}] = int[{n}]({', '.join(str(kinds[lt.kind]) for lt in lights)});")
+        axes = [lt.axes if lt.kind == "area" else [[0.0] * 3] * 2 for lt in lights]
+        for name, vals in (("LP", [lt.position for lt in lights]), ("LD", [lt.direction for lt in lights]),
+                           ("LE", [lt.value for lt in lights]), ("LX", [a[0] for a in axes]), ("LY", [a[1] for a in axes])):
+            o(f"const vec3 {name}[{n}] = vec3[{n}]({', '.join(_vec3(v) for v in vals)});")
+        for name, vals in (("LCUT", [lt.cos_cutoff for lt in lights]), ("LBEAM", [lt.cos_beam for lt in lights]),
+                           ("LACUT", [math.acos(max(-1.0, min(1.0, lt.cos_cutoff))) for lt in lights]),
+                           ("LWID", [max(math.acos(max(-1.0, min(1.0, lt.cos_cutoff)))
+                                         - math.acos(max(-1.0, min(1.0, lt.cos_beam))), 1e-6) for lt in lights]),
+                           ("LAREA", [lt.intensity_scale() for lt in lights])):
+            o(f"const float {name}[{n}] = float[{n}]({', '.join(fl(v) for v in vals)});")
+        o("""// a sample of light l seen from p: direction, distance (BIG: directional) and the irradiance
+// it brings per unit cos, for one of `count` samples at lattice point uv of an area light
+void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float dist, out vec3 E) {
+  int kind = LK[l];
+  vec3 lp = LP[l];
+  if (kind == 2) lp += LX[l] * (2.0 * uv.x - 1.0) + LY[l] * (2.0 * uv.y - 1.0);
+  if (kind == 3) { dir = -LD[l]; dist = BIG; E = LE[l]; }
+  else { vec3 dv = lp - p; dist = length(dv); dir = dv / dist; E = LE[l] / (dist * dist); }
+  if (kind == 1) { float ct = dot(-dir, LD[l]);
+    E *= ct >= LBEAM[l] ? 1.0 : (ct <= LCUT[l] ? 0.0 : (LACUT[l] - acos(ct)) / LWID[l]); }
+  if (kind == 2) E *= max(dot(-dir, LD[l]), 0.0) * LAREA[l] / count;
+}""")
+    o("vec3 shade_far(Hit h, vec3 dw);")
+    o("""vec3 shade(Hit h, vec3 ow, vec3 dw, vec2 px) {
+  if (!h.valid) return AMBIENT;
+  if (h.far) return shade_far(h, dw);
+  vec3 s, t, n;
+  shading_frame(h, dw, s, t, n);
   vec3 wiw = -dw;
   vec3 wi = vec3(dot(wiw, s), dot(wiw, t), dot(wiw, n));
   if (wi.z <= 0.0) return vec3(0.0);
@@ -339,66 +420,110 @@ vec3 shade(Hit h, vec3 ow, vec3 dw, vec2 px) {
   // spawn offset: yarn hits leave from a feature-scaled offset, boards from a small one
   float off = h.yarn ? h.offset : 1e-4 * max(1.0, h.dist);
   vec3 L = vec3(0.0);
-  vec3 wo, f; float dist;""")
-    # every occlusion query (one per light, then the ambient rays) goes through one call of
-    # scene_occluded in one loop: the traced segment's code appears once (a software rasteriser
-    # such as SwiftShader inlines every call site)
-    n_lights = len(data.lights)
-    amb = any(a > 0.0 for a in data.ambient)
-    n_ao = ao_rays if amb and ao_rays > 0 else 0
+  vec3 dir, E; float dist;""")
     if n_lights:
-        kinds = {"point": 0, "spot": 1, "area": 2, "directional": 3}
-        o(f"  const int LK[{n_lights}] = int[{n_lights}]({', '.join(str(kinds[lt.kind]) for lt in data.lights)});")
-        for name, vals in (("LP", [lt.position for lt in data.lights]), ("LD", [lt.direction for lt in data.lights]),
-                           ("LE", [lt.value for lt in data.lights])):
-            o(f"  const vec3 {name}[{n_lights}] = vec3[{n_lights}]({', '.join(_vec3(v) for v in vals)});")
-        for name, vals in (("LCUT", [lt.cos_cutoff for lt in data.lights]), ("LBEAM", [lt.cos_beam for lt in data.lights]),
-                           ("LACUT", [math.acos(max(-1.0, min(1.0, lt.cos_cutoff))) for lt in data.lights]),
-                           ("LWID", [max(math.acos(max(-1.0, min(1.0, lt.cos_cutoff)))
-                                         - math.acos(max(-1.0, min(1.0, lt.cos_beam))), 1e-6) for lt in data.lights])):
-            o(f"  const float {name}[{n_lights}] = float[{n_lights}]({', '.join(fl(v) for v in vals)});")
+        o(f"  const int QL[{n_lights}] = int[{n_lights}]({', '.join(map(str, query_light))});")
+        o(f"  const int QK[{n_lights}] = int[{n_lights}]({', '.join(map(str, query_sample))});")
+        o("  vec2 lrot = vec2(hash12(px + vec2(17.0, 59.0)), hash12(px + vec2(83.0, 31.0)));")
     if n_ao:
-        o("  float vis = 0.0;")
+        # ambient rays: half sample the microfacet lobe (visible normals), half the cosine; each
+        # ray's weight is f cos over the two strategies' summed density (balance heuristic). The
+        # visible share of the weights scales the albedo (the ambient term); with bounces, an
+        # ambient ray that meets a surface brings that surface's light: one light sample there
+        # (its shadow ray is the next query) and its ambient term with this point's visibility
+        o("  float lau = 1.0, lav = 1.0;")
+        o(f"  int n_spec = h.yarn && bsdf_lobe(b, lau, lav) ? {n_ao // 2} : 0;")
+        o(f"  float n_cos = float({n_ao} - n_spec);")
+        o("  vec3 w_all = vec3(0.0), w_vis = vec3(0.0), w_k = vec3(0.0);")
         o("  float rot = 2.0 * PI * hash12(px);")
-    o(f"  for (int q = 0; q < {n_lights + n_ao}; q++) {{")
-    o("    vec3 so = h.p + n * off, sd; float maxt; vec3 fo = vec3(0.0), E = vec3(0.0);")
+        o("  vec2 srot = vec2(hash12(px + vec2(41.0, 7.0)), hash12(px + vec2(5.0, 97.0)));")
+        if bounce:
+            o("  vec3 bounced = vec3(0.0), bounced_alb = vec3(0.0), g_fo = vec3(0.0), g_so = vec3(0.0), g_sd = vec3(0.0, 0.0, 1.0);")
+            o("  float g_maxt = BIG;")
+            o("  bool g_lit = false;")
+    steps = n_ao * 2 if bounce else n_ao
+    o(f"  for (int q = 0; q < {n_lights + steps}; q++) {{")
+    o("    vec3 so = h.p + n * off, sd; float maxt = BIG; vec3 fo = vec3(0.0);")
+    o("    bool describe = false;")
     if n_lights:
         o(f"    if (q < {n_lights}) {{")
-        o("      int kind = LK[q];")
-        o("      vec3 dir; if (kind == 3) { dir = -LD[q]; dist = BIG; E = LE[q]; }")
-        o("      else { vec3 dv = LP[q] - h.p; dist = length(dv); dir = dv / dist; E = LE[q] / (dist * dist); }")
-        o("      if (kind == 1) { float ct = dot(-dir, LD[q]);")
-        o("        E *= ct >= LBEAM[q] ? 1.0 : (ct <= LCUT[q] ? 0.0 : (LACUT[q] - acos(ct)) / LWID[q]); }")
-        o("      if (kind == 2) E *= max(dot(-dir, LD[q]), 0.0);")
+        o("      light_sample(QL[q], h.p, fract(lrot + float(QK[q]) * vec2(0.7548776662, 0.5698402910)),"
+          f" {fl(light_samples)}, dir, dist, E);")
         o("      vec3 wl = vec3(dot(dir, s), dot(dir, t), dot(dir, n));")
-        o("      if (wl.z > 0.0 && dot(E, E) > 0.0) fo = h.yarn ? bsdf_eval(b, wi, wl) : rho * (wl.z / PI);")
+        o("      if (wl.z > 0.0 && dot(E, E) > 0.0) fo = hit_eval(h, b, rho, wi, wl);")
         o("      if (dot(fo, fo) <= 0.0) continue;")
         o("      maxt = dist < BIG ? length(h.p + (dist * dir) - so) * (1.0 - 1e-4) : BIG;")
         o("      sd = dist < BIG ? normalize(h.p + dist * dir - so) : dir;")
-        o("    } else {")
-    else:
-        o("    {")
+        o("      fo *= E;")
+        o("    }")
     if n_ao:
-        o(f"      int k = q - {n_lights};")
-        o(f"      float u = (float(k) + 0.5) / {fl(n_ao)};")
-        o("      float phi = rot + 2.0 * PI * fract(float(k) * 0.6180339887);")
-        o("      float r = sqrt(u);")
-        o("      vec3 dl = vec3(r * cos(phi), r * sin(phi), sqrt(max(1.0 - u, 0.0)));")
-        o("      sd = normalize(s * dl.x + t * dl.y + n * dl.z); maxt = BIG;")
-    else:
-        o("      continue;")
-    o("    }")
-    o("    bool blocked = scene_occluded(so, sd, maxt);")
+        o(f"    int k = q - {n_lights};")
+        if bounce:
+            o("    bool shadow_of_bounce = k >= 0 && k % 2 == 1;")
+            o("    k = k >= 0 ? k / 2 : k;")
+            o("    if (shadow_of_bounce) {")
+            o("      // the shadow ray of the surface the previous ambient ray met (g_*)")
+            o("      if (!g_lit) continue;")
+            o("      so = g_so; sd = g_sd; maxt = g_maxt; fo = g_fo;")
+            o("    } else")
+        o("    if (k >= 0) {")
+        o("      vec3 dl;")
+        o("      if (k < n_spec) {")
+        o("        vec2 uv = fract(srot + float(k) * vec2(0.7548776662, 0.5698402910));")
+        o("        dl = reflect(-wi, ggx_sample_visible(wi, lau, lav, uv));")
+        o("      } else {")
+        o("        int kc = k - n_spec;")
+        o("        float u = (float(kc) + 0.5) / n_cos;")
+        o("        float phi = rot + 2.0 * PI * fract(float(kc) * 0.6180339887);")
+        o("        float r = sqrt(u);")
+        o("        dl = vec3(r * cos(phi), r * sin(phi), sqrt(max(1.0 - u, 0.0)));")
+        o("      }")
+        if bounce:
+            o("      g_lit = false;")
+        o("      if (dl.z <= 0.0) continue;")
+        o("      float dens = n_cos * dl.z / PI + (n_spec > 0 ? float(n_spec) * ggx_pdf_visible(wi, dl, lau, lav) : 0.0);")
+        o("      w_k = hit_eval(h, b, rho, wi, dl) / max(dens, 1e-20);")
+        o("      w_all += w_k;")
+        o("      sd = normalize(s * dl.x + t * dl.y + n * dl.z);")
+        if bounce:
+            o("      describe = true;")
+        o("    }")
+    o("    Hit g;")
+    o("    bool blocked = scene_probe(so, sd, maxt, describe, g);")
     if n_lights:
-        o(f"    if (q < {n_lights}) {{ if (!blocked) L += fo * E; }}")
+        o(f"    if (q < {n_lights}) {{ if (!blocked) L += fo; continue; }}")
     if n_ao:
-        o("    else if (!blocked) vis += 1.0;" if n_lights else "    if (!blocked) vis += 1.0;")
+        if bounce:
+            o("    if (shadow_of_bounce) { if (!blocked) bounced += fo; continue; }")
+        o("    if (!blocked) { w_vis += w_k; continue; }")
+        if bounce:
+            o("    // the ambient ray met g: its light sample (one light, chosen by the ray) and albedo")
+            o("    vec3 gs, gt, gn;")
+            o("    shading_frame(g, sd, gs, gt, gn);")
+            o("    vec3 gwi = vec3(dot(-sd, gs), dot(-sd, gt), dot(-sd, gn));")
+            o("    if (gwi.z <= 0.0) continue;")
+            o("    int gb = hit_bsdf(g);")
+            o("    vec3 grho = g.yarn ? vec3(0.0) : rect_rho(g.rect);")
+            o(f"    int gl = k % {n};")
+            o(f"    light_sample(gl, g.p, fract(lrot + float(k) * vec2(0.5698402910, 0.7548776662)), 1.0, dir, dist, E);")
+            o("    vec3 gwl = vec3(dot(dir, gs), dot(dir, gt), dot(dir, gn));")
+            o(f"    g_fo = gwl.z > 0.0 ? w_k * hit_eval(g, gb, grho, gwi, gwl) * E * {fl(float(n))} : vec3(0.0);")
+            o("    bounced_alb += w_k * (g.yarn ? bsdf_albedo(gb, gwi) : grho);")
+            o("    g_lit = dot(g_fo, g_fo) > 0.0;")
+            o("    float goff = g.yarn ? g.offset : 1e-4 * max(1.0, g.dist);")
+            o("    g_so = g.p + gn * goff;")
+            o("    g_maxt = dist < BIG ? length(g.p + dist * dir - g_so) * (1.0 - 1e-4) : BIG;")
+            o("    g_sd = dist < BIG ? normalize(g.p + dist * dir - g_so) : dir;")
     o("  }")
     if n_ao:
         o("  vec3 alb = h.yarn ? bsdf_albedo(b, wi) : rho;")
-        o(f"  L += AMBIENT * alb * (vis / {fl(n_ao)});")
+        o("  vec3 vis = vec3(w_all.x > 0.0 ? w_vis.x / w_all.x : 0.0, w_all.y > 0.0 ? w_vis.y / w_all.y : 0.0,"
+          " w_all.z > 0.0 ? w_vis.z / w_all.z : 0.0);")
+        o("  L += AMBIENT * alb * vis;")
+        if bounce:
+            o("  L += bounced + AMBIENT * bounced_alb * vis;")
     elif amb:
-        o("  L += AMBIENT * (h.yarn ? bsdf_albedo(b, wi) : rho);   // no occlusion rays: unoccluded ambient")
+        o("  L += AMBIENT * (h.yarn ? bsdf_albedo(b, wi) : rho);   // no ambient rays: unoccluded ambient")
     o("  return L;")
     o("}")
     o(_far_shading(data))
@@ -422,7 +547,7 @@ def _far_shading(data) -> str:
             o(f"    vec3 dir = -{_vec3(lt.direction)}; float dist = BIG; vec3 E = {_vec3(lt.value)};")
         else:
             o(f"    vec3 dv = {_vec3(lt.position)} - h.p; float dist = length(dv); vec3 dir = dv / dist;"
-              f" vec3 E = {_vec3(lt.value)} / (dist * dist);")
+              f" vec3 E = {_vec3([v * lt.intensity_scale() for v in lt.value])} / (dist * dist);")
             if lt.kind == "area":
                 o(f"    E *= max(dot(-dir, {_vec3(lt.direction)}), 0.0);")
             if lt.kind == "spot":
@@ -446,7 +571,7 @@ def _far_shading(data) -> str:
             o(f"    {{ vec3 dir = -{_vec3(lt.direction)}; behind += rb * (max(dot(dir, nb), 0.0) / PI) * {_vec3(lt.value)} * (1.0 - cov); }}")
         else:
             o(f"    {{ vec3 dv = {_vec3(lt.position)} - pb; float d2 = dot(dv, dv); vec3 dir = dv / sqrt(d2);"
-              f" behind += rb * (max(dot(dir, nb), 0.0) / PI) * {_vec3(lt.value)} / d2 * (1.0 - cov); }}")
+              f" behind += rb * (max(dot(dir, nb), 0.0) / PI) * {_vec3([v * lt.intensity_scale() for v in lt.value])} / d2 * (1.0 - cov); }}")
     o("  } else behind = AMBIENT;")
     o("  return cov * L + (1.0 - cov) * behind;")
     o("}")
