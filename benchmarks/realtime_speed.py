@@ -53,12 +53,16 @@ def main(argv=None) -> int:
     ap.add_argument("--footprint", type=float, default=None,
                     help="pixel-footprint factor of the hit test (default: the scene's; 0 = exact geometry)")
     ap.add_argument("--lod", default="0", help="far-field modes to time: 0 off, 1 on (e.g. 0,1)")
+    ap.add_argument("--light-samples", default=None,
+                    help="shadow rays per area light to time, e.g. 1,8 (default: the port's default)")
     args = ap.parse_args(argv)
     import mitsuba_fabric as mf
     mf.set_variant("llvm_ad_rgb")
     from mitsuba_fabric.jobs import render as R
     from mitsuba_fabric.realtime import scene_data
     from mitsuba_fabric.realtime.renderer import create_context, render
+    from mitsuba_fabric.realtime.shader import LIGHT_SAMPLES
+    light_counts = [int(x) for x in args.light_samples.split(",")] if args.light_samples else [LIGHT_SAMPLES]
 
     sizes = [tuple(int(x) for x in s.split("x")) for s in args.sizes.split(",")]
     ctx = create_context()
@@ -81,22 +85,25 @@ def main(argv=None) -> int:
                 data = scene_data.extract(R.load_scene(path, (w, h)))
                 load_s = time.perf_counter() - t0
                 for ao in (int(a) for a in args.ao_rays.split(",")):
-                    for lod in (bool(int(x)) for x in args.lod.split(",")):
-                        fr = render(data, frames=args.frames + 1, ctx=ctx, ao_rays=ao, lod=lod, footprint=args.footprint)
-                        ms = sorted(fr.ms[1:])
-                        med = ms[len(ms) // 2]
-                        rows.append((label, f"{w}x{h}", ao, "on" if lod else "off", med, 1000.0 / med, load_s))
-                        print(f"{label:30s} {w}x{h:<5d} AO {ao:2d} LOD {'on ' if lod else 'off'} {med:10.1f} ms/frame  "
-                              f"{1000.0 / med:7.3f} fps  (scene load + pattern {load_s:.1f} s)", flush=True)
+                    for ls in light_counts:
+                        for lod in (bool(int(x)) for x in args.lod.split(",")):
+                            fr = render(data, frames=args.frames + 1, ctx=ctx, ao_rays=ao, lod=lod,
+                                        footprint=args.footprint, light_samples=ls)
+                            ms = sorted(fr.ms[1:])
+                            med = ms[len(ms) // 2]
+                            rows.append((label, f"{w}x{h}", ao, ls, "on" if lod else "off", med, 1000.0 / med, load_s))
+                            print(f"{label:30s} {w}x{h:<5d} AO {ao:2d} light {ls:3d} LOD {'on ' if lod else 'off'} "
+                                  f"{med:10.1f} ms/frame  {1000.0 / med:7.3f} fps  (scene load + pattern {load_s:.1f} s)",
+                                  flush=True)
         finally:
             if tmp:
                 os.unlink(tmp)
                 tmp = None
     print()
-    print("| scene | resolution | AO rays | LOD | ms / frame (median) | fps |")
-    print("|---|---|---|---|---|---|")
-    for label, res, ao, lod, med, fps, _ in rows:
-        print(f"| {label} | {res} | {ao} | {lod} | {med:.1f} | {fps:.3f} |")
+    print("| scene | resolution | AO rays | light samples | LOD | ms / frame (median) | fps |")
+    print("|---|---|---|---|---|---|---|")
+    for label, res, ao, ls, lod, med, fps, _ in rows:
+        print(f"| {label} | {res} | {ao} | {ls} | {lod} | {med:.1f} | {fps:.3f} |")
     return 0
 
 

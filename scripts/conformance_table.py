@@ -13,6 +13,8 @@ import tempfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from doc_section import replace_section  # noqa: E402
 BEGIN, END = "<!-- conformance table: begin -->", "<!-- conformance table: end -->"
 DEFECTS = ["exposure_5", "cast_red_5", "highlights_clipped", "no_specular", "no_fresnel"]
 
@@ -34,14 +36,7 @@ def main(argv=None) -> int:
                 verdict = "PASS" if r["passed"] else ("FAIL: " + ", ".join(CF.failed_checks(r))).rstrip(": ")
                 lines.append(f"| {defect or 'honest'} | {r['scene']} | {CF.measured(r, CF.SHOWN[:4])} | {verdict} |")
                 print(lines[-1], flush=True)
-    text = open(a.doc).read()
-    if BEGIN not in text or END not in text:
-        raise SystemExit(f"{a.doc}: no {BEGIN} ... {END} section to replace")
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    with open(a.doc + ".tmp", "w") as f:
-        f.write(head + BEGIN + "\n" + "\n".join(lines) + "\n" + END + tail)
-    os.replace(a.doc + ".tmp", a.doc)
+    replace_section(a.doc, BEGIN, END, lines)
     print(f"wrote the conformance table of {a.doc}")
     return 0
 

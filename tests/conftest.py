@@ -34,6 +34,23 @@ def mi():
     return mitsuba_fabric.set_variant("llvm_ad_rgb")
 
 
+@pytest.fixture(scope="module")
+def gl_ctx():
+    """An OpenGL 3.3 context for the real-time port (EGL; Mesa llvmpipe without a GPU). Skips
+    where none can be made, except in CI, where the port's tests must run."""
+    mitsuba_fabric.set_variant("llvm_ad_rgb")
+    from mitsuba_fabric import FabricError
+    from mitsuba_fabric.realtime.renderer import create_context
+    try:
+        c = create_context()
+    except FabricError as e:
+        if os.environ.get("CI") == "true":
+            raise
+        pytest.skip(str(e))
+    yield c
+    c.release()
+
+
 # ----------------------------------------------------------------------------------------------
 # Tests marked ``isolated`` run in a child interpreter, so that a crash of the JIT-compiled code
 # (a segmentation fault takes the whole interpreter down) fails that test, by name, instead of

@@ -148,6 +148,10 @@ BAD_OTHER = [
     (["realtime", "scenes/reference/plain_swatch_direct.xml", "--supersample", "0"], 2, "subpixel"),
     (["realtime", "scenes/reference/plain_swatch_direct.xml", "--resolution", "4096x4096", "--supersample", "16",
       "-o", "/tmp/mf-supersample-test"], 1, "largest target"),
+    (["realtime", "scenes/reference/plain_swatch_direct.xml", "--light-samples", "0"], 2, "shadow-ray count"),
+    (["realtime", "scenes/reference/plain_swatch_direct.xml", "--crop", "1,2,3"], 2, "X,Y,W,H"),
+    (["realtime", "scenes/reference/plain_swatch_direct.xml", "--resolution", "32x24", "--crop", "30,0,8,8",
+      "-o", "/tmp/mf-crop-test"], 1, "outside the film"),
 ]
 
 

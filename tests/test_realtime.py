@@ -20,19 +20,8 @@ DIRECT = ["plain_swatch_direct", "metal_thread_direct", "satin_damask_direct", "
 
 
 @pytest.fixture(scope="module")
-def ctx():
-    import mitsuba_fabric as mf
-    mf.set_variant("llvm_ad_rgb")
-    from mitsuba_fabric import FabricError
-    from mitsuba_fabric.realtime.renderer import create_context
-    try:
-        c = create_context()
-    except FabricError as e:
-        if os.environ.get("CI") == "true":
-            raise
-        pytest.skip(str(e))
-    yield c
-    c.release()
+def ctx(gl_ctx):
+    return gl_ctx
 
 
 _CACHE: dict = {}

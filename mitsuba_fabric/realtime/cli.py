@@ -29,6 +29,8 @@ def add_subparsers(sub):
     p.add_argument("scene", help="Mitsuba scene XML")
     p.add_argument("-o", "--output", default="out", help="output path without extension (default: out)")
     p.add_argument("--resolution", type=resolution, help="film size WxH (default: the scene's film)")
+    p.add_argument("--crop", metavar="X,Y,W,H", help="render only this window of the film (pixels; "
+                   "y = 0 the top row), for a comparison with compare --crop")
     p.add_argument("--frames", type=int_in(1, MAX_FRAMES, "a frame count"), default=1, help="frames to draw (timing: median; default 1)")
     p.add_argument("--footprint", type=float_in(_FOOTPRINT.lo, _FOOTPRINT.hi, "a footprint factor", closed=True), default=None,
                    help="pixel-footprint factor of the hit test, divided by the field's Lipschitz factor "
@@ -59,13 +61,19 @@ def cmd_realtime(args) -> int:
     if not os.path.isdir(out_dir):
         print(f"error: output directory does not exist: {out_dir}", file=sys.stderr)
         return 2
+    from ..jobs.shards import parse_crop
+    try:
+        crop = parse_crop(args.crop) if args.crop else None
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     try:
         from .scene_data import load
         _, data = load(args.scene, args.resolution, args.defines)
         from .renderer import render
         frame = render(data, frames=args.frames, defects=args.defect, footprint=args.footprint,
                        ao_rays=args.ao_rays, supersample=args.supersample,
-                       light_samples=args.light_samples)
+                       light_samples=args.light_samples, crop=crop)
     except FabricError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
@@ -74,7 +82,7 @@ def cmd_realtime(args) -> int:
     meta = {"scene": os.path.abspath(args.scene), "renderer": f"mitsuba-fabric realtime ({frame.renderer})",
             "resolution": f"{w}x{h}", "frames": str(len(frame.ms)), "ms_per_frame_median": f"{frame.ms_median:.3f}",
             "footprint": f"{fp:g}", "defects": ",".join(args.defect) or "none",
-            "supersample": str(args.supersample)}
+            "supersample": str(args.supersample), "crop": args.crop or "none"}
     write_exr(out + ".exr", frame.layers(), meta)
     write_png_srgb(out + ".png", frame.rgb)
     print(f"wrote {out}.exr and {out}.png ({w}x{h}, {frame.renderer})")

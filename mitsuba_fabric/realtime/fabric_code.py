@@ -45,6 +45,9 @@ DEFECTS = {
     "highlights_clipped": "the output radiance clipped at 1 (an LDR clamp before a linear output)",
     "no_specular": "the specular (microfacet) lobes left out",
     "no_fresnel": "every Fresnel factor taken as 1",
+    "area_as_point": "an area light drawn as one point light at its centre (hard shadows, a point highlight)",
+    "ambient_cosine": "ambient occlusion from cosine rays only, the same for every lobe (a glossy lobe occluded like a diffuse one)",
+    "no_bounce": "no indirect light on scenes whose paths bounce (direct and ambient light only)",
 }
 
 

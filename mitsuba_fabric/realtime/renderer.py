@@ -48,31 +48,38 @@ def create_context():
 
 
 def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=None, lod=False,
-           supersample: int = 1, light_samples=None) -> Frame:
+           supersample: int = 1, light_samples=None, crop=None) -> Frame:
     """Render the scene's sensor ``frames`` times; returns the last frame and per-frame times.
     ``lod``: prefiltered far field where a pixel covers whole crossings (see ``lod.py``).
+    ``crop`` (x, y, width, height): only that window of the film (pixels, y = 0 the top row).
     ``supersample`` K: the radiance is the mean of K x K pixel-centre samples on a regular grid
     in each pixel (the box filter, antialiased); the AOVs stay the pixel centres' (a second draw)."""
     kw = {} if ao_rays is None else {"ao_rays": ao_rays}
     if light_samples is not None:
         kw["light_samples"] = light_samples
     src = ShaderSource(data, defects, footprint=footprint, lod=lod, **kw)
+    cam = data.camera
+    if crop is not None:
+        x, y, w, h = (int(v) for v in crop)
+        if w < 1 or h < 1 or x < 0 or y < 0 or x + w > cam.width or y + h > cam.height:
+            raise FabricError(f"realtime: --crop {x},{y},{w},{h} is outside the film ({cam.width}x{cam.height}): "
+                              f"need x, y >= 0, width, height >= 1, x + width <= {cam.width}, y + height <= {cam.height}")
     own = ctx is None
     ctx = ctx or create_context()
     try:
-        cam = data.camera
         if supersample > 1:
             limit = int(ctx.info.get("GL_MAX_TEXTURE_SIZE", 16384))
             if max(cam.width, cam.height) * supersample > limit:
                 raise FabricError(f"realtime: --supersample {supersample} at {cam.width}x{cam.height} draws "
                                   f"{cam.width * supersample}x{cam.height * supersample} pixels, above this driver's "
                                   f"largest target ({limit}); use a smaller K or resolution")
-        frame = _draw(ctx, src, data, 1 if supersample > 1 else frames)
+        window = tuple(crop) if crop is not None else (0, 0, cam.width, cam.height)
+        frame = _draw(ctx, src, data, 1 if supersample > 1 else frames, window)
         if supersample > 1:
-            fine = replace(data, camera=replace(cam, width=cam.width * supersample, height=cam.height * supersample))
-            big = _draw(ctx, src, fine, frames)
             k = supersample
-            frame.rgb = big.rgb.reshape(cam.height, k, cam.width, k, 3).mean(axis=(1, 3))
+            fine = replace(data, camera=replace(cam, width=cam.width * k, height=cam.height * k))
+            big = _draw(ctx, src, fine, frames, tuple(v * k for v in window))
+            frame.rgb = big.rgb.reshape(window[3], k, window[2], k, 3).mean(axis=(1, 3))
             frame.ms = big.ms
         return frame
     finally:
@@ -80,10 +87,11 @@ def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=
             ctx.release()
 
 
-def _draw(ctx, src, data, frames):
+def _draw(ctx, src, data, frames, window):
+    """Draw the film's pixel window (x, y, width, height) of ``data``'s camera."""
     import moderngl
     cam = data.camera
-    W, H = cam.width, cam.height
+    x0, y0, W, H = window
     try:
         prog = ctx.program(vertex_shader=src.vertex("gl330"), fragment_shader=src.fragment("gl330"))
     except moderngl.Error as e:
@@ -108,10 +116,10 @@ def _draw(ctx, src, data, frames):
         if name in prog:
             prog[name].value = unit
     m = np.asarray(cam.to_world, np.float64)
-    _set(prog, "u_res", (float(W), float(H)))
+    _set(prog, "u_res", (float(cam.width), float(cam.height)))
     _set(prog, "u_cam", tuple(float(x) for x in m.T.ravel()))
     _set(prog, "u_tanx", math.tan(math.radians(cam.fov_x) * 0.5))
-    _set(prog, "u_offset", (0.0, 0.0))
+    _set(prog, "u_offset", (float(x0), float(cam.height - y0 - H)))   # window origin, bottom-left
     _set(prog, "u_view", 0)
     fbo.use()
     ctx.viewport = (0, 0, W, H)

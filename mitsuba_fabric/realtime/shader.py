@@ -76,6 +76,15 @@ def with_clip_plane(inst):
                            box_half_extents=inst.box_half_extents)
 
 
+def _yarn_hit(k: int, indent: str) -> str:
+    """GLSL: fill Hit h from fabric k's located hit (pl, cl) of the ray (ow, dw)."""
+    return "\n".join(indent + line for line in (
+        "vec3 pw, nw, sw; uint comp; float index; int tid; float off;",
+        f"f{k}_interaction(pl, cl, dw, pw, nw, sw, comp, index, tid, off);",
+        "h.valid = true; h.yarn = true; h.p = pw; h.n = nw; h.s = sw; h.comp = comp; h.index = index;",
+        f"h.type_id = tid; h.fabric = {k}; h.rect = -1; h.dist = length(pw - ow); h.offset = off;"))
+
+
 class ShaderSource:
     """Generated fragment shader body plus the textures it needs."""
 
@@ -257,10 +266,7 @@ Hit scene_intersect(vec3 ow, vec3 dw, float cone) {
     bool hit = f{k}_trace_world(ow, dw, h.dist, cone, true, tw, pl, cl, st);
     h.steps += st;
     if (hit) {{
-      vec3 pw, nw, sw; uint comp; float index; int tid; float off;
-      f{k}_interaction(pl, cl, dw, pw, nw, sw, comp, index, tid, off);
-      h.valid = true; h.yarn = true; h.p = pw; h.n = nw; h.s = sw; h.comp = comp; h.index = index;
-      h.type_id = tid; h.fabric = {k}; h.rect = -1; h.dist = length(pw - ow); h.offset = off;
+{_yarn_hit(k, "      ")}
     }}
   }}""")
         o("  if (h.valid && !h.yarn) h.p = ow + dw * h.dist;")
@@ -279,10 +285,7 @@ Hit scene_intersect(vec3 ow, vec3 dw, float cone) {
         for k in range(len(d.fabrics)):
             o(f"""  if (f{k}_trace_world(ow, dw, h.dist, 0.0, describe, tw, pl, cl, st)) {{
     if (!describe) return true;
-    vec3 pw, nw, sw; uint comp; float index; int tid; float off;
-    f{k}_interaction(pl, cl, dw, pw, nw, sw, comp, index, tid, off);
-    h.valid = true; h.yarn = true; h.p = pw; h.n = nw; h.s = sw; h.comp = comp; h.index = index;
-    h.type_id = tid; h.fabric = {k}; h.rect = -1; h.dist = length(pw - ow); h.offset = off;
+{_yarn_hit(k, "    ")}
   }}""")
         o("  if (h.valid && !h.yarn) h.p = ow + dw * h.dist;")
         o("  return h.valid;")

@@ -378,7 +378,8 @@ vec3 hit_eval(Hit h, int b, vec3 rho, vec3 wi, vec3 wo) {
     query_sample = [k for lt in lights for k in range(light_samples if lt.kind == "area" else 1)]
     n_lights = len(query_light)
     amb = any(a > 0.0 for a in data.ambient)
-    bounce = data.max_depth > 2 and n > 0          # paths of three vertices or more: indirect light
+    # paths of three vertices or more: indirect light
+    bounce = data.max_depth > 2 and n > 0 and "no_bounce" not in defects
     n_ao = ao_rays if (amb or bounce) and ao_rays > 0 else 0
     bounce = bounce and n_ao > 0
     if n:
@@ -394,12 +395,13 @@ vec3 hit_eval(Hit h, int b, vec3 rho, vec3 wi, vec3 wo) {
                                          - math.acos(max(-1.0, min(1.0, lt.cos_beam))), 1e-6) for lt in lights]),
                            ("LAREA", [lt.intensity_scale() for lt in lights])):
             o(f"const float {name}[{n}] = float[{n}]({', '.join(fl(v) for v in vals)});")
+        # planted defect area_as_point: every sample at the rectangle's centre
+        on_area = "" if "area_as_point" in defects else "\n  if (kind == 2) lp += LX[l] * (2.0 * uv.x - 1.0) + LY[l] * (2.0 * uv.y - 1.0);"
         o("""// a sample of light l seen from p: direction, distance (BIG: directional) and the irradiance
 // it brings per unit cos, for one of `count` samples at lattice point uv of an area light
 void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float dist, out vec3 E) {
   int kind = LK[l];
-  vec3 lp = LP[l];
-  if (kind == 2) lp += LX[l] * (2.0 * uv.x - 1.0) + LY[l] * (2.0 * uv.y - 1.0);
+  vec3 lp = LP[l];""" + on_area + """
   if (kind == 3) { dir = -LD[l]; dist = BIG; E = LE[l]; }
   else { vec3 dv = lp - p; dist = length(dv); dir = dv / dist; E = LE[l] / (dist * dist); }
   if (kind == 1) { float ct = dot(-dir, LD[l]);
@@ -432,7 +434,8 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
         # ambient ray that meets a surface brings that surface's light: one light sample there
         # (its shadow ray is the next query) and its ambient term with this point's visibility
         o("  float lau = 1.0, lav = 1.0;")
-        o(f"  int n_spec = h.yarn && bsdf_lobe(b, lau, lav) ? {n_ao // 2} : 0;")
+        cosine_only = "ambient_cosine" in defects       # planted defect: no lobe-weighted visibility
+        o(f"  int n_spec = h.yarn && bsdf_lobe(b, lau, lav) ? {0 if cosine_only else n_ao // 2} : 0;")
         o(f"  float n_cos = float({n_ao} - n_spec);")
         o("  vec3 w_all = vec3(0.0), w_vis = vec3(0.0), w_k = vec3(0.0);")
         o("  float rot = 2.0 * PI * hash12(px);")
@@ -483,7 +486,7 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
         o("      if (dl.z <= 0.0) continue;")
         o("      float dens = n_cos * dl.z / PI + (n_spec > 0 ? float(n_spec) * ggx_pdf_visible(wi, dl, lau, lav) : 0.0);")
         o("      w_k = hit_eval(h, b, rho, wi, dl) / max(dens, 1e-20);")
-        o("      w_all += w_k;")
+        o(f"      w_all += {'1.0' if cosine_only else 'w_k'};")
         o("      sd = normalize(s * dl.x + t * dl.y + n * dl.z);")
         if bounce:
             o("      describe = true;")
@@ -495,7 +498,7 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
     if n_ao:
         if bounce:
             o("    if (shadow_of_bounce) { if (!blocked) bounced += fo; continue; }")
-        o("    if (!blocked) { w_vis += w_k; continue; }")
+        o(f"    if (!blocked) {{ w_vis += {'1.0' if cosine_only else 'w_k'}; continue; }}")
         if bounce:
             o("    // the ambient ray met g: its light sample (one light, chosen by the ray) and albedo")
             o("    vec3 gs, gt, gn;")

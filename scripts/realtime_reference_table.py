@@ -1,13 +1,14 @@
-"""Write the lit-scene table of docs/realtime.md: the in-tree port (``mitsuba-fabric realtime``,
-antialiased with ``--supersample 2``, its default light and ambient rays) on every bundled
-path-traced reference scene, at the reference's resolution, judged against the committed
-reference by ``mitsuba-fabric compare --profile realtime``.
+"""Write the reference-scene table of docs/realtime.md: the in-tree port (``mitsuba-fabric
+realtime``, antialiased with ``--supersample 2``, its default light and ambient rays) on every
+reference scene of the catalogue (the lit, path-traced ones and the direct-light ones), at the
+reference's resolution, judged against the committed reference by ``mitsuba-fabric compare
+--profile realtime``.
 
-Resumable: each scene's result is a part file ``docs/data/realtime_lit/SCENE.json`` naming the
+Resumable: each scene's result is a part file ``docs/data/realtime_references/SCENE.json`` naming the
 commit it ran on; a part from the current commit is kept, others are measured again
 (``--fresh`` measures all). The table is written from the parts.
 
-Usage: python scripts/realtime_lit_table.py [--only NAME ...] [--fresh] [--doc docs/realtime.md]
+Usage: python scripts/realtime_reference_table.py [--only NAME ...] [--fresh] [--write-only] [--doc docs/realtime.md]
 """
 from __future__ import annotations
 
@@ -21,15 +22,17 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
-BEGIN, END = "<!-- lit scenes table: begin -->", "<!-- lit scenes table: end -->"
-PARTS = os.path.join(ROOT, "docs", "data", "realtime_lit")
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from doc_section import replace_section  # noqa: E402
+BEGIN, END = "<!-- reference scenes table: begin -->", "<!-- reference scenes table: end -->"
+PARTS = os.path.join(ROOT, "docs", "data", "realtime_references")
 SUPERSAMPLE = 2
 SHOWN = ("deltae2000_mean", "deltae2000_p95", "flip_mean", "coverage_iou", "yarn_index_agreement")
 
 
-def lit_scenes() -> list[dict]:
+def reference_scenes() -> list[dict]:
     with open(os.path.join(ROOT, "scenes", "reference", "catalog.json")) as f:
-        return [e for e in json.load(f)["scenes"] if e["lighting"] == "path"]
+        return json.load(f)["scenes"]
 
 
 def measure(entry: dict, tmp: str, commit: str) -> dict:
@@ -52,15 +55,20 @@ def measure(entry: dict, tmp: str, commit: str) -> dict:
     with open(report) as f:
         rep = json.load(f)
     values = {c["name"]: c["value"] for c in rep["checks"] if c["name"] in SHOWN}
-    return {"scene": entry["name"], "commit": commit, "resolution": [w, h], "supersample": SUPERSAMPLE,
+    return {"scene": entry["name"], "lighting": entry["lighting"], "commit": commit, "resolution": [w, h], "supersample": SUPERSAMPLE,
             "passed": cmp_.returncode == 0, "failed": rep.get("failed", []), "values": values,
             "wall_s": round(wall, 1)}
+
+
+def _catalog_lighting(name: str) -> str:
+    return next(e["lighting"] for e in reference_scenes() if e["name"] == name)
 
 
 def row(p: dict) -> str:
     v = p["values"]
     verdict = "PASS" if p["passed"] else "FAIL: " + ", ".join(p["failed"])
-    return (f"| {p['scene']} | {p['resolution'][0]}x{p['resolution'][1]} | {v['deltae2000_mean']:.2f} | "
+    lighting = p.get("lighting") or _catalog_lighting(p["scene"])
+    return (f"| {p['scene']} | {lighting} | {p['resolution'][0]}x{p['resolution'][1]} | {v['deltae2000_mean']:.2f} | "
             f"{v['deltae2000_p95']:.1f} | {v['flip_mean']:.3f} | {v['coverage_iou']:.3f} | "
             f"{v['yarn_index_agreement']:.3f} | {p['wall_s']:.0f} | {verdict} |")
 
@@ -68,22 +76,23 @@ def row(p: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--doc", default=os.path.join(ROOT, "docs", "realtime.md"))
-    ap.add_argument("--only", nargs="*", default=None, help="scene names (default: every lit scene)")
+    ap.add_argument("--only", nargs="+", default=None, help="scene names (default: every reference scene)")
     ap.add_argument("--fresh", action="store_true", help="measure again even where a part of this commit exists")
+    ap.add_argument("--write-only", action="store_true", help="measure nothing: write the table from the parts")
     a = ap.parse_args(argv)
     from mitsuba_fabric.jobs.provenance import git_commit
     commit = git_commit() or "unknown"
     if commit.endswith("-dirty"):
         print("warning: the checkout has uncommitted changes; the parts name a dirty commit", file=sys.stderr)
     os.makedirs(PARTS, exist_ok=True)
-    entries = lit_scenes()
+    entries = reference_scenes()
     known = {e["name"] for e in entries}
     for name in a.only or []:
         if name not in known:
-            raise SystemExit(f"unknown lit scene {name!r}; allowed: {', '.join(sorted(known))}")
+            raise SystemExit(f"unknown reference scene {name!r}; allowed: {', '.join(sorted(known))}")
     with tempfile.TemporaryDirectory() as tmp:
         for e in entries:
-            if a.only and e["name"] not in a.only:
+            if a.write_only or (a.only and e["name"] not in a.only):
                 continue
             path = os.path.join(PARTS, e["name"] + ".json")
             if not a.fresh and os.path.exists(path):
@@ -102,23 +111,16 @@ def main(argv=None) -> int:
             with open(path) as f:
                 parts.append(json.load(f))
     commits = sorted({p["commit"][:12] for p in parts})
-    lines = [f"Written by `python scripts/realtime_lit_table.py` from `docs/data/realtime_lit/` (commit "
+    lines = [f"Written by `python scripts/realtime_reference_table.py` from `docs/data/realtime_references/` (commit "
              f"{', '.join(commits)}); `realtime --supersample {SUPERSAMPLE}` at the reference's resolution, "
              "default light and ambient rays, against the committed reference:", "",
-             "| scene | size | CIEDE2000 mean | CIEDE2000 p95 | FLIP mean | coverage IoU | yarn index | port wall (s) | result |",
-             "|---|---|---|---|---|---|---|---|---|"] + [row(p) for p in parts]
+             "| scene | lighting | size | CIEDE2000 mean | CIEDE2000 p95 | FLIP mean | coverage IoU | yarn index | port wall (s) | result |",
+             "|---|---|---|---|---|---|---|---|---|---|"] + [row(p) for p in parts]
     missing = sorted(known - {p["scene"] for p in parts})
     if missing:
         lines += ["", "Not measured: " + ", ".join(missing) + "."]
-    text = open(a.doc).read()
-    if BEGIN not in text or END not in text:
-        raise SystemExit(f"{a.doc}: no {BEGIN} ... {END} section to replace")
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    with open(a.doc + ".tmp", "w") as f:
-        f.write(head + BEGIN + "\n" + "\n".join(lines) + "\n" + END + tail)
-    os.replace(a.doc + ".tmp", a.doc)
-    print(f"wrote the lit-scene table of {a.doc}")
+    replace_section(a.doc, BEGIN, END, lines)
+    print(f"wrote the reference-scene table of {a.doc}")
     return 0
 
 

@@ -1,0 +1,70 @@
+"""The real-time port on the lit reference scenes (an area light, a constant sky, paths of up to
+eight vertices), judged against the committed references by ``compare --profile realtime`` with
+the profile's thresholds unchanged, in a window of the reference at its own resolution
+(``realtime --crop``, antialiased with ``--supersample 2``). The whole frames are in
+docs/realtime.md (``python scripts/realtime_reference_table.py``). Needs an OpenGL 3.3 context (EGL,
+Mesa llvmpipe)."""
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+
+import moderngl  # noqa: F401  (a hard dependency: the port cannot run without it)
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SUPERSAMPLE = 2
+#: the window of the default scene the fast suite judges: its centre, 64 x 48 of 256 x 192
+#: (silk, the gilt strip and the shadows between yarns)
+DEFAULT_WINDOW = (96, 72, 64, 48)
+
+
+def _catalog() -> dict:
+    with open(os.path.join(ROOT, "scenes", "reference", "catalog.json")) as f:
+        return {e["name"]: e for e in json.load(f)["scenes"]}
+
+
+LIT = sorted(n for n, e in _catalog().items() if e["lighting"] == "path")
+
+
+
+
+def judge_window(ctx, name, window, defects=()):
+    """The port's render of ``window`` of the reference scene ``name`` at the reference's
+    resolution, compared with the same window of the committed reference."""
+    from mitsuba_fabric.imageio import Layers, read_image
+    from mitsuba_fabric.oracle.compare import compare_with_profile
+    from mitsuba_fabric.realtime.renderer import render
+    from mitsuba_fabric.realtime.scene_data import load
+    entry = _catalog()[name]
+    _, data = load(os.path.join(ROOT, "scenes", "reference", entry["file"]), tuple(entry["resolution"]))
+    frame = render(data, defects=defects, supersample=SUPERSAMPLE, crop=window, ctx=ctx)
+    ref = read_image(os.path.join(ROOT, "reference_images", f"{name}.exr"))
+    return compare_with_profile(Layers(frame.layers()), ref, "realtime", crop=window)
+
+
+def test_port_passes_the_profile_on_the_lit_default_scene(gl_ctx):
+    rep = judge_window(gl_ctx, "default", DEFAULT_WINDOW)
+    print(rep.summary())
+    assert rep.passed, rep.summary()
+
+
+@pytest.mark.parametrize("defect", ["no_bounce", pytest.param("ambient_cosine", marks=pytest.mark.slow)])
+def test_lit_scene_defect_is_flagged(gl_ctx, defect):
+    """Light the port leaves out or occludes wrongly fails the profile on the same window:
+    no indirect light; ambient occlusion by cosine rays for the glossy lobes too (the port's
+    former ambient model)."""
+    rep = judge_window(gl_ctx, "default", DEFAULT_WINDOW, (defect,))
+    print(f"{defect}: " + ", ".join(f"{c.name} = {c.value:.3g}" for c in rep.failed_checks))
+    assert not rep.passed, f"{defect} not flagged:\n" + rep.summary()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", LIT)
+def test_port_passes_the_profile_in_each_lit_scenes_ci_window(gl_ctx, name):
+    """Every lit scene, in the window its regression check renders (the catalogue's CI crop)."""
+    x, y, w, h = _catalog()[name]["check"]["crop"]
+    rep = judge_window(gl_ctx, name, (x, y, w, h))
+    print(name, rep.summary())
+    assert rep.passed, rep.summary()
