@@ -504,7 +504,7 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
             o("    vec3 gs, gt, gn;")
             o("    shading_frame(g, sd, gs, gt, gn);")
             o("    vec3 gwi = vec3(dot(-sd, gs), dot(-sd, gt), dot(-sd, gn));")
-            o("    if (gwi.z <= 0.0) continue;")
+            o("    if (!(gwi.z > 0.0)) continue;   // also where its frame is not finite (a degenerate normal)")
             o("    int gb = hit_bsdf(g);")
             o("    vec3 grho = g.yarn ? vec3(0.0) : rect_rho(g.rect);")
             o(f"    int gl = k % {n};")
