@@ -48,6 +48,7 @@ def cmd_render(args) -> int:
         return 2
     from .jobs import provenance as PV
     from .jobs import render as R
+    from .imageio import parse_window
     from .jobs import shards as S
     if args.threads:
         import drjit as dr
@@ -56,7 +57,7 @@ def cmd_render(args) -> int:
     out = args.output[:-4] if args.output.lower().endswith(".exr") else args.output
     try:
         shard = S.parse_shard(args.shard) if args.shard else None
-        crop = S.parse_crop(args.crop) if args.crop else None
+        crop = parse_window(args.crop) if args.crop else None
         defines = scene_defines(args.defines)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -125,6 +125,26 @@ def srgb_eotf(encoded: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------------
+# windows (``--crop X,Y,W,H``)
+# --------------------------------------------------------------------------------------------
+def parse_window(text: str) -> tuple[int, int, int, int]:
+    """``X,Y,W,H`` (pixels, y = 0 the top row) as four integers; ValueError naming the form."""
+    parts = text.split(",")
+    if len(parts) != 4 or not all(p.strip().isdigit() for p in parts) or int(parts[2]) < 1 or int(parts[3]) < 1:
+        raise ValueError(f"--crop {text!r}: must be X,Y,W,H (integers >= 0, W and H >= 1)")
+    return tuple(int(p) for p in parts)
+
+
+def window_problem(window, width: int, height: int, what: str = "film") -> str | None:
+    """Why the window (x, y, w, h) does not fit a ``width`` x ``height`` image (None: it fits)."""
+    x, y, w, h = (int(v) for v in window)
+    if w < 1 or h < 1 or x < 0 or y < 0 or x + w > width or y + h > height:
+        return (f"--crop {x},{y},{w},{h} is outside the {what} ({width}x{height}): need x, y >= 0, "
+                f"width, height >= 1, x + width <= {width}, y + height <= {height}")
+    return None
+
+
+# --------------------------------------------------------------------------------------------
 # Atomic writing
 # --------------------------------------------------------------------------------------------
 def atomic_write(path: str | os.PathLike, writer: Callable[[str], None]) -> None:

@@ -5,14 +5,17 @@ reference's resolution, judged against the committed reference by ``mitsuba-fabr
 --profile realtime``.
 
 Resumable: each scene's result is a part file ``docs/data/realtime_references/SCENE.json`` naming the
-commit it ran on; a part from the current commit is kept, others are measured again
-(``--fresh`` measures all). The table is written from the parts.
+commit it ran on, the SHA-256 of the port's generated shader and of the reference image. A part
+whose two digests match the checkout's is kept (the same program judged against the same
+image measures the same), others are measured again (``--fresh`` measures all). The table is
+written from the parts.
 
 Usage: python scripts/realtime_reference_table.py [--only NAME ...] [--fresh] [--write-only] [--doc docs/realtime.md]
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import subprocess
@@ -24,6 +27,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from doc_section import replace_section  # noqa: E402
+from shader_hashes import shader_digest  # noqa: E402
 BEGIN, END = "<!-- reference scenes table: begin -->", "<!-- reference scenes table: end -->"
 PARTS = os.path.join(ROOT, "docs", "data", "realtime_references")
 SUPERSAMPLE = 2
@@ -33,6 +37,18 @@ SHOWN = ("deltae2000_mean", "deltae2000_p95", "flip_mean", "coverage_iou", "yarn
 def reference_scenes() -> list[dict]:
     with open(os.path.join(ROOT, "scenes", "reference", "catalog.json")) as f:
         return json.load(f)["scenes"]
+
+
+def file_digest(path: str) -> str:
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+def digests(entry: dict) -> dict:
+    """What a part's figures depend on: the port's program and the reference it is judged by."""
+    scene = os.path.join(ROOT, "scenes", "reference", entry["file"])
+    return {"shader_sha256": shader_digest(scene, entry["resolution"]),
+            "reference_sha256": file_digest(os.path.join(ROOT, "reference_images", entry["name"] + ".exr"))}
 
 
 def measure(entry: dict, tmp: str, commit: str) -> dict:
@@ -57,7 +73,7 @@ def measure(entry: dict, tmp: str, commit: str) -> dict:
     values = {c["name"]: c["value"] for c in rep["checks"] if c["name"] in SHOWN}
     return {"scene": entry["name"], "lighting": entry["lighting"], "commit": commit, "resolution": [w, h], "supersample": SUPERSAMPLE,
             "passed": cmp_.returncode == 0, "failed": rep.get("failed", []), "values": values,
-            "wall_s": round(wall, 1)}
+            "wall_s": round(wall, 1)} | digests(entry)
 
 
 def _catalog_lighting(name: str) -> str:
@@ -77,7 +93,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--doc", default=os.path.join(ROOT, "docs", "realtime.md"))
     ap.add_argument("--only", nargs="+", default=None, help="scene names (default: every reference scene)")
-    ap.add_argument("--fresh", action="store_true", help="measure again even where a part of this commit exists")
+    ap.add_argument("--fresh", action="store_true", help="measure again even where a part of the same shader and reference exists")
     ap.add_argument("--write-only", action="store_true", help="measure nothing: write the table from the parts")
     a = ap.parse_args(argv)
     from mitsuba_fabric.jobs.provenance import git_commit
@@ -97,8 +113,9 @@ def main(argv=None) -> int:
             path = os.path.join(PARTS, e["name"] + ".json")
             if not a.fresh and os.path.exists(path):
                 with open(path) as f:
-                    if json.load(f).get("commit") == commit:
-                        continue
+                    old = json.load(f)
+                if all(old.get(k) == v for k, v in digests(e).items()):
+                    continue
             part = measure(e, tmp, commit)
             with open(path + ".tmp", "w") as f:
                 json.dump(part, f, indent=1)

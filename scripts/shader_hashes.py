@@ -15,14 +15,19 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 
-def main() -> int:
+def shader_digest(scene: str, resolution) -> str:
+    """SHA-256 of the port's fragment shader (GLSL 330, default settings) for a scene file."""
     from mitsuba_fabric.realtime.scene_data import load
     from mitsuba_fabric.realtime.shader import ShaderSource
+    _, data = load(scene, tuple(resolution))
+    return hashlib.sha256(ShaderSource(data).fragment("gl330").encode()).hexdigest()
+
+
+def main() -> int:
     with open(os.path.join(ROOT, "scenes", "reference", "catalog.json")) as f:
         entries = json.load(f)["scenes"]
     for e in entries:
-        _, data = load(os.path.join(ROOT, "scenes", "reference", e["file"]), tuple(e["resolution"]))
-        digest = hashlib.sha256(ShaderSource(data).fragment("gl330").encode()).hexdigest()
+        digest = shader_digest(os.path.join(ROOT, "scenes", "reference", e["file"]), e["resolution"])
         print(f"{e['name']} {digest}", flush=True)
     return 0
 

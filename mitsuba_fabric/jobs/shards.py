@@ -40,13 +40,6 @@ def parse_shard(text: str) -> tuple[int, int]:
     return int(m.group(1)), int(m.group(2))
 
 
-def parse_crop(text: str) -> tuple[int, int, int, int]:
-    m = re.fullmatch(r"\s*(\d+)\s*,\s*(\d+)\s*,\s*(\d+)\s*,\s*(\d+)\s*", text)
-    if not m or int(m.group(3)) < 1 or int(m.group(4)) < 1:
-        raise ValueError(f"--crop {text!r}: must be X,Y,W,H (integers, W and H >= 1)")
-    return tuple(int(g) for g in m.groups())
-
-
 def shard_passes(passes: int, index: int, count: int) -> range:
     """The contiguous block of passes shard ``index`` of ``count`` renders (sizes differ by at
     most one); FabricError when there are more shards than passes."""

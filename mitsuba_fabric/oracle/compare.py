@@ -370,9 +370,9 @@ def fit_to_reference(cand, ref, crop=None):
     if crop is not None:
         x, y, w, h = (int(v) for v in crop)
         H, W = ref.shape
-        if w < 1 or h < 1 or x < 0 or y < 0 or x + w > W or y + h > H:
-            raise CompareInputError(f"--crop {x},{y},{w},{h} is outside the reference ({W}x{H}): "
-                                    f"need x, y >= 0, width, height >= 1, x + width <= {W}, y + height <= {H}")
+        problem = mio.window_problem(crop, W, H, "reference")
+        if problem:
+            raise CompareInputError(problem)
         ref = mio.Layers({k: np.asarray(v)[y:y + h, x:x + w] for k, v in ref.items()}, metadata=_meta(ref),
                          path=getattr(ref, "path", None), source_format=getattr(ref, "source_format", None))
         notes.append(f"reference cut to the window x={x}, y={y}, {w}x{h}")
@@ -800,10 +800,10 @@ Exit status: 0 pass, 1 fail, 2 usage or input error."""
 
 
 def _crop_window(text: str) -> tuple[int, int, int, int]:
-    parts = text.split(",")
-    if len(parts) != 4 or not all(p.strip().isdigit() for p in parts):
-        raise argparse.ArgumentTypeError(f"must be X,Y,W,H (four integers >= 0), got {text!r}")
-    return tuple(int(p) for p in parts)
+    try:
+        return mio.parse_window(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _threshold_help() -> str:

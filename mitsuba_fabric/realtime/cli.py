@@ -61,9 +61,9 @@ def cmd_realtime(args) -> int:
     if not os.path.isdir(out_dir):
         print(f"error: output directory does not exist: {out_dir}", file=sys.stderr)
         return 2
-    from ..jobs.shards import parse_crop
+    from ..imageio import parse_window
     try:
-        crop = parse_crop(args.crop) if args.crop else None
+        crop = parse_window(args.crop) if args.crop else None
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -11,6 +11,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .. import FabricError
+from ..imageio import window_problem
 from .shader import ShaderSource
 
 
@@ -60,10 +61,9 @@ def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=
     src = ShaderSource(data, defects, footprint=footprint, lod=lod, **kw)
     cam = data.camera
     if crop is not None:
-        x, y, w, h = (int(v) for v in crop)
-        if w < 1 or h < 1 or x < 0 or y < 0 or x + w > cam.width or y + h > cam.height:
-            raise FabricError(f"realtime: --crop {x},{y},{w},{h} is outside the film ({cam.width}x{cam.height}): "
-                              f"need x, y >= 0, width, height >= 1, x + width <= {cam.width}, y + height <= {cam.height}")
+        problem = window_problem(crop, cam.width, cam.height)
+        if problem:
+            raise FabricError(f"realtime: {problem}")
     own = ctx is None
     ctx = ctx or create_context()
     try:

@@ -45,7 +45,7 @@ import math
 
 import numpy as np
 
-from ..field.glsl import TEX_WIDTH, fl
+from ..field.glsl import Table, fl
 from .scene_data import FIBRE_ALBEDO_NODES
 
 
@@ -76,18 +76,16 @@ class BsdfValues:
         i = self.array(list(v)[:3])
         return f"vec3(bsdf_value({i}), bsdf_value({i + 1}), bsdf_value({i + 2}))"
 
+    def _table(self) -> Table:
+        return Table(None, self.NAME, np.asarray(self.values, np.float32), "float")
+
     def declaration(self) -> str:
-        return (f"uniform highp sampler2D {self.NAME};\n"
-                f"float bsdf_value(int i) {{ int w = textureSize({self.NAME}, 0).x;"
-                f" return texelFetch({self.NAME}, ivec2(i % w, i / w), 0).r; }}")
+        return self._table().declaration() + f"\nfloat bsdf_value(int i) {{ return {self.NAME}_at(uint(i)); }}"
 
     def texture(self):
         from .fabric_code import Texture
-        data = np.asarray(self.values or [0.0], np.float32)
-        width = min(data.size, TEX_WIDTH)
-        out = np.zeros(-(-data.size // width) * width, np.float32)
-        out[:data.size] = data
-        return Texture(self.NAME, out.reshape(-1, width), "float", int(data.size))
+        table = self._table()
+        return Texture(self.NAME, table.texture(), "float", table.size)
 
 
 #: Chiang et al. 2016 as Mitsuba's hair.cpp evaluates it (our local frame in, hair frame inside).
@@ -365,6 +363,16 @@ void shading_frame(Hit h, vec3 dw, out vec3 s, out vec3 t, out vec3 n) {
   if (!h.yarn) s = abs(n.x) > 0.9 ? normalize(cross(n, vec3(0.0, 1.0, 0.0))) : normalize(cross(n, vec3(1.0, 0.0, 0.0)));
   t = cross(n, s);
 }
+// where a ray leaving a hit starts: yarn hits from a feature-scaled offset along n, boards from
+// a small one
+vec3 spawn_point(Hit h, vec3 n) { return h.p + n * (h.yarn ? h.offset : 1e-4 * max(1.0, h.dist)); }
+// the shadow ray from so towards a light sample seen from p along dir at distance dist (BIG:
+// directional): its direction and the length it may travel, stopping short of the light
+void shadow_ray(vec3 p, vec3 so, vec3 dir, float dist, out vec3 sd, out float maxt) {
+  vec3 to = p + dist * dir - so;
+  maxt = dist < BIG ? length(to) * (1.0 - 1e-4) : BIG;
+  sd = dist < BIG ? normalize(to) : dir;
+}
 // f cos of a hit's BSDF (yarn table entry b, or a board's diffuse rho)
 vec3 hit_eval(Hit h, int b, vec3 rho, vec3 wi, vec3 wo) {
   if (!h.yarn) return wo.z > 0.0 && wi.z > 0.0 ? rho * (wo.z / PI) : vec3(0.0);
@@ -379,9 +387,9 @@ vec3 hit_eval(Hit h, int b, vec3 rho, vec3 wi, vec3 wo) {
     n_lights = len(query_light)
     amb = any(a > 0.0 for a in data.ambient)
     # paths of three vertices or more: indirect light
-    bounce = data.max_depth > 2 and n > 0 and "no_bounce" not in defects
-    n_ao = ao_rays if (amb or bounce) and ao_rays > 0 else 0
-    bounce = bounce and n_ao > 0
+    paths_bounce = data.max_depth > 2 and n > 0 and "no_bounce" not in defects
+    n_ao = ao_rays if (amb or paths_bounce) and ao_rays > 0 else 0
+    bounce = paths_bounce and n_ao > 0          # the bounce's rays are the ambient rays
     if n:
         kinds = {"point": 0, "spot": 1, "area": 2, "directional": 3}
         o(f"const int LK[{n}] = int[{n}]({', '.join(str(kinds[lt.kind]) for lt in lights)});")
@@ -419,8 +427,7 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
   if (wi.z <= 0.0) return vec3(0.0);
   int b = hit_bsdf(h);
   vec3 rho = h.yarn ? vec3(0.0) : rect_rho(h.rect);
-  // spawn offset: yarn hits leave from a feature-scaled offset, boards from a small one
-  float off = h.yarn ? h.offset : 1e-4 * max(1.0, h.dist);
+  vec3 so_h = spawn_point(h, n);
   vec3 L = vec3(0.0);
   vec3 dir, E; float dist;""")
     if n_lights:
@@ -446,7 +453,7 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
             o("  bool g_lit = false;")
     steps = n_ao * 2 if bounce else n_ao
     o(f"  for (int q = 0; q < {n_lights + steps}; q++) {{")
-    o("    vec3 so = h.p + n * off, sd; float maxt = BIG; vec3 fo = vec3(0.0);")
+    o("    vec3 so = so_h, sd; float maxt = BIG; vec3 fo = vec3(0.0);")
     o("    bool describe = false;")
     if n_lights:
         o(f"    if (q < {n_lights}) {{")
@@ -455,8 +462,7 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
         o("      vec3 wl = vec3(dot(dir, s), dot(dir, t), dot(dir, n));")
         o("      if (wl.z > 0.0 && dot(E, E) > 0.0) fo = hit_eval(h, b, rho, wi, wl);")
         o("      if (dot(fo, fo) <= 0.0) continue;")
-        o("      maxt = dist < BIG ? length(h.p + (dist * dir) - so) * (1.0 - 1e-4) : BIG;")
-        o("      sd = dist < BIG ? normalize(h.p + dist * dir - so) : dir;")
+        o("      shadow_ray(h.p, so, dir, dist, sd, maxt);")
         o("      fo *= E;")
         o("    }")
     if n_ao:
@@ -513,10 +519,8 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
             o(f"    g_fo = gwl.z > 0.0 ? w_k * hit_eval(g, gb, grho, gwi, gwl) * E * {fl(float(n))} : vec3(0.0);")
             o("    bounced_alb += w_k * (g.yarn ? bsdf_albedo(gb, gwi) : grho);")
             o("    g_lit = dot(g_fo, g_fo) > 0.0;")
-            o("    float goff = g.yarn ? g.offset : 1e-4 * max(1.0, g.dist);")
-            o("    g_so = g.p + gn * goff;")
-            o("    g_maxt = dist < BIG ? length(g.p + dist * dir - g_so) * (1.0 - 1e-4) : BIG;")
-            o("    g_sd = dist < BIG ? normalize(g.p + dist * dir - g_so) : dir;")
+            o("    g_so = spawn_point(g, gn);")
+            o("    shadow_ray(g.p, g_so, dir, dist, g_sd, g_maxt);")
     o("  }")
     if n_ao:
         o("  vec3 alb = h.yarn ? bsdf_albedo(b, wi) : rho;")
@@ -536,29 +540,21 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
 def _far_shading(data) -> str:
     """A far-field sheet: diffuse with the mean albedo over the covered fraction and the cosine
     term of the mean yarn normal (h.mn, unnormalised: the mean of n . l over the crossing), lit by
-    the delta lights (shadowed by the boards only: a flat sheet does not shadow itself) and the
-    ambient light unoccluded; the boards behind show through the gaps, lit through them."""
+    the lights (an area light from its centre; shadowed by the boards only: a flat sheet does not
+    shadow itself) and the ambient light unoccluded; the boards behind show through the gaps,
+    lit through them."""
+    n = len(data.lights)
     out = []
     o = out.append
     o("vec3 shade_far(Hit h, vec3 dw) {")
     o("  vec3 n = h.n; vec3 rho = h.stat.rgb; float cov = h.stat.a;")
     o("  vec3 L = AMBIENT * rho;")
     o("  vec3 so = h.p + n * 1e-4 * max(1.0, h.dist);")
-    for lt in data.lights:
-        o("  {")
-        if lt.kind == "directional":
-            o(f"    vec3 dir = -{_vec3(lt.direction)}; float dist = BIG; vec3 E = {_vec3(lt.value)};")
-        else:
-            o(f"    vec3 dv = {_vec3(lt.position)} - h.p; float dist = length(dv); vec3 dir = dv / dist;"
-              f" vec3 E = {_vec3([v * lt.intensity_scale() for v in lt.value])} / (dist * dist);")
-            if lt.kind == "area":
-                o(f"    E *= max(dot(-dir, {_vec3(lt.direction)}), 0.0);")
-            if lt.kind == "spot":
-                cut, beam = math.acos(max(-1.0, min(1.0, lt.cos_cutoff))), math.acos(max(-1.0, min(1.0, lt.cos_beam)))
-                o(f"    float ct = dot(-dir, {_vec3(lt.direction)});")
-                o(f"    E *= ct >= {fl(lt.cos_beam)} ? 1.0 : (ct <= {fl(lt.cos_cutoff)} ? 0.0 : ({fl(cut)} - acos(ct)) / {fl(max(cut - beam, 1e-6))});")
-        o("    float c = dot(dir, n);")
-        o("    bool lit = c > 0.0;")
+    o("  vec3 dir, E; float dist;")
+    if n:          # light_sample exists where the scene has lights
+        o(f"  for (int l = 0; l < {n}; l++) {{")
+        o("    light_sample(l, h.p, vec2(0.5), 1.0, dir, dist, E);")
+        o("    bool lit = dot(dir, n) > 0.0;")
         for r in range(len(data.rects)):
             o(f"    lit = lit && !(R{r}_hit(so, dir) < dist);")
         o("    if (lit) L += rho * (max(dot(dir, h.mn), 0.0) / PI) * E;")
@@ -569,12 +565,11 @@ def _far_shading(data) -> str:
     o("  if (tb < BIG) {")
     o("    vec3 pb = h.p + dw * tb; if (dot(nb, dw) > 0.0) nb = -nb;")
     o("    behind = AMBIENT * rb * (1.0 - cov);")
-    for lt in data.lights:
-        if lt.kind == "directional":
-            o(f"    {{ vec3 dir = -{_vec3(lt.direction)}; behind += rb * (max(dot(dir, nb), 0.0) / PI) * {_vec3(lt.value)} * (1.0 - cov); }}")
-        else:
-            o(f"    {{ vec3 dv = {_vec3(lt.position)} - pb; float d2 = dot(dv, dv); vec3 dir = dv / sqrt(d2);"
-              f" behind += rb * (max(dot(dir, nb), 0.0) / PI) * {_vec3([v * lt.intensity_scale() for v in lt.value])} / d2 * (1.0 - cov); }}")
+    if n:
+        o(f"    for (int l = 0; l < {n}; l++) {{")
+        o("      light_sample(l, pb, vec2(0.5), 1.0, dir, dist, E);")
+        o("      behind += rb * (max(dot(dir, nb), 0.0) / PI) * E * (1.0 - cov);")
+        o("    }")
     o("  } else behind = AMBIENT;")
     o("  return cov * L + (1.0 - cov) * behind;")
     o("}")

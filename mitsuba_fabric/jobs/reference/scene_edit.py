@@ -12,6 +12,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
+from ...imageio import window_problem
 from ...model.errors import FabricError
 from ..render import SceneXML
 
@@ -70,12 +71,10 @@ class SceneDoc(SceneXML):
     def set_crop(self, x: int, y: int, w: int, h: int) -> "SceneDoc":
         """Render only the window [x, x + w) x [y, y + h) of the film; pixels are identical to
         the same pixels of the full-frame render (same rays, same filter)."""
-        fw, fh = self.film_size()
-        if x < 0 or y < 0 or w < 1 or h < 1 or x + w > fw or y + h > fh:
-            raise FabricError(f"crop {x},{y},{w}x{h} does not fit the {fw}x{fh} film")
-        for film in self.films():
-            for k, v in (("crop_offset_x", x), ("crop_offset_y", y), ("crop_width", w), ("crop_height", h)):
-                self._set(film, "integer", k, v)
+        problem = window_problem((x, y, w, h), *self.film_size())
+        if problem:
+            raise FabricError(problem)
+        super().set_crop(x, y, w, h)
         return self
 
     def set_integrator_param(self, name: str, value) -> "SceneDoc":
