@@ -109,10 +109,13 @@ def reference(name, footprint=0.0, resolution=None, with_rgb=True):
     return _CACHE[key]
 
 
-def port(data, ctx, defects=(), footprint=0.0):
+def port(data, ctx, defects=(), footprint=0.0, geometry_only=False):
+    """The port's layers; ``geometry_only``: its AOVs are what is judged, so the shading draws
+    one light sample and no ambient rays (the AOVs do not depend on them)."""
     from mitsuba_fabric.imageio import Layers
     from mitsuba_fabric.realtime.renderer import render
-    return Layers(render(data, defects=defects, footprint=footprint, ctx=ctx).layers())
+    cheap = {"ao_rays": 0, "light_samples": 1} if geometry_only else {}
+    return Layers(render(data, defects=defects, footprint=footprint, ctx=ctx, **cheap).layers())
 
 
 def judge(cand, ref, metrics=None):
@@ -229,9 +232,10 @@ DEFECT_CASES = {
 def test_planted_defect_is_flagged(ctx, defect):
     name, fp, metrics = DEFECT_CASES[defect]
     ref, data = reference(name, footprint=fp)
-    good = judge(port(data, ctx, footprint=fp), ref, metrics)
+    aov_only = metrics == ["aov"]
+    good = judge(port(data, ctx, footprint=fp, geometry_only=aov_only), ref, metrics)
     assert good.passed, good.summary()           # the same comparison without the defect passes
-    bad = judge(port(data, ctx, defects=(defect,), footprint=fp), ref, metrics)
+    bad = judge(port(data, ctx, defects=(defect,), footprint=fp, geometry_only=aov_only), ref, metrics)
     print(f"{defect}: flagged by " + ", ".join(c.name for c in bad.failed_checks))
     assert not bad.passed, f"{defect} not flagged:\n" + bad.summary()
 
@@ -241,9 +245,9 @@ def test_flipped_mask_is_flagged(ctx):
     espolin's zones land on the wrong picks. Geometry AOVs only (no radiance reference)."""
     path = os.path.join(ROOT, "scenes", "espolin.xml")
     ref, data = reference(path, resolution=(96, 72), with_rgb=False)
-    good = judge(port(data, ctx), ref, ["aov"])
+    good = judge(port(data, ctx, geometry_only=True), ref, ["aov"])
     assert good.passed, good.summary()
-    bad = judge(port(data, ctx, defects=("mask_flipped",)), ref, ["aov"])
+    bad = judge(port(data, ctx, defects=("mask_flipped",), geometry_only=True), ref, ["aov"])
     assert not bad.passed, bad.summary()
 
 

@@ -349,3 +349,51 @@ def test_report_parts_merge_in_catalogue_order_and_a_miss_fails():
     s = OV.summarise(OV.merge_parts([a, _part(names[0], "b", failures=3, flagged=False)], names)[0], 0.01)
     assert not s["defects_passed"] and s["missed"] == [("colour_shift_5pct", names[0])]
     assert s["scenes_over_allowance"] == [names[0]] and not s["fa_passed"]
+
+
+def test_independent_references_are_other_renders_of_the_window(mi):
+    """The false-alarm trials' extra references: the window re-rendered at the catalogue's spp
+    and passes with other seeds, the rest of the frame the committed reference's; an honest one
+    agrees with the committed reference. Planted: a reference 5 % too bright is reported as
+    differing, and the committed reference's own seed (which would repeat its error) is refused."""
+    from mitsuba_fabric.jobs.reference import oracle_validation as OV
+    from mitsuba_fabric.model.errors import FabricError
+    entry = BY_NAME["plain_swatch"]
+    layers, meta = C.read_reference(entry)
+    x, y, w, h = crop = OV.validation_crop(entry, 8)
+    cand = RG.Candidate(entry, crop)
+    refs, spread = OV.independent_references(entry, cand, layers, meta, 2)
+    assert len(refs) == 2 and refs[0][0] is layers and len(spread) == 1
+    new = np.asarray(refs[1][0]["rgb"])
+    old = np.asarray(layers["rgb"])
+    outside = np.ones(old.shape[:2], bool)
+    outside[y:y + h, x:x + w] = False
+    assert np.array_equal(new[outside], old[outside])
+    assert not np.array_equal(new[~outside], old[~outside])
+    assert spread[0]["passed"] and spread[0]["seed"] != entry.seed, spread
+    with pytest.raises(FabricError, match="committed reference"):
+        cand.render_reference(entry.seed)
+    honest = cand.render_reference
+
+    def brighter(seed):
+        import dataclasses
+        r = honest(seed)
+        return dataclasses.replace(r, mean=r.mean * 1.05, variance=r.variance * 1.05 ** 2)
+    cand.render_reference = brighter
+    _, spread = OV.independent_references(entry, cand, layers, meta, 2)
+    assert not spread[0]["passed"] and spread[0]["mean_rel_diff"] > 0.04, spread
+
+
+def test_report_shows_the_false_alarms_per_reference():
+    from mitsuba_fabric.jobs.reference import oracle_validation as OV
+    a = _part(ENTRIES[0].name, "part a")
+    b = _part(ENTRIES[1].name, "part b")
+    fa = b["results"][0]["false_alarms"]
+    fa |= {"references": 2, "per_reference": [{"failures": 0, "trials": 2, "max_abs_z_median": 3.1},
+                                              {"failures": 1, "trials": 2, "max_abs_z_median": 3.9}],
+           "reference_spread": [{"seed": 10002, "passed": False, "max_abs_z": 6.5, "mean_rel_diff": 0.012,
+                                 "seconds": 3.0}]}
+    results, skipped = OV.merge_parts([a, b], [e.name for e in ENTRIES[:2]])
+    text = OV.markdown(results, skipped, alpha=0.01, parts=[a, b]).split("### Independent references")[1]
+    assert f"| {ENTRIES[0].name} | 1 | (measured before independent references" in text
+    assert f"| {ENTRIES[1].name} | 2 | 0: 0/2, 1: 1/2 | 0: 3.10, 1: 3.90 | 1: 6.50 (**FAIL**) | 1.20 % | 3 |" in text

@@ -14,8 +14,12 @@ Per reference scene, in this order:
 2. **False alarms**: ``trials`` honest re-renders of that crop at fresh seeds, cycling 4, 8, 16 spp
    and the reference's spp (the detection spp is one of them), ``min(spp, 8)`` passes as
    ``mitsuba-fabric render`` does; the scene is loaded and compiled once and re-rendered with new
-   seeds (every trial is an independent render). Each is compared with the committed reference
-   exactly as ``compare`` compares two files. An honest renderer fails with probability <= alpha
+   seeds (every trial is an independent render). The trials cycle over ``references``
+   references of the crop (:func:`independent_references`): the committed one and independent
+   renders of the crop at the catalogue's spp and passes, so that they do not all share one
+   reference's error; the report gives the false alarms per reference and the references'
+   agreement with each other. Each trial is compared with its reference exactly as ``compare``
+   compares two files. An honest renderer fails with probability <= alpha
    per comparison, so the count over n trials is at most Binomial(n, alpha); the study passes
    when the total does not exceed that distribution's 95 % quantile (:func:`binomial_upper`).
 3. **Planted defects** (:data:`.regression.DEFECTS`): every defect on the scene if it can change
@@ -56,6 +60,11 @@ COLOUR_SHIFT = 0.05
 #: Required expected |z| above the critical value: Phi(3.09) = 0.999, so a scene's 5 % shift is
 #: missed with probability <= 0.1 % (<= 1.5 % over 15 scenes) if the variance model holds.
 POWER_MARGIN = 3.09
+#: References the false-alarm trials cycle over (the committed one and independent renders).
+REFERENCES = 4
+#: Seed of independent reference k of a scene: the catalogue seed + k x this (the reference seed
+#: range, apart from every catalogue entry's own seed).
+REFERENCE_SEED_STRIDE = 1000
 DEFECT_SEED = 7
 SEED0 = 100
 SEED_STRIDE = 500     # per catalogue index: split runs draw the same seeds as one run
@@ -239,8 +248,42 @@ def _defect_row(name, r, power=None) -> dict:
             "seconds": r["seconds"], "spp": r["spp"], "crop": list(r["crop"])}
 
 
+def independent_references(entry, cand, layers, meta, count: int, *, alpha=0.01, log=None):
+    """``count`` references of the window ``cand.crop``: the committed one and ``count - 1``
+    independent renders of the window (the catalogue's spp and passes, seeds
+    :data:`REFERENCE_SEED_STRIDE` apart), each as full-frame layers (the committed one's with the
+    window replaced, so that every reference is judged alike). Returns the list of (layers,
+    metadata) and, per independent reference, its agreement with the committed one: the oracle's
+    decision on the two (each with its own pass variance) and the largest relative difference of
+    their channel means over the window."""
+    from ...imageio import Layers
+    x, y, w, h = cand.crop
+    refs, spread = [(layers, meta)], []
+    old_mean = np.asarray(layers["rgb"], np.float64)[y:y + h, x:x + w, :3].reshape(-1, 3).mean(0)
+    for k in range(1, count):
+        seed = entry.seed + REFERENCE_SEED_STRIDE * k
+        t0 = time.perf_counter()
+        res = cand.render_reference(seed)
+        new = Layers({n: np.array(v, copy=True) for n, v in layers.items()}, metadata=dict(layers.metadata))
+        new["rgb"][y:y + h, x:x + w, :3] = res.rgb[..., :3]
+        new["variance"][y:y + h, x:x + w, :3] = res.variance[..., :3]
+        refs.append((new, meta))
+        r = RG.check_images(res.rgb, layers, meta, cand_spp=entry.spp, crop=cand.crop, cand_variance=res.variance,
+                            cand_dof=entry.passes - 1, mode="robust", alpha=alpha)
+        new_mean = np.asarray(res.rgb, np.float64)[..., :3].reshape(-1, 3).mean(0)
+        spread.append({"seed": seed, "passed": r["passed"], "max_abs_z": r["ztest"]["max_abs_z"],
+                       "mean_rel_diff": float(np.max(np.abs(new_mean / np.maximum(old_mean, 1e-12) - 1.0))),
+                       "seconds": time.perf_counter() - t0})
+        if log:
+            log(f"  {entry.name}: independent reference {k} (seed {seed}, {entry.spp} spp in {entry.passes} passes) "
+                f"{'agrees with' if r['passed'] else 'DIFFERS from'} the committed one: max|z| "
+                f"{spread[-1]['max_abs_z']:.2f}, channel means within {100 * spread[-1]['mean_rel_diff']:.2f} %, "
+                f"{spread[-1]['seconds']:.0f} s")
+    return refs, spread
+
+
 def study_scene(entry, index: int, *, trials=50, alpha=0.01, names=None, ref_dir=C.DEFAULT_OUT,
-                log=None) -> dict:
+                log=None, references: int = REFERENCES) -> dict:
     """Settings, false alarms and planted defects of one scene (see the module docstring).
     ``index``: the scene's catalogue position, which fixes its seeds."""
     layers, meta = C.read_reference(entry, ref_dir)
@@ -255,18 +298,24 @@ def study_scene(entry, index: int, *, trials=50, alpha=0.01, names=None, ref_dir
     t0 = time.perf_counter()
     cand = RG.Candidate(entry, crop)
     load_s = time.perf_counter() - t0
+    refs, spread = independent_references(entry, cand, layers, meta, references, alpha=alpha, log=log)
     fails, zmax, by, per_spp, secs = 0, [], {}, {}, []
+    per_ref = [[0, 0, []] for _ in refs]          # failures, trials, max |z| per reference
     for t in range(trials):
         spp = spps[t % len(spps)]
         seed = SEED0 + SEED_STRIDE * index + t
         if seed >= C.REFERENCE_SEED_MIN or t >= SEED_STRIDE:
             raise ValueError(f"seed {seed} would reach the reference seeds or another scene's: use fewer trials")
         ts = time.perf_counter()
+        which = t % len(refs)
         r = RG.honest_check(entry, ref_dir, seed=seed, spp=spp, passes=passes_for(spp), alpha=alpha,
-                            candidate=cand)
+                            candidate=cand, reference=refs[which])
         secs.append(time.perf_counter() - ts)
         bad = not r["passed"]
         fails += bad
+        per_ref[which][0] += bad
+        per_ref[which][1] += 1
+        per_ref[which][2].append(r["ztest"]["max_abs_z"])
         ps = per_spp.setdefault(str(spp), [0, 0])
         ps[0] += bad
         ps[1] += 1
@@ -276,6 +325,9 @@ def study_scene(entry, index: int, *, trials=50, alpha=0.01, names=None, ref_dir
     fa = {"scene": entry.name, "crop": list(crop), "spps": spps, "trials": trials, "failures": fails,
           "per_spp": per_spp, "flagged_by": by, "max_abs_z_median": float(np.median(zmax)),
           "max_abs_z_max": float(np.max(zmax)), "allowed": binomial_upper(trials, alpha),
+          "references": len(refs), "reference_spread": spread,
+          "per_reference": [{"failures": f, "trials": n, "max_abs_z_median": float(np.median(z)) if z else None}
+                            for f, n, z in per_ref],
           "load_seconds": load_s, "first_trial_seconds": secs[0],
           "trial_seconds_median": float(np.median(secs[1:] if len(secs) > 1 else secs)),
           "seconds": time.perf_counter() - t0}
@@ -364,7 +416,8 @@ def markdown(results: list[dict], skipped: list[dict], *, alpha: float, parts: l
             "Honest re-renders at fresh seeds; each scene is loaded and compiled once and re-rendered "
             "(every trial is an independent render). *Allowed* = the 95 % quantile of Binomial(trials, "
             "alpha). *Cost*: median seconds per trial after the first (render + comparison), and the first "
-            "trial, which compiles the kernels.", "",
+            "trial (the first render of the scene compiles its kernels: with independent references, "
+            "theirs).", "",
             "| scene | crop x,y,w,h | spp cycled | trials | false alarms (per spp) | allowed | flagged by | "
             "median max abs z | largest max abs z | cost per trial [s] | first trial [s] |",
             "|---|---|---|---:|---|---:|---|---:|---:|---:|---:|"]
@@ -377,6 +430,30 @@ def markdown(results: list[dict], skipped: list[dict], *, alpha: float, parts: l
                    f"{f['max_abs_z_max']:.2f} | {f['trial_seconds_median']:.2f} | {f['first_trial_seconds']:.1f} |")
     for sk in skipped:
         out.append(f"| {sk['scene']} | not measured: {sk['skipped']} | | | | | | | | | |")
+    out += ["", "### Independent references", "",
+            "The trials of a scene cycle over its references: the committed one (0) and independent renders "
+            "of the crop (1, 2, ...) at the catalogue's spp and passes, seeds "
+            f"{REFERENCE_SEED_STRIDE} apart, so that the trials do not all share one reference's error. Per "
+            "reference: false alarms / trials and the median max abs z of its trials; each independent "
+            "reference judged against the committed one by the same decision (both with their pass "
+            "variances), and the largest difference of their channel means over the crop.", "",
+            "| scene | references | false alarms per reference | median max abs z per reference | "
+            "independent vs committed: max abs z (decision) | channel means differ by at most | "
+            "render of the independent references [s] |",
+            "|---|---:|---|---|---|---:|---:|"]
+    for r in results:
+        f = r["false_alarms"]
+        if "per_reference" not in f:
+            out.append(f"| {f['scene']} | 1 | (measured before independent references: every trial against the "
+                       "committed one) | | | | |")
+            continue
+        per = ", ".join(f"{k}: {p['failures']}/{p['trials']}" for k, p in enumerate(f["per_reference"]))
+        med = ", ".join(f"{k}: {_fmt(p['max_abs_z_median'], '{:.2f}')}" for k, p in enumerate(f["per_reference"]))
+        sp = f["reference_spread"]
+        vs = ", ".join(f"{k + 1}: {x['max_abs_z']:.2f} ({'pass' if x['passed'] else '**FAIL**'})" for k, x in enumerate(sp))
+        diff = f"{100 * max(x['mean_rel_diff'] for x in sp):.2f} %" if sp else "–"
+        out.append(f"| {f['scene']} | {f['references']} | {per} | {med} | {vs or '–'} | {diff} | "
+                   f"{sum(x['seconds'] for x in sp):.0f} |")
     out += ["", f"Total: **{s['failures']} / {s['trials']}** = {100 * s['rate']:.2f} % (95 % CI "
             f"{100 * s['ci95'][0]:.2f}–{100 * s['ci95'][1]:.2f} %); allowed at alpha {alpha}: {s['allowed']} → "
             f"**{'PASS' if s['fa_passed'] else 'FAIL'}**"
@@ -464,7 +541,7 @@ def recheck_settings(results, entries_by_name, ref_dir, alpha) -> None:
 # --------------------------------------------------------------------------------------------
 def add_options(p) -> None:
     """Add --validation-report / --merge-json / --time-budget to the ``regression`` sub-command."""
-    from ..arguments import float_in
+    from ..arguments import float_in, int_in
     p.add_argument("--validation-report", metavar="FILE.md",
                    help="per scene: choose crop and spp from a power estimate, measure the oracle's false-alarm "
                         "rate (--false-alarm trials, default 50, at 4/8/16 spp and the reference's) and every "
@@ -472,6 +549,9 @@ def add_options(p) -> None:
     p.add_argument("--merge-json", action="append", default=[], metavar="PART.json",
                    help="with --validation-report: render nothing, write the section from the --json files of "
                         "earlier runs (e.g. two processes split with --only)")
+    p.add_argument("--references", type=int_in(1, 16, "a reference count"), default=REFERENCES, metavar="N",
+                   help="with --validation-report: the false-alarm trials cycle over N references of the crop, the "
+                        f"committed one and N - 1 independent renders of it (default {REFERENCES})")
     p.add_argument("--time-budget", type=float_in(0.0, 1e6, "minutes"), metavar="MINUTES",
                    help="with --validation-report: start no scene after this many minutes (the report lists "
                         "the scenes not measured)")
@@ -537,7 +617,8 @@ def _validation_report(args, entries, names) -> int:
     results, skipped = [], []
     commit = code_version()
     only = f" --only {','.join(e.name for e in entries)}" if len(entries) < len(names) else ""
-    cmd = (f"mitsuba-fabric regression --validation-report {args.validation_report} --false-alarm {trials}{only}"
+    cmd = (f"mitsuba-fabric regression --validation-report {args.validation_report} --false-alarm {trials}"
+           f" --references {args.references}{only}"
            + (f" --time-budget {budget:g}" if budget else ""))
     log(f"oracle validation, commit {commit}: {trials} honest re-renders per scene, alpha {args.alpha}")
     for i, e in enumerate(entries):
@@ -545,7 +626,7 @@ def _validation_report(args, entries, names) -> int:
             skipped.append({"scene": e.name, "skipped": "time budget spent"})
             continue
         results.append(study_scene(e, names.index(e.name), trials=trials, alpha=args.alpha, names=defects,
-                                   ref_dir=args.refs, log=log))
+                                   ref_dir=args.refs, log=log, references=args.references))
         if args.json and i + 1 < len(entries):
             # after every scene: a part stopped early still leaves the scenes it finished
             left = [{"scene": x.name, "skipped": "run stopped before this scene"} for x in entries[i + 1:]]

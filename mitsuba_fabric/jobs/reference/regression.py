@@ -114,6 +114,15 @@ class Candidate:
             raise FabricError(f"candidate seed {seed} collides with the reference seed range (>= {C.REFERENCE_SEED_MIN})")
         return R.render_passes(self.scene, spp, passes, seed, progress=False)
 
+    def render_reference(self, seed: int):
+        """An independent reference of this window: the catalogue entry's spp and passes at a
+        seed of the reference range other than the committed reference's own."""
+        from .. import render as R
+        if seed < C.REFERENCE_SEED_MIN or seed == self.entry.seed:
+            raise FabricError(f"independent reference seed {seed}: must be >= {C.REFERENCE_SEED_MIN} and not "
+                              f"the committed reference's ({self.entry.seed})")
+        return R.render_passes(self.scene, self.entry.spp, self.entry.passes, seed, progress=False)
+
 
 def _crop(a, crop):
     if crop is None:
@@ -194,8 +203,10 @@ def _settings(entry, full: bool, spp=None):
 
 
 def honest_check(entry, ref_dir=C.DEFAULT_OUT, *, full=False, seed=1, spp=None, mode="robust",
-                 alpha=0.01, passes=None, candidate: Candidate | None = None, **kw) -> dict:
-    layers, meta = C.read_reference(entry, ref_dir)
+                 alpha=0.01, passes=None, candidate: Candidate | None = None, reference=None, **kw) -> dict:
+    """An honest render judged against the committed reference, or ``reference`` = (layers,
+    metadata), full-frame layers such as :func:`.oracle_validation.independent_references` makes."""
+    layers, meta = reference or C.read_reference(entry, ref_dir)
     crop, spp = _settings(entry, full, spp)
     if candidate is not None:
         crop = candidate.crop
