@@ -68,3 +68,27 @@ def test_port_passes_the_profile_in_each_lit_scenes_ci_window(gl_ctx, name):
     rep = judge_window(gl_ctx, name, (x, y, w, h))
     print(name, rep.summary())
     assert rep.passed, rep.summary()
+
+
+def test_light_samples_converge_the_area_light(gl_ctx):
+    """``--light-samples N`` reaches the shading: against 32 shadow rays per area light, 8 rays
+    leave much less error than 1 (a stratified lattice: at least the 1/sqrt(N) of independent
+    samples, 0.35, expected; gated at 0.7). Planted: an area light drawn as its centre point
+    gives the same image for every N."""
+    import numpy as np
+    from mitsuba_fabric.realtime.renderer import render
+    from mitsuba_fabric.realtime.scene_data import load
+    entry = _catalog()["default"]
+    _, data = load(os.path.join(ROOT, "scenes", "reference", entry["file"]), tuple(entry["resolution"]))
+    window = (112, 84, 16, 12)
+
+    def rgb(n, defects=()):
+        return np.asarray(render(data, defects=defects, ao_rays=0, light_samples=n, crop=window,
+                                 ctx=gl_ctx).layers()["rgb"], np.float64)
+
+    truth = rgb(32)
+    err = [np.sqrt(np.mean((rgb(n) - truth) ** 2)) for n in (1, 8)]
+    print("rms error at 1 and 8 light samples:", err)
+    assert err[1] < 0.7 * err[0]
+    one, eight = rgb(1, ("area_as_point",)), rgb(8, ("area_as_point",))
+    assert np.sqrt(np.mean((eight - one) ** 2)) < 0.1 * err[0]
