@@ -164,7 +164,7 @@ def test_a_png_candidate_is_judged_by_radiance_and_says_what_did_not_run(honest,
 @pytest.mark.parametrize("args,text", [
     (["--port", "true"], "must name {out}"),
     (["--port", "x {out} {res}"], "unknown placeholder"),
-    (["--port", "x {out}", "--only", "nope"], "unknown scene"),
+    (["--port", "x {out}", "--only", "nope"], "unknown reference scene(s): conformance_nope"),
     (["--port", "x {out}", "--timeout", "0"], "--timeout"),
 ])
 def test_bad_command_lines_are_one_line(args, text):

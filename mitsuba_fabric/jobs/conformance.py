@@ -54,15 +54,12 @@ def scenes(catalog=None, only=None):
     entries = [e for e in C.load_catalog(catalog or C.DEFAULT_CATALOG) if e.name.startswith(PREFIX)]
     if not entries:
         raise FabricError("conformance: the catalogue has no conformance_* scenes")
-    if only:
-        by = {e.name.removeprefix(PREFIX): e for e in entries} | {e.name: e for e in entries}
-        wanted = [n.strip() for item in only for n in item.split(",") if n.strip()]
-        missing = [n for n in wanted if n not in by]
-        if missing:
-            raise FabricError(f"conformance: unknown scene(s) {', '.join(missing)}; known: "
-                              f"{', '.join(e.name.removeprefix(PREFIX) for e in entries)}")
-        entries = list({by[n].name: by[n] for n in wanted}.values())
-    return entries
+    # a scene is named with or without the conformance_ prefix
+    names = [n.strip() for item in only or () for n in str(item).split(",") if n.strip()]
+    try:
+        return C.select(entries, [n if n.startswith(PREFIX) else PREFIX + n for n in names])
+    except FabricError as e:
+        raise FabricError(f"conformance: {e}") from None
 
 
 def run_scene(command: str, entry, out_path: str, refs_dir, timeout: float) -> dict:
