@@ -114,7 +114,14 @@ def test_power_check_fails_for_a_noisier_reference():
 # --------------------------------------------------------------------------------------------
 # Honest re-renders and planted defects (CI crops)
 # --------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("entry", ENTRIES, ids=[e.name for e in ENTRIES])
+#: Honest re-renders left to the slow run: lampas_section costs about a minute with a cold kernel
+#: cache (a 160 x 160 crop of the lampas); its clip plane is re-rendered in espolin_section and its
+#: technique in lampas, both in the fast suite.
+SLOW_RERENDERS = {"lampas_section"}
+
+
+@pytest.mark.parametrize("entry", [pytest.param(e, marks=pytest.mark.slow) if e.name in SLOW_RERENDERS else e
+                                   for e in ENTRIES], ids=[e.name for e in ENTRIES])
 def test_honest_rerender_passes(mi, entry):
     r = RG.honest_check(entry, seed=11)
     assert r["passed"], (f"{entry.name}: honest re-render flagged by {RG.flagged_by(r)}; "
