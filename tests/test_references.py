@@ -404,3 +404,15 @@ def test_report_shows_the_false_alarms_per_reference():
     text = OV.markdown(results, skipped, alpha=0.01, parts=[a, b]).split("### Independent references")[1]
     assert f"| {ENTRIES[0].name} | 1 | (measured before independent references" in text
     assert f"| {ENTRIES[1].name} | 2 | 0: 0/2, 1: 1/2 | 0: 3.10, 1: 3.90 | 1: 6.50 (**FAIL**) | 1.20 % | 3 |" in text
+
+
+def test_study_trial_seeds_stay_below_the_reference_seeds():
+    """Every catalogue scene's 50 false-alarm trials and its defect seed stay below the reference
+    seed range (a study of the whole catalogue must not be refused at its last scenes). Planted:
+    the former stride of 500 reaches the reference seeds within this catalogue."""
+    from mitsuba_fabric.jobs.reference import oracle_validation as OV
+
+    def last_seed(stride):
+        return max(OV.SEED0 + stride * (len(ENTRIES) - 1) + 49, OV.DEFECT_SEED + stride * (len(ENTRIES) - 1))
+    assert last_seed(OV.SEED_STRIDE) < C.REFERENCE_SEED_MIN and OV.SEED_STRIDE >= 50
+    assert last_seed(500) >= C.REFERENCE_SEED_MIN

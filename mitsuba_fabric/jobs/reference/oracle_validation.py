@@ -67,7 +67,10 @@ REFERENCES = 4
 REFERENCE_SEED_STRIDE = 1000
 DEFECT_SEED = 7
 SEED0 = 100
-SEED_STRIDE = 500     # per catalogue index: split runs draw the same seeds as one run
+#: Trial seeds of catalogue index i: SEED0 + i x SEED_STRIDE + t, so that split runs draw the same
+#: seeds as one run; below the reference seeds (REFERENCE_SEED_MIN) for up to 29 scenes of up to
+#: SEED_STRIDE trials each.
+SEED_STRIDE = 300
 
 
 def binomial_upper(n: int, p: float, q: float = 0.95) -> int:
