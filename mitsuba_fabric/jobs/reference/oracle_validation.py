@@ -549,7 +549,7 @@ def add_options(p) -> None:
                    help="per scene: choose crop and spp from a power estimate, measure the oracle's false-alarm "
                         "rate (--false-alarm trials, default 50, at 4/8/16 spp and the reference's) and every "
                         f"planted defect, and write the section '{SECTION}' of FILE.md (scenes in --only order)")
-    p.add_argument("--merge-json", action="append", default=[], metavar="PART.json",
+    p.add_argument("--merge-json", action="extend", nargs="+", default=[], metavar="PART.json",
                    help="with --validation-report: render nothing, write the section from the --json files of "
                         "earlier runs (e.g. two processes split with --only)")
     p.add_argument("--references", type=int_in(1, 16, "a reference count"), default=REFERENCES, metavar="N",
