@@ -5,9 +5,10 @@ reference's resolution, judged against the committed reference by ``mitsuba-fabr
 --profile realtime``.
 
 Resumable: each scene's result is a part file ``docs/data/realtime_references/SCENE.json`` naming the
-commit it ran on, the SHA-256 of the port's generated shader and of the reference image. A part
-whose two digests match the checkout's is kept (the same program judged against the same
-image measures the same), others are measured again (``--fresh`` measures all). The table is
+commit it ran on, the SHA-256 of what the port draws (its generated shader and the data it
+reads, :func:`shader_hashes.shader_digest`) and of the reference image. A part whose two digests
+match the checkout's is kept (the same program on the same data judged against the same image
+measures the same), others are measured again (``--fresh`` measures all). The table is
 written from the parts.
 
 Usage: python scripts/realtime_reference_table.py [--only NAME ...] [--fresh] [--write-only] [--doc docs/realtime.md]
@@ -51,7 +52,7 @@ def digests(entry: dict) -> dict:
             "reference_sha256": file_digest(os.path.join(ROOT, "reference_images", entry["name"] + ".exr"))}
 
 
-def measure(entry: dict, tmp: str, commit: str) -> dict:
+def measure(entry: dict, tmp: str, commit: str, keys: dict) -> dict:
     w, h = entry["resolution"]
     scene = os.path.join(ROOT, "scenes", "reference", entry["file"])
     out = os.path.join(tmp, entry["name"])
@@ -73,7 +74,7 @@ def measure(entry: dict, tmp: str, commit: str) -> dict:
     values = {c["name"]: c["value"] for c in rep["checks"] if c["name"] in SHOWN}
     return {"scene": entry["name"], "lighting": entry["lighting"], "commit": commit, "resolution": [w, h], "supersample": SUPERSAMPLE,
             "passed": cmp_.returncode == 0, "failed": rep.get("failed", []), "values": values,
-            "wall_s": round(wall, 1)} | digests(entry)
+            "wall_s": round(wall, 1)} | keys
 
 
 def _catalog_lighting(name: str) -> str:
@@ -111,12 +112,13 @@ def main(argv=None) -> int:
             if a.write_only or (a.only and e["name"] not in a.only):
                 continue
             path = os.path.join(PARTS, e["name"] + ".json")
+            keys = digests(e)
             if not a.fresh and os.path.exists(path):
                 with open(path) as f:
                     old = json.load(f)
-                if all(old.get(k) == v for k, v in digests(e).items()):
+                if all(old.get(k) == v for k, v in keys.items()):
                     continue
-            part = measure(e, tmp, commit)
+            part = measure(e, tmp, commit, keys)
             with open(path + ".tmp", "w") as f:
                 json.dump(part, f, indent=1)
             os.replace(path + ".tmp", path)

@@ -1,6 +1,8 @@
-"""SHA-256 of the real-time port's generated fragment shader for every catalogue scene at its
-reference resolution (the port's default settings): two commits whose lists are equal draw the
-same program, so a figure measured on one holds for the other.
+"""SHA-256 of what the real-time port draws for every catalogue scene at its reference
+resolution (the port's default settings): the generated fragment shader and the data it reads
+(every texture's texels and every uniform; values are data, not code). Two commits whose lists
+are equal draw the same program on the same data, so a figure measured on one holds for the
+other.
 
 Usage: python scripts/shader_hashes.py            (one line per scene: name and digest)
 """
@@ -16,11 +18,19 @@ sys.path.insert(0, ROOT)
 
 
 def shader_digest(scene: str, resolution) -> str:
-    """SHA-256 of the port's fragment shader (GLSL 330, default settings) for a scene file."""
+    """SHA-256 of the port's fragment shader (GLSL 330, default settings) for a scene file and of
+    the textures and uniforms it reads."""
+    import numpy as np
     from mitsuba_fabric.realtime.scene_data import load
     from mitsuba_fabric.realtime.shader import ShaderSource
     _, data = load(scene, tuple(resolution))
-    return hashlib.sha256(ShaderSource(data).fragment("gl330").encode()).hexdigest()
+    src = ShaderSource(data)
+    h = hashlib.sha256(src.fragment("gl330").encode())
+    for t in src.textures:
+        h.update(f"{t.name} {t.kind} {t.data.shape} {t.entries}".encode())
+        h.update(np.ascontiguousarray(t.data).tobytes())
+    h.update(json.dumps(src.uniforms(), sort_keys=True, default=str).encode())
+    return h.hexdigest()
 
 
 def main() -> int:

@@ -298,6 +298,10 @@ def study_scene(entry, index: int, *, trials=50, alpha=0.01, names=None, ref_dir
             f"{p['z']:.1f} ({p['best_scale']}) vs critical {p['crit']:.1f}"
             + ("" if st["reached"] else f" -- below the {POWER_MARGIN} margin at every setting tried"))
     spps = list(FA_SPPS) + ([int(meta["spp"])] if int(meta["spp"]) not in FA_SPPS else [])
+    last_seed = SEED0 + SEED_STRIDE * index + trials - 1
+    if last_seed >= C.REFERENCE_SEED_MIN or trials > SEED_STRIDE:
+        # refused before anything is rendered
+        raise ValueError(f"seed {last_seed} would reach the reference seeds or another scene's: use fewer trials")
     t0 = time.perf_counter()
     cand = RG.Candidate(entry, crop)
     load_s = time.perf_counter() - t0
@@ -307,8 +311,6 @@ def study_scene(entry, index: int, *, trials=50, alpha=0.01, names=None, ref_dir
     for t in range(trials):
         spp = spps[t % len(spps)]
         seed = SEED0 + SEED_STRIDE * index + t
-        if seed >= C.REFERENCE_SEED_MIN or t >= SEED_STRIDE:
-            raise ValueError(f"seed {seed} would reach the reference seeds or another scene's: use fewer trials")
         ts = time.perf_counter()
         which = t % len(refs)
         r = RG.honest_check(entry, ref_dir, seed=seed, spp=spp, passes=passes_for(spp), alpha=alpha,
