@@ -416,3 +416,18 @@ def test_study_trial_seeds_stay_below_the_reference_seeds():
         return max(OV.SEED0 + stride * (len(ENTRIES) - 1) + 49, OV.DEFECT_SEED + stride * (len(ENTRIES) - 1))
     assert last_seed(OV.SEED_STRIDE) < C.REFERENCE_SEED_MIN and OV.SEED_STRIDE >= 50
     assert last_seed(500) >= C.REFERENCE_SEED_MIN
+
+
+def test_merge_json_takes_several_parts_after_one_flag(tmp_path):
+    """``--merge-json a.json b.json`` (a shell glob) merges both parts, as docs/validation.md says."""
+    from mitsuba_fabric.cli import main
+    names = [e.name for e in ENTRIES]
+    paths = []
+    for name, cmd in ((names[0], "a"), (names[1], "b")):
+        paths.append(tmp_path / f"{cmd}.json")
+        paths[-1].write_text(json.dumps(_part(name, cmd)))
+    out = tmp_path / "v.md"
+    rc = main(["regression", "--validation-report", str(out), "--merge-json", *map(str, paths)])
+    text = out.read_text()
+    assert rc == 1 and "`a`" in text and "`b`" in text            # 1: the other scenes are not measured
+    assert f"| {names[0]} |" in text and f"| {names[1]} |" in text
