@@ -3,7 +3,9 @@
     python benchmarks/compile_time.py [--scenes default lampas ...] [--resolution 64 48] [--spp 4]
                                       [--code PATH] [--markdown]
 
-For each scene of ``scenes/*.xml`` (or those named), two child processes render it at the given
+For each bundled scene (``scenes/*.xml``, ``scenes/reference/*.xml``, ``scenes/conformance/*.xml``,
+named ``default``, ``reference/lampas``, ``conformance/metal_spot``; or those named), two child
+processes render it at the given
 resolution and spp with ``fabric_path`` through :func:`mitsuba_fabric.jobs.render.load_scene`:
 
 * **cold**: ``HOME`` pointing at an empty folder, so Dr.Jit's kernel cache (``~/.drjit``) is
@@ -79,9 +81,26 @@ def cpu_name() -> str:
     return platform.processor() or "unknown CPU"
 
 
+#: folders of bundled scenes, in the order the table lists them
+SCENE_FOLDERS = ("", "reference", "conformance")
+
+
+def scene_name(path: str) -> str:
+    """``default`` for scenes/default.xml, ``reference/lampas`` for scenes/reference/lampas.xml."""
+    rel = os.path.relpath(path, os.path.join(ROOT, "scenes"))
+    return os.path.splitext(rel)[0].replace(os.sep, "/")
+
+
+def bundled_scenes() -> dict:
+    """Every bundled scene by name, in table order."""
+    paths = [p for folder in SCENE_FOLDERS
+             for p in sorted(glob.glob(os.path.join(ROOT, "scenes", folder, "*.xml")))]
+    return {scene_name(p): p for p in paths}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenes", nargs="*", help="scene names in scenes/ (default: all)")
+    ap.add_argument("--scenes", nargs="*", help="bundled scene names: default, reference/lampas, ... (default: all)")
     ap.add_argument("--resolution", nargs=2, type=int, default=(64, 48), metavar=("W", "H"))
     ap.add_argument("--spp", type=int, default=4)
     ap.add_argument("--code", default=ROOT, help="checkout whose package the children import")
@@ -92,9 +111,9 @@ def main(argv=None):
     code = os.path.abspath(a.code)
     if not os.path.isdir(os.path.join(code, "mitsuba_fabric")):
         raise SystemExit(f"compile_time: --code {a.code}: no mitsuba_fabric package there")
-    paths = sorted(glob.glob(os.path.join(ROOT, "scenes", "*.xml")))
+    known = bundled_scenes()
+    paths = list(known.values())
     if a.scenes:
-        known = {os.path.splitext(os.path.basename(p))[0]: p for p in paths}
         missing = [s for s in a.scenes if s not in known]
         if missing:
             raise SystemExit(f"compile_time: unknown scene(s) {missing}; known: {', '.join(known)}")
@@ -106,13 +125,15 @@ def main(argv=None):
         with tempfile.TemporaryDirectory(prefix="compile_time_home_") as home:
             cold = run_child(code, home, p, a.resolution, a.spp)
             warm = run_child(code, home, p, a.resolution, a.spp)
-        rows.append((os.path.splitext(os.path.basename(p))[0], cold, warm))
+        rows.append((scene_name(p), cold, warm))
         if not a.markdown:
             print(f"{rows[-1][0]:18s} cold {cold['wall_s']:7.1f} s  {cold['kernels']:4d} kernels  "
                   f"{cold['ir_ops']:8d} IR ops  LLVM {cold['llvm_s']:6.1f} s  peak {cold['peak_rss_mb']:6.0f} MB  "
                   f"| warm {warm['wall_s']:6.1f} s | compile {cold['wall_s'] - warm['wall_s']:6.1f} s", flush=True)
     head = (f"code {commit}{dirty}, {cpu_name()}, {os.cpu_count()} cores; {a.resolution[0]}x{a.resolution[1]}, "
             f"{a.spp} spp, llvm_ad_rgb; `python benchmarks/compile_time.py"
+            f" --resolution {a.resolution[0]} {a.resolution[1]} --spp {a.spp}"
+            f"{' --scenes ' + ' '.join(a.scenes) if a.scenes else ''}"
             f"{' --code ' + a.code if code != ROOT else ''}`")
     if a.markdown:
         print(head + "\n")
