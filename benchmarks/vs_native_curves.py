@@ -2,6 +2,7 @@
 
     python benchmarks/vs_native_curves.py [--yarns 128] [--resolution 192] [--spp 16] [--repeats 3]
                                           [--samples-per-pass N] [--only fabric|curves]
+                                          [--markdown]
 
 A plain weave of N x N yarns (3 plies x 6 fibres, ply orbit 0.22 mm, fibre orbit 0.09 mm, fibre
 radius 0.07 mm, ply twist 0.5 turn/mm S, fibre twist 1.25 turn/mm Z, crimp 0.38 mm, spacing 1 mm),
@@ -15,7 +16,8 @@ at the centre, fov 40, max_depth 4, rendered
 each in its own process (peak RSS is per process), one warm-up render (kernel compilation, BVH)
 then ``--repeats`` timed renders; prints the median µs per sample (wall clock, and process CPU
 time over all threads: the steadier figure on a shared machine), peak RSS, the time ratios and
-both image means. The images differ by the geometric difference of the two models: curves have round
+both image means; ``--markdown`` also prints the run as a row of the table in
+docs/performance.md (the commit, CPU and load average in its first cell). The images differ by the geometric difference of the two models: curves have round
 sections normal to the curve (the field's sections are vertical), their radius is the equal-area
 radius (no difference here: round yarns, no compression), the curve passes through the sampled
 axis only to O(h^4), and the field is traced to a hit threshold; so the means agree to a few per
@@ -134,6 +136,8 @@ def main():
     ap.add_argument("--wave-samples", type=int, default=0,
                     help="fabric_path's wave_samples (most samples traced at once); 0: its default")
     ap.add_argument("--only", choices=["fabric", "curves"], help="run one side only")
+    ap.add_argument("--markdown", action="store_true",
+                    help="also print the run as a row of the table in docs/performance.md")
     ap.add_argument("--worker", choices=["fabric", "curves"], help=argparse.SUPPRESS)
     ap.add_argument("--worker-scene", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -174,6 +178,40 @@ def main():
         print(f"  time ratio fabric / curves: {f['us_per_sample'] / c['us_per_sample']:.2f}x wall, "
               f"{f['cpu_us_per_sample'] / c['cpu_us_per_sample']:.2f}x CPU time   "
               f"image mean difference {(f['mean'] - c['mean']) / c['mean'] * 100:+.2f} %")
+    if args.markdown:
+        print(markdown_row(args, results))
+
+
+def markdown_row(args, results) -> str:
+    """The run as a row of docs/performance.md's table (a side not run is a dash)."""
+    from mitsuba_fabric.jobs.provenance import git_commit, machine
+    options = [f"--{k.replace('_', '-')} {getattr(args, k)}" for k in ("samples_per_pass", "wave_samples")
+               if getattr(args, k)] + [f"--repeats {args.repeats}"] + (["--only " + args.only] if args.only else [])
+    commit = git_commit() or "unknown"
+    label = (f"main at {commit[:7]}{' (uncommitted changes)' if commit.endswith('-dirty') else ''}, {machine()}"
+             f"{', ' + _simd() if _simd() else ''}, load average {os.getloadavg()[0]:.1f} (`{' '.join(options)}`)")
+    f, c = results.get("fabric"), results.get("curves")
+
+    def cell(r, fmt):
+        return fmt(r) if r else "–"
+    times = [cell(r, lambda r: f"{r['us_per_sample']:.2f} ({r['cpu_us_per_sample']:.2f})") for r in (f, c)]
+    ratio = (f"{f['us_per_sample'] / c['us_per_sample']:.2f}× ({f['cpu_us_per_sample'] / c['cpu_us_per_sample']:.2f}×)"
+             if f and c else "–")
+    rss = " / ".join(cell(r, lambda r: f"{r['peak_rss'] / 1e9:.2f}") for r in (f, c)) + " GB"
+    means = " / ".join(cell(r, lambda r: f"{r['mean']:.4f}") for r in (f, c))
+    if f and c:
+        means += f" ({(f['mean'] - c['mean']) / c['mean'] * 100:+.2f} %)"
+    return f"| {label} | {times[0]} | {times[1]} | {ratio} | {rss} | {means} |"
+
+
+def _simd() -> str:
+    """The widest x86 vector extension the CPU has (Dr.Jit's LLVM packets follow it)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((ln.split(":", 1)[1].split() for ln in f if ln.startswith("flags")), [])
+    except OSError:
+        return ""
+    return "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else ""
 
 
 if __name__ == "__main__":
