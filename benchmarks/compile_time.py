@@ -129,7 +129,7 @@ def main(argv=None):
         if not a.markdown:
             print(f"{rows[-1][0]:18s} cold {cold['wall_s']:7.1f} s  {cold['kernels']:4d} kernels  "
                   f"{cold['ir_ops']:8d} IR ops  LLVM {cold['llvm_s']:6.1f} s  peak {cold['peak_rss_mb']:6.0f} MB  "
-                  f"| warm {warm['wall_s']:6.1f} s | compile {cold['wall_s'] - warm['wall_s']:6.1f} s", flush=True)
+                  f"| warm {warm['wall_s']:6.1f} s ({warm['kernels']} compiled) | compile {cold['wall_s'] - warm['wall_s']:6.1f} s", flush=True)
     head = (f"code {commit}{dirty}, {cpu_name()}, {os.cpu_count()} cores; {a.resolution[0]}x{a.resolution[1]}, "
             f"{a.spp} spp, llvm_ad_rgb; `python benchmarks/compile_time.py"
             f" --resolution {a.resolution[0]} {a.resolution[1]} --spp {a.spp}"
