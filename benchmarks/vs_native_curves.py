@@ -2,7 +2,7 @@
 
     python benchmarks/vs_native_curves.py [--yarns 128] [--resolution 192] [--spp 16] [--repeats 3]
                                           [--samples-per-pass N] [--only fabric|curves]
-                                          [--markdown]
+                                          [--markdown] [--code PATH]
 
 A plain weave of N x N yarns (3 plies x 6 fibres, ply orbit 0.22 mm, fibre orbit 0.09 mm, fibre
 radius 0.07 mm, ply twist 0.5 turn/mm S, fibre twist 1.25 turn/mm Z, crimp 0.38 mm, spacing 1 mm),
@@ -17,7 +17,8 @@ each in its own process (peak RSS is per process), one warm-up render (kernel co
 then ``--repeats`` timed renders; prints the median µs per sample (wall clock, and process CPU
 time over all threads: the steadier figure on a shared machine), peak RSS, the time ratios and
 both image means; ``--markdown`` also prints the run as a row of the table in
-docs/performance.md (the commit, CPU and load average in its first cell). The images differ by the geometric difference of the two models: curves have round
+docs/performance.md (the commit, CPU and load average in its first cell); ``--code PATH`` renders the
+fabric side with the package of another checkout (a before row on the same machine). The images differ by the geometric difference of the two models: curves have round
 sections normal to the curve (the field's sections are vertical), their radius is the equal-area
 radius (no difference here: round yarns, no compression), the curve passes through the sampled
 axis only to O(h^4), and the field is traced to a hit threshold; so the means agree to a few per
@@ -117,7 +118,9 @@ def run_worker(kind, path, args):
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", kind, "--worker-scene", path,
            "--spp", str(args.spp), "--resolution", str(args.resolution), "--repeats", str(args.repeats),
            "--variant", args.variant]
-    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    # the fabric side imports the package of --code (the curves side is this checkout's, always)
+    env = dict(os.environ, PYTHONPATH=args.code) if kind == "fabric" and args.code else None
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env).stdout
     # (the last JSON object: with samples_per_pass Mitsuba also logs warnings on stdout)
     line = [line for line in out.splitlines() if "{" in line][-1]
     return json.loads(line[line.index("{"):])
@@ -138,9 +141,15 @@ def main():
     ap.add_argument("--only", choices=["fabric", "curves"], help="run one side only")
     ap.add_argument("--markdown", action="store_true",
                     help="also print the run as a row of the table in docs/performance.md")
+    ap.add_argument("--code", help="a checkout whose package renders the fabric side (an older commit, for a "
+                                   "before row on the same machine); default: this checkout")
     ap.add_argument("--worker", choices=["fabric", "curves"], help=argparse.SUPPRESS)
     ap.add_argument("--worker-scene", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.code:
+        args.code = os.path.abspath(args.code)
+        if not os.path.isdir(os.path.join(args.code, "mitsuba_fabric")):
+            raise SystemExit(f"vs_native_curves: --code {args.code}: no mitsuba_fabric package there")
     if args.worker:
         return worker(args)
     import mitsuba_fabric as mf
@@ -187,7 +196,12 @@ def markdown_row(args, results) -> str:
     from mitsuba_fabric.jobs.provenance import git_commit, machine
     options = [f"--{k.replace('_', '-')} {getattr(args, k)}" for k in ("samples_per_pass", "wave_samples")
                if getattr(args, k)] + [f"--repeats {args.repeats}"] + (["--only " + args.only] if args.only else [])
-    commit = git_commit() or "unknown"
+    if args.code:
+        options.append("--code <before>")
+        commit = subprocess.run(["git", "-C", args.code, "rev-parse", "HEAD"], capture_output=True,
+                                text=True).stdout.strip() or "unknown"
+    else:
+        commit = git_commit() or "unknown"
     label = (f"main at {commit[:7]}{' (uncommitted changes)' if commit.endswith('-dirty') else ''}, {machine()}"
              f"{', ' + _simd() if _simd() else ''}, load average {os.getloadavg()[0]:.1f} (`{' '.join(options)}`)")
     f, c = results.get("fabric"), results.get("curves")
