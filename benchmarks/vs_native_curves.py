@@ -202,8 +202,9 @@ def markdown_row(args, results) -> str:
                                 text=True).stdout.strip() or "unknown"
     else:
         commit = git_commit() or "unknown"
+    simd = _simd()
     label = (f"main at {commit[:7]}{' (uncommitted changes)' if commit.endswith('-dirty') else ''}, {machine()}"
-             f"{', ' + _simd() if _simd() else ''}, load average {os.getloadavg()[0]:.1f} (`{' '.join(options)}`)")
+             f"{', ' + simd if simd else ''}, load average {os.getloadavg()[0]:.1f} (`{' '.join(options)}`)")
     f, c = results.get("fabric"), results.get("curves")
 
     def cell(r, fmt):
