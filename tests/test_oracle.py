@@ -664,3 +664,45 @@ def test_cli_crop_and_a_finer_candidate(files, tmp_path, capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "X,Y,W,H" in err, err
+
+
+def test_subpixel_shift_found_by_the_gradient_test():
+    """A candidate shifted by a quarter of a pixel (a camera or sampling offset) differs from the
+    reference by opposite signs on the two sides of every edge: block means cancel it and one
+    pixel's difference stays in its noise, the projection on the reference's gradient finds it."""
+    rng = np.random.default_rng(27)
+    t = 0.05 + fabric()[:32, :32]
+    ref = _mc_render(t, 1024, 32, rng)
+    shifted = _mc_render(0.05 + fabric(dx=0.25)[:32, :32], 16, 4, rng)
+    rep = C.compare_images(shifted, ref, metrics=["ztest"])
+    failed = {c.name for c in rep.failed_checks}
+    assert failed == {"ztest_gradient_p_value_min"}, failed
+    assert C.compare_images(_mc_render(t, 16, 4, rng), ref, metrics=["ztest"]).passed
+    # without the gradient test (per-pixel scale only, as for a non-box filter) it goes through
+    assert C.compare_images(shifted, ref, metrics=["ztest"], scales=(1,)).passed
+
+
+def _gradient_z(rng, trials, *, drop_candidate_variance=False):
+    """The gradient test's statistics over honest synthetic pairs: skewed 16-spp candidates, a
+    256-spp reference, every channel the same noise (a pixel's channels share paths)."""
+    from mitsuba_fabric.oracle.multiscale import gradient_test
+    t = 0.05 + fabric()[:24, :24, :1]
+    zs = []
+    for _ in range(trials):
+        ref, cand = _mc_render(t, 256, 16, rng), _mc_render(t, 16, 4, rng)
+        rgb = lambda a: np.repeat(a, 3, axis=-1)  # noqa: E731
+        vc = None if drop_candidate_variance else rgb(np.maximum(cand["variance"], ref["variance"] * 16))
+        res = gradient_test(rgb(cand["rgb"]), rgb(ref["rgb"]), rgb(ref["variance"]), 15, vc, 15, alpha=0.01)
+        zs += np.ravel(res["z"])[::3].tolist()            # one channel per pair: the others repeat it
+    return np.array(zs)
+
+
+def test_gradient_test_is_calibrated_and_its_planted_defect_is_not():
+    """Honest pairs: the projections are centred and their spread at most 1 (the estimated variance
+    over-covers the gradient's own noise); with the candidate's variance left out of the
+    denominator (the planted defect) the spread is far above 1."""
+    rng = np.random.default_rng(28)
+    z = _gradient_z(rng, 150)
+    assert abs(z.mean()) < 4 * 1.0 / math.sqrt(len(z)) and 0.8 < z.std() < 1.08, (z.mean(), z.std())
+    planted = _gradient_z(rng, 150, drop_candidate_variance=True)
+    assert planted.std() > 1.5, planted.std()

@@ -62,7 +62,7 @@ def test_scales_larger_than_the_image_are_skipped():
     rng = np.random.default_rng(4)
     cand, ref, var, dof = _pair(rng, shape=(8, 8, 3))
     labels = [s["label"] for s in _test(cand, ref, var, dof)["scales"]]
-    assert labels == ["1x1", "2x2", "4x4", "8x8", "image"]
+    assert labels == ["1x1", "2x2", "4x4", "8x8", "image", "gradient"]
 
 
 @pytest.mark.parametrize("k,n", [(0, 20), (1, 20), (5, 100), (20, 20)])

@@ -387,8 +387,15 @@ def test_report_parts_merge_in_catalogue_order_and_a_miss_fails():
     results, skipped = OV.merge_parts([a, aov], names[:2])
     s = OV.summarise(results, 0.01)
     assert s["defects_passed"] and s["by_image"] == 1 and s["aov_only"] == [("colour_shift_5pct", names[0])]
-    assert f"by the AOV checks only: colour_shift_5pct on {names[0]}" in OV.markdown(results, skipped, alpha=0.01,
-                                                                                    parts=[a, aov])
+    text = OV.markdown(results, skipped, alpha=0.01, parts=[a, aov])
+    assert f"by the AOV checks only: colour_shift_5pct on {names[0]}" in text
+    assert s["not_by_image"] == [("colour_shift_5pct", names[0])] and "not by the image even there" in text
+    # ... and one the image flags at the full frame is named as such
+    aov["results"][0]["defects"][0]["full_frame"] = dict(aov["results"][0]["defects"][0], flagged_by=["ztest[1x1]"])
+    s = OV.summarise(OV.merge_parts([a, aov], names[:2])[0], 0.01)
+    assert s["by_image_full_frame"] == [("colour_shift_5pct", names[0])] and not s["not_by_image"]
+    assert f"the image flags colour_shift_5pct on {names[0]}" in OV.markdown(*OV.merge_parts([a, aov], names[:2]),
+                                                                             alpha=0.01, parts=[a, aov])
     with pytest.raises(ValueError, match="two parts"):
         OV.merge_parts([a, _part(names[1], "again")], names)
     s = OV.summarise(OV.merge_parts([a, _part(names[0], "b", failures=3, flagged=False)], names)[0], 0.01)

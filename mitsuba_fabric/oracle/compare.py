@@ -23,7 +23,7 @@ import numpy as np
 
 from .. import imageio as mio
 from . import metrics as M
-from .multiscale import DEFAULT_SCALES, VARIANCE_MODES, candidate_variance, model_ztest
+from .multiscale import DEFAULT_SCALES, VARIANCE_MODES, candidate_variance, independent_pixels, model_ztest
 from .ztest import variance_of_mean_from_moments
 
 __all__ = [
@@ -559,6 +559,7 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
                 ms = model_ztest(c_z, r_z, rv if rv is not None else np.zeros(shape), rdof, mode=mode,
                                  reference_spp=r_spp, candidate_spp=c_spp, own_variance=cv, own_dof=cdof,
                                  extra_variance=qv if (c_png or r_png) else None, scales=sc,
+                                 gradient=independent_pixels(sc),
                                  alpha=th["ztest_alpha"], rel_tol=th["ztest_rel_tol"],
                                  abs_var_floor=th["ztest_abs_var_floor"],
                                  pixel_max_fail_fraction=th["ztest_max_fail_fraction"])
@@ -589,9 +590,9 @@ def compare_images(cand: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]
             }
             if th["ztest_max_fail_fraction"] > 0:
                 notes.append(f"per-pixel Z-test tolerates {px['allowed_failures']} failed tests")
-            if len(sc) == 1:
+            if not independent_pixels(sc):
                 notes.append("Z-test per pixel only: a reconstruction filter other than box correlates "
-                             "neighbouring pixels, so block means cannot be pooled")
+                             "neighbouring pixels, so block means cannot be pooled nor the gradient test run")
             maps["ztest_failed"] = px["failed_map"]
 
     # --- numeric and perceptual metrics. With the Z-test available they are reported but do not

@@ -12,6 +12,18 @@ reconstruction filter (``<rfilter type="box"/>``) and the independent sampler, w
 scene uses; with a wider filter neighbouring pixels share samples, the block variance is
 underestimated, and :func:`multiscale_ztest` must be called with ``scales=(1,)``.
 
+Sub-pixel shifts: a candidate displaced by a fraction of a pixel (a camera or sampling offset)
+differs from the reference by about ``delta . grad(reference)``: positive on one side of every
+edge, negative on the other, so block means cancel it and a pixel's difference stays inside its
+noise. The *gradient* test projects the difference onto the reference's own image gradient
+(central differences, per axis and channel, summed over pixels), ``T = sum (c - r) g / sqrt(sum
+g^2 v)`` with ``v`` the pixels' variance of the difference, and tests the projections (x and y,
+per channel: a pixel's channels share paths, so their noise is correlated) as one more scale. Under the null hypothesis its mean is zero even though ``g`` carries the
+reference's noise: ``g`` at a pixel holds only its neighbours' noise, and the products of
+neighbouring noises cancel in the sum (central differences telescope), and ``sum g^2 v``
+over-estimates its variance by the noise in ``g^2`` (conservative). It needs independent pixels,
+as the block scales do.
+
 Degrees of freedom: a pixel's variance estimate has ``dof`` degrees of freedom (passes - 1); the
 variance of a block mean is a sum of such estimates, whose effective dof follows
 Welch-Satterthwaite: nu = (sum v_i)^2 / sum(v_i^2 / nu_i). The family-wise level ``alpha`` is split
@@ -42,6 +54,20 @@ from .ztest import sidak_alpha, ztest
 
 #: Default block sizes: 1 = per pixel, 0 = the whole image (one block).
 DEFAULT_SCALES = (1, 2, 4, 8, 16, 0)
+#: Label of the gradient (sub-pixel shift) test among the scales.
+GRADIENT = "gradient"
+
+
+def independent_pixels(scales) -> bool:
+    """Whether a Z-test over these scales treats pixels as independent (block means, and then the
+    gradient test too): anything beyond the per-pixel scale alone (which a caller asks for when
+    the reconstruction filter correlates neighbouring pixels)."""
+    return tuple(int(b) for b in scales) != (1,)
+
+
+def family_size(scales, gradient: bool) -> int:
+    """Members of the multi-scale family the level ``alpha`` is split over (Šidák)."""
+    return len(scales) + (1 if gradient else 0)
 VARIANCE_MODES = ("robust", "reference", "own", "none")
 
 #: Why the degrees of freedom are capped by the sample count.
@@ -78,8 +104,8 @@ def candidate_variance(mode, reference_variance, reference_dof=None, *, referenc
 
 def model_ztest(candidate, reference, reference_variance, reference_dof=None, *, mode="robust",
                 reference_spp=None, candidate_spp=None, own_variance=None, own_dof=None,
-                extra_variance=None, scales=DEFAULT_SCALES, alpha: float = 0.01, rel_tol: float = 1e-3,
-                abs_var_floor: float = 1e-10, pixel_max_fail_fraction: float = 0.0) -> dict:
+                extra_variance=None, scales=DEFAULT_SCALES, gradient: bool | None = None, alpha: float = 0.01,
+                rel_tol: float = 1e-3, abs_var_floor: float = 1e-10, pixel_max_fail_fraction: float = 0.0) -> dict:
     """:func:`multiscale_ztest` with the candidate's variance from :func:`candidate_variance`.
 
     In the ``"reference"`` and ``"robust"`` modes the candidate's variance is an estimate made from
@@ -89,7 +115,7 @@ def model_ztest(candidate, reference, reference_variance, reference_dof=None, *,
     result carries ``"mode"``."""
     vc, cdof = candidate_variance(mode, reference_variance, reference_dof, reference_spp=reference_spp,
                                   candidate_spp=candidate_spp, own_variance=own_variance, own_dof=own_dof)
-    kw = dict(scales=scales, alpha=alpha, rel_tol=rel_tol, abs_var_floor=abs_var_floor,
+    kw = dict(scales=scales, gradient=gradient, alpha=alpha, rel_tol=rel_tol, abs_var_floor=abs_var_floor,
               pixel_max_fail_fraction=pixel_max_fail_fraction,
               sample_count=None if candidate_spp is None or mode == "none" else candidate_spp)
     rv = np.asarray(reference_variance, np.float64)
@@ -133,7 +159,7 @@ def pool(mean, var, dof, b: int):
 
 def multiscale_ztest(candidate, reference, reference_variance, reference_dof=None,
                      candidate_variance=None, candidate_dof=None, *, scales=DEFAULT_SCALES,
-                     alpha: float = 0.01, rel_tol: float = 1e-3, abs_var_floor: float = 1e-10,
+                     gradient: bool | None = None, alpha: float = 0.01, rel_tol: float = 1e-3, abs_var_floor: float = 1e-10,
                      pixel_max_fail_fraction: float = 0.0, sample_count: float | None = None) -> dict:
     """Z-tests of ``candidate`` against ``reference`` (H x W x C) on pixels and on block means.
 
@@ -142,6 +168,9 @@ def multiscale_ztest(candidate, reference, reference_variance, reference_dof=Non
     ``pixel_max_fail_fraction`` tolerates that fraction of failed per-pixel tests (scale 1 only).
     ``sample_count`` (the candidate's spp): the statistic of a b x b block is referred to Student's
     t with at most ``b^2 * sample_count - 1`` degrees of freedom (see :data:`SKEW_NOTE`).
+    ``gradient``: also the gradient test of sub-pixel shifts (see the module docstring; labelled
+    :data:`GRADIENT`, x and y per channel), one more member of the family; None: with independent
+    pixels (:func:`independent_pixels`).
     Returns ``{"passed", "alpha", "scales": [{scale, n_tests, n_failed, max_abs_z, worst,
     passed, failed_map}]}``; ``failed_map`` is an H' x W' bool array per scale.
     """
@@ -150,8 +179,10 @@ def multiscale_ztest(candidate, reference, reference_variance, reference_dof=Non
     if c.shape != r.shape:
         raise ValueError(f"candidate shape {c.shape} != reference shape {r.shape}")
     scales = [int(s) for s in scales]
+    gradient = independent_pixels(scales) if gradient is None else bool(gradient)
     scales = [s for s in scales if s == 0 or (s <= c.shape[0] and s <= c.shape[1])]
-    a_scale = sidak_alpha(alpha, len(scales))
+    gradient = gradient and min(c.shape[0], c.shape[1]) >= 3
+    a_scale = sidak_alpha(alpha, family_size(scales, gradient))
     vc = np.zeros_like(r) if candidate_variance is None else np.broadcast_to(
         np.asarray(candidate_variance, np.float64), r.shape)
     out = []
@@ -179,7 +210,63 @@ def multiscale_ztest(candidate, reference, reference_variance, reference_dof=Non
                     "alpha_per_test": d["alpha_per_test"], "max_abs_z": d["max_abs_z"],
                     "p_value_min": res.p_value_min, "worst": worst, "passed": ok,
                     "failed_map": d["failed"].any(axis=-1) if d["failed"].ndim == 3 else d["failed"]})
+    if gradient:
+        res = gradient_test(c, r, reference_variance, reference_dof, vc if candidate_variance is not None else None,
+                            candidate_dof, alpha=a_scale, rel_tol=rel_tol, abs_var_floor=abs_var_floor)
+        passed &= res["passed"]
+        out.append(res)
     return {"passed": bool(passed), "alpha": alpha, "alpha_per_scale": a_scale, "scales": out}
+
+
+def _central_gradient(a: np.ndarray, axis: int) -> np.ndarray:
+    """Half the difference of the two neighbours along ``axis`` (0 at the first and last row or
+    column, which have one neighbour only)."""
+    g = np.zeros_like(a)
+    inner = [slice(None)] * a.ndim
+    inner[axis] = slice(1, -1)
+    hi, lo = list(inner), list(inner)
+    hi[axis], lo[axis] = slice(2, None), slice(None, -2)
+    g[tuple(inner)] = 0.5 * (a[tuple(hi)] - a[tuple(lo)])
+    return g
+
+
+def gradient_test(candidate, reference, reference_variance, reference_dof=None, candidate_variance=None,
+                  candidate_dof=None, *, alpha: float, rel_tol: float = 1e-3, abs_var_floor: float = 1e-10) -> dict:
+    """The gradient test of a sub-pixel shift (see the module docstring): the difference projected
+    onto the reference's central-difference gradient along x and along y, per channel, each
+    divided by its standard deviation: 2 x channels tests, Šidák-corrected at ``alpha``; the variance is that of the
+    per-pixel test (both images' variances and the same floors), its dof by Welch-Satterthwaite
+    over the pixels. Returns an entry of :func:`multiscale_ztest`'s ``scales``."""
+    c = np.asarray(candidate, np.float64)
+    r = np.asarray(reference, np.float64)
+    vr = np.broadcast_to(np.asarray(reference_variance, np.float64), r.shape)
+    vc = np.zeros_like(r) if candidate_variance is None else np.broadcast_to(
+        np.asarray(candidate_variance, np.float64), r.shape)
+    floor = (rel_tol * np.abs(r)) ** 2 + abs_var_floor
+    e = c - r
+    # per channel: the channels of a pixel share their paths, so their noise is correlated and a
+    # sum over channels would have more variance than the sum of theirs; pixels are independent
+    axes = (0, 1)
+    num, var, dof = [], [], []
+    for axis in (1, 0):                           # x (columns), then y (rows)
+        g = _central_gradient(r, axis)
+        g2 = g * g
+        num.append(np.sum(e * g, axis=axes))
+        parts = [(g2 * vr, reference_dof), (g2 * vc, candidate_dof), (g2 * floor, None)]
+        v = sum(np.sum(p, axis=axes) for p, _ in parts)
+        den = sum(np.sum(p * p / np.broadcast_to(np.asarray(d, np.float64), r.shape), axis=axes)
+                  for p, d in parts if d is not None)
+        var.append(v)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dof.append(np.where(den > 0, v * v / np.where(den > 0, den, 1.0), np.inf))
+    num, var = np.array(num), np.array(var)
+    res = ztest(num, np.zeros_like(num), var, None, alpha=alpha,
+                reference_dof=np.maximum(np.array(dof), 1.0), rel_tol=0.0, abs_var_floor=0.0)
+    d = res.details
+    return {"scale": GRADIENT, "label": GRADIENT, "n_tests": d["n_tests"], "n_failed": d["n_failed"],
+            "allowed_failures": d["allowed_failures"], "alpha_per_test": d["alpha_per_test"],
+            "max_abs_z": d["max_abs_z"], "p_value_min": res.p_value_min, "worst": d["worst"],
+            "passed": bool(res.passed), "z": np.asarray(d["z"]).tolist(), "failed_map": None}
 
 
 def summary_line(result: dict) -> str:

@@ -24,7 +24,9 @@ Per reference scene, in this order:
    per comparison, so the count over n trials is at most Binomial(n, alpha); the study passes
    when the total does not exceed that distribution's 95 % quantile (:func:`binomial_upper`).
 3. **Planted defects** (:data:`.regression.DEFECTS`): every defect on the scene if it can change
-   it, at the detection settings, one seed, with the check that flagged it and its value.
+   it, at the detection settings, one seed, with the check that flagged it and its value; a defect
+   the image's Z-test did not flag there (the AOV checks alone, or nothing) is tried again on the
+   full frame at the same spp and seed, since a port's image is judged at its full frame too.
 
 ``mitsuba-fabric regression --validation-report docs/validation.md`` runs it and writes the section
 "Oracle: false alarms and planted defects" of that file; ``--json`` keeps a part's results and
@@ -43,7 +45,7 @@ import numpy as np
 
 from . import catalog as C
 from . import regression as RG
-from ...oracle.multiscale import DEFAULT_SCALES, binomial_interval, pool
+from ...oracle.multiscale import DEFAULT_SCALES, binomial_interval, family_size, independent_pixels, pool
 from ...oracle.ztest import DEFAULT_ABS_VAR_FLOOR, DEFAULT_REL_TOL, sidak_alpha, student_t_two_sided_p
 
 SECTION = "Oracle: false alarms and planted defects"
@@ -194,7 +196,8 @@ def colour_shift_power(ref_layers, ref_meta, crop, spp: int, passes: int, *, alp
     k = robust_inflation(passes, dof_r, (1.0 + shift) ** 2)
     vt = v * (1.0 + k * spp_r / spp)
     used = [int(s) for s in scales if s == 0 or (s <= h and s <= w)]
-    a_scale = sidak_alpha(alpha, len(used))
+    # (the oracle's family: these scales and, with independent pixels, its gradient test)
+    a_scale = sidak_alpha(alpha, family_size(used, independent_pixels(scales) and min(w, h) >= 3))
     out = []
     for b in used:
         rm, vm, nu = pool(r, vt, dof_r, b)
@@ -379,6 +382,16 @@ def study_scene(entry, index: int, *, trials=50, alpha=0.01, names=None, ref_dir
             log(f"  {name:18s} {entry.name:22s} {'flagged' if r['flagged'] else 'MISSED '} by "
                 f"{', '.join(r['flagged_by']) or '-'}; max|z| {row['max_abs_z']:.1f} ({row['max_abs_z_scale']}) "
                 f"{r['seconds']:.0f} s")
+        if not by_image(r):
+            # the image missed it in the window: a port's image is judged at its full frame too
+            rf = RG.defect_check(d, entry, ref_dir, full=True, seed=DEFECT_SEED + SEED_STRIDE * index, spp=dspp,
+                                 passes=dpasses, alpha=alpha)
+            rows[-1]["full_frame"] = _defect_row(name, rf)
+            if log:
+                log(f"  {name:18s} {entry.name:22s} full frame {rf['crop']}: "
+                    f"{'flagged by the image' if by_image(rf) else 'not by the image'} "
+                    f"({', '.join(rf['flagged_by']) or '-'}); max|z| {rows[-1]['full_frame']['max_abs_z']:.1f} "
+                    f"{rf['seconds']:.0f} s")
     settings = {k: st[k] for k in ("crop", "spp", "passes", "reached")} | {"power": st["power"],
                                                                             "reference_spp": int(meta["spp"])}
     return {"scene": entry.name, "settings": settings, "false_alarms": fa, "defects": rows,
@@ -398,6 +411,10 @@ def summarise(results: list[dict], alpha: float) -> dict:
             "missed": [(d["defect"], d["scene"]) for d in app if not d["flagged"]],
             "by_image": sum(by_image(d) for d in app),
             "aov_only": [(d["defect"], d["scene"]) for d in app if d["flagged"] and not by_image(d)],
+            "by_image_full_frame": [(d["defect"], d["scene"]) for d in app
+                                    if not by_image(d) and by_image(d.get("full_frame") or {"flagged_by": []})],
+            "not_by_image": [(d["defect"], d["scene"]) for d in app
+                             if not by_image(d) and not by_image(d.get("full_frame") or {"flagged_by": []})],
             "defects_passed": all(d["flagged"] for d in app)}
 
 
@@ -515,8 +532,12 @@ def markdown(results: list[dict], skipped: list[dict], *, alpha: float, parts: l
             continue
         pred = d.get("predicted")
         iz = _fmt(d.get("image_z"), "{:.1f}") + (f" ({pred['image_z']:.1f})" if pred and pred.get("image_z") else "")
+        full = d.get("full_frame")
+        by = (", ".join(d["flagged_by"]) or "–") + (
+            f"; full frame: {', '.join(full['flagged_by']) or '–'} (max abs z {full['max_abs_z']:.1f}, "
+            f"{full['max_abs_z_scale']})" if full else "")
         out.append(f"| {d['defect']} | {d['scene']} | {'yes' if d['flagged'] else '**NO**'} | "
-                   f"{', '.join(d['flagged_by']) or '–'} | {d['max_abs_z']:.1f} ({d['max_abs_z_scale']}) | {iz} | "
+                   f"{by} | {d['max_abs_z']:.1f} ({d['max_abs_z_scale']}) | {iz} | "
                    f"{_fmt(d['coverage_iou'], '{:.4f}')} | {_fmt(d['yarn_index_agreement'], '{:.4f}')} |")
     for sk in skipped:
         out.append(f"| (every defect) | {sk['scene']} | not measured: {sk['skipped']} | | | | | |")
@@ -526,6 +547,11 @@ def markdown(results: list[dict], skipped: list[dict], *, alpha: float, parts: l
             + f"; by the image alone (the Z-test, without the AOV checks): **{s['by_image']} / {s['applicable']}**"
             + (f"; by the AOV checks only: {', '.join(f'{a} on {b}' for a, b in s['aov_only'])}"
                if s["aov_only"] else "")
+            + (f". Tried again at the full frame (same spp and seed), the image flags "
+               f"{', '.join(f'{a} on {b}' for a, b in s['by_image_full_frame']) or 'none of them'}"
+               if s["aov_only"] or s["missed"] else "")
+            + (f"; not by the image even there: {', '.join(f'{a} on {b}' for a, b in s['not_by_image'])}"
+               if s["not_by_image"] else "")
             + (f". Median cost {np.median([d['seconds'] for d in app]):.0f} s per pair (a scene defect "
                "loads and compiles its own scene)." if app else "."), ""]
     return "\n".join(out) + "\n"
