@@ -381,6 +381,7 @@ def test_report_parts_merge_in_catalogue_order_and_a_miss_fails():
     _, skipped = OV.merge_parts([a, b], names)            # the rest of the catalogue: listed as not measured
     assert [s["scene"] for s in skipped] == names[2:]
     assert "**PASS**" in text and "**2 / 2**" in text and "image alone (the Z-test, without the AOV checks): **2 / 2**" in text
+    assert "AOVs: **PASS**" in text
     # a defect only the AOV checks saw is named (a port without AOVs would pass it)
     aov = _part(names[0], "c")
     aov["results"][0]["defects"][0]["flagged_by"] = ["aov:coverage_iou"]
@@ -390,10 +391,12 @@ def test_report_parts_merge_in_catalogue_order_and_a_miss_fails():
     text = OV.markdown(results, skipped, alpha=0.01, parts=[a, aov])
     assert f"by the AOV checks only: colour_shift_5pct on {names[0]}" in text
     assert s["not_by_image"] == [("colour_shift_5pct", names[0])] and "not by the image even there" in text
+    assert not s["image_passed"] and "AOVs: **FAIL**" in text
     # ... and one the image flags at the full frame is named as such
     aov["results"][0]["defects"][0]["full_frame"] = dict(aov["results"][0]["defects"][0], flagged_by=["ztest[1x1]"])
     s = OV.summarise(OV.merge_parts([a, aov], names[:2])[0], 0.01)
     assert s["by_image_full_frame"] == [("colour_shift_5pct", names[0])] and not s["not_by_image"]
+    assert s["image_passed"]
     assert f"the image flags colour_shift_5pct on {names[0]}" in OV.markdown(*OV.merge_parts([a, aov], names[:2]),
                                                                              alpha=0.01, parts=[a, aov])
     with pytest.raises(ValueError, match="two parts"):

@@ -415,7 +415,9 @@ def summarise(results: list[dict], alpha: float) -> dict:
                                     if not by_image(d) and by_image(d.get("full_frame") or {"flagged_by": []})],
             "not_by_image": [(d["defect"], d["scene"]) for d in app
                              if not by_image(d) and not by_image(d.get("full_frame") or {"flagged_by": []})],
-            "defects_passed": all(d["flagged"] for d in app)}
+            "defects_passed": all(d["flagged"] for d in app),
+            # every defect in the list is one a port can make, and a port need not deliver AOVs
+            "image_passed": all(by_image(d) or by_image(d.get("full_frame") or {"flagged_by": []}) for d in app)}
 
 
 def by_image(defect_result: dict) -> bool:
@@ -552,6 +554,8 @@ def markdown(results: list[dict], skipped: list[dict], *, alpha: float, parts: l
                if s["aov_only"] or s["missed"] else "")
             + (f"; not by the image even there: {', '.join(f'{a} on {b}' for a, b in s['not_by_image'])}"
                if s["not_by_image"] else "")
+            + f". Detection by the image alone (in the window or on the full frame), required of every "
+            f"defect since a port need not deliver AOVs: **{'PASS' if s['image_passed'] else 'FAIL'}**"
             + (f". Median cost {np.median([d['seconds'] for d in app]):.0f} s per pair (a scene defect "
                "loads and compiles its own scene)." if app else "."), ""]
     return "\n".join(out) + "\n"
@@ -663,7 +667,7 @@ def cmd_regression_or_report(args) -> int:
         s = summarise(results, alpha)
         print(f"wrote {args.validation_report}: {s['failures']}/{s['trials']} false alarms (allowed {s['allowed']}), "
               f"flagged {s['flagged']}/{s['applicable']}, {len(skipped)} scenes not measured")
-        return 0 if s["fa_passed"] and s["defects_passed"] and not skipped else 1
+        return 0 if s["fa_passed"] and s["defects_passed"] and s["image_passed"] and not skipped else 1
     try:
         entries = C.select(C.load_catalog(args.catalog), args.only)
     except Exception as e:  # noqa: BLE001 -- FabricError: unknown scene names
@@ -710,4 +714,4 @@ def _validation_report(args, entries, names) -> int:
     s = summarise(results, args.alpha)
     log(f"total {s['failures']}/{s['trials']} false alarms (allowed {s['allowed']}); flagged "
         f"{s['flagged']}/{s['applicable']}; wrote {args.validation_report}")
-    return 0 if s["fa_passed"] and s["defects_passed"] and not skipped else 1
+    return 0 if s["fa_passed"] and s["defects_passed"] and s["image_passed"] and not skipped else 1
