@@ -706,3 +706,27 @@ def test_gradient_test_is_calibrated_and_its_planted_defect_is_not():
     assert abs(z.mean()) < 4 * 1.0 / math.sqrt(len(z)) and 0.8 < z.std() < 1.08, (z.mean(), z.std())
     planted = _gradient_z(rng, 150, drop_candidate_variance=True)
     assert planted.std() > 1.5, planted.std()
+
+
+def _bright_spot_failures(rng, trials, sample_count):
+    """Gradient-test failures (alpha 0.002 per family) of honest 4-spp candidates of a dark image
+    with one bright pixel, whose four neighbours dominate the projections' sums."""
+    from mitsuba_fabric.oracle.multiscale import gradient_test
+    t = np.full((16, 16, 1), 0.1)
+    t[8, 8, 0] = 20.0
+    fails = 0
+    for _ in range(trials):
+        ref = (rng.exponential(size=(256,) + t.shape) * t).mean(0)
+        cand = (rng.exponential(size=(4,) + t.shape) * t).mean(0)
+        res = gradient_test(cand, ref, t ** 2 / 256, None, t ** 2 / 4, None, alpha=0.002, sample_count=sample_count)
+        fails += not res["passed"]
+    return fails
+
+
+def test_gradient_test_caps_its_dof_where_few_pixels_dominate():
+    """Where a few pixels carry the sums, the projection is a mean of a few skewed samples: the dof
+    cap from the effective pixel count keeps the false alarms at most alpha (Binomial(2500, 0.002):
+    95 % quantile 9); without it (the planted defect) the normal tail is too thin and they exceed it."""
+    rng = np.random.default_rng(29)
+    assert _bright_spot_failures(rng, 2500, 4) <= 9
+    assert _bright_spot_failures(rng, 2500, None) > 9

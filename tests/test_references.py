@@ -390,8 +390,14 @@ def test_report_parts_merge_in_catalogue_order_and_a_miss_fails():
     assert s["defects_passed"] and s["by_image"] == 1 and s["aov_only"] == [("colour_shift_5pct", names[0])]
     text = OV.markdown(results, skipped, alpha=0.01, parts=[a, aov])
     assert f"by the AOV checks only: colour_shift_5pct on {names[0]}" in text
-    assert s["not_by_image"] == [("colour_shift_5pct", names[0])] and "not by the image even there" in text
+    assert s["not_retried"] == [("colour_shift_5pct", names[0])] and "not tried at the full frame" in text
     assert not s["image_passed"] and "AOVs: **FAIL**" in text
+    # retried on the full frame and still missed there by the image
+    aov["results"][0]["defects"][0]["full_frame"] = dict(aov["results"][0]["defects"][0])
+    s = OV.summarise(OV.merge_parts([a, aov], names[:2])[0], 0.01)
+    assert s["not_by_image"] == [("colour_shift_5pct", names[0])] and not s["image_passed"]
+    assert "not by the image even there" in OV.markdown(*OV.merge_parts([a, aov], names[:2]), alpha=0.01,
+                                                        parts=[a, aov])
     # ... and one the image flags at the full frame is named as such
     aov["results"][0]["defects"][0]["full_frame"] = dict(aov["results"][0]["defects"][0], flagged_by=["ztest[1x1]"])
     s = OV.summarise(OV.merge_parts([a, aov], names[:2])[0], 0.01)
@@ -404,6 +410,26 @@ def test_report_parts_merge_in_catalogue_order_and_a_miss_fails():
     s = OV.summarise(OV.merge_parts([a, _part(names[0], "b", failures=3, flagged=False)], names)[0], 0.01)
     assert not s["defects_passed"] and s["missed"] == [("colour_shift_5pct", names[0])]
     assert s["scenes_over_allowance"] == [names[0]] and not s["fa_passed"]
+
+
+def test_a_full_frame_retry_checks_the_frames_window_and_makes_a_row(monkeypatch):
+    """The study's retry of a defect the image missed: the whole frame as the window (a crop the
+    row can record), at the detection spp and seed."""
+    from mitsuba_fabric.jobs.reference import oracle_validation as OV
+    seen = {}
+
+    def fake_check(defect, entry, ref_dir, **kw):
+        seen.update(kw)
+        scales = [{"label": "1x1", "max_abs_z": 6.0, "passed": False}]
+        return {"scene": entry.name, "flagged": True, "flagged_by": ["ztest[1x1]"], "ztest": {"scales": scales,
+                "passed": False}, "aov": None, "seconds": 1.0, "spp": kw["spp"], "crop": kw["crop"]}
+    monkeypatch.setattr(RG, "check_images", None)            # nothing renders or compares here
+    monkeypatch.setattr(RG, "defect_check", fake_check)
+    layers = {"rgb": np.zeros((30, 40, 3))}
+    r = OV.full_frame_check(RG.DEFECTS["half_pixel_shift"], ENTRIES[0], layers, seed=7, spp=16, passes=8)
+    assert seen["crop"] == (0, 0, 40, 30) and seen["seed"] == 7 and seen["spp"] == 16
+    row = OV._defect_row("half_pixel_shift", r)
+    assert row["crop"] == [0, 0, 40, 30] and OV.by_image(row)
 
 
 def test_independent_references_are_other_renders_of_the_window(mi):

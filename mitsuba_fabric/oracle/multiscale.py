@@ -19,10 +19,12 @@ noise. The *gradient* test projects the difference onto the reference's own imag
 (central differences, per axis and channel, summed over pixels), ``T = sum (c - r) g / sqrt(sum
 g^2 v)`` with ``v`` the pixels' variance of the difference, and tests the projections (x and y,
 per channel: a pixel's channels share paths, so their noise is correlated) as one more scale. Under the null hypothesis its mean is zero even though ``g`` carries the
-reference's noise: ``g`` at a pixel holds only its neighbours' noise, and the products of
-neighbouring noises cancel in the sum (central differences telescope), and ``sum g^2 v``
-over-estimates its variance by the noise in ``g^2`` (conservative). It needs independent pixels,
-as the block scales do.
+reference's noise, because ``g`` at a pixel holds only its neighbours' noise; the products of
+neighbouring reference noises cancel in the sum (central differences telescope) up to the border,
+and ``sum g^2 v`` over-estimates its variance by ``sum v_r(x) (v_r(x-1) + v_r(x+1)) / 4``
+(conservative). Where a few pixels carry the sums (a bright edge or spot) the projection is a mean
+of few skewed samples, so its dof are capped by the effective pixel count times the spp, as the
+blocks' are (:data:`SKEW_NOTE`). It needs independent pixels, as the block scales do.
 
 Degrees of freedom: a pixel's variance estimate has ``dof`` degrees of freedom (passes - 1); the
 variance of a block mean is a sum of such estimates, whose effective dof follows
@@ -212,7 +214,8 @@ def multiscale_ztest(candidate, reference, reference_variance, reference_dof=Non
                     "failed_map": d["failed"].any(axis=-1) if d["failed"].ndim == 3 else d["failed"]})
     if gradient:
         res = gradient_test(c, r, reference_variance, reference_dof, vc if candidate_variance is not None else None,
-                            candidate_dof, alpha=a_scale, rel_tol=rel_tol, abs_var_floor=abs_var_floor)
+                            candidate_dof, alpha=a_scale, rel_tol=rel_tol, abs_var_floor=abs_var_floor,
+                            sample_count=sample_count)
         passed &= res["passed"]
         out.append(res)
     return {"passed": bool(passed), "alpha": alpha, "alpha_per_scale": a_scale, "scales": out}
@@ -231,12 +234,17 @@ def _central_gradient(a: np.ndarray, axis: int) -> np.ndarray:
 
 
 def gradient_test(candidate, reference, reference_variance, reference_dof=None, candidate_variance=None,
-                  candidate_dof=None, *, alpha: float, rel_tol: float = 1e-3, abs_var_floor: float = 1e-10) -> dict:
+                  candidate_dof=None, *, alpha: float, rel_tol: float = 1e-3, abs_var_floor: float = 1e-10,
+                  sample_count: float | None = None) -> dict:
     """The gradient test of a sub-pixel shift (see the module docstring): the difference projected
     onto the reference's central-difference gradient along x and along y, per channel, each
     divided by its standard deviation: 2 x channels tests, Šidák-corrected at ``alpha``; the variance is that of the
     per-pixel test (both images' variances and the same floors), its dof by Welch-Satterthwaite
-    over the pixels. Returns an entry of :func:`multiscale_ztest`'s ``scales``."""
+    over the pixels. ``sample_count`` (the candidate's spp): the dof are at most ``n * spp - 1`` with
+    n the effective number of pixels in the sum, ``(sum w)^2 / sum w^2`` of the weights w = g^2 v:
+    where a few pixels dominate (a bright edge, a reference firefly) the projection is a mean of
+    few skewed samples (see :data:`SKEW_NOTE`). Returns an entry of :func:`multiscale_ztest`'s
+    ``scales``."""
     c = np.asarray(candidate, np.float64)
     r = np.asarray(reference, np.float64)
     vr = np.broadcast_to(np.asarray(reference_variance, np.float64), r.shape)
@@ -258,7 +266,13 @@ def gradient_test(candidate, reference, reference_variance, reference_dof=None, 
                   for p, d in parts if d is not None)
         var.append(v)
         with np.errstate(divide="ignore", invalid="ignore"):
-            dof.append(np.where(den > 0, v * v / np.where(den > 0, den, 1.0), np.inf))
+            nu = np.where(den > 0, v * v / np.where(den > 0, den, 1.0), np.inf)
+            if sample_count is not None:
+                w = g2 * (vr + vc + floor)
+                sw2 = np.sum(w * w, axis=axes)
+                n_eff = np.where(sw2 > 0, np.sum(w, axis=axes) ** 2 / np.where(sw2 > 0, sw2, 1.0), 1.0)
+                nu = np.minimum(nu, np.maximum(n_eff * float(sample_count) - 1.0, 1.0))
+        dof.append(nu)
     num, var = np.array(num), np.array(var)
     res = ztest(num, np.zeros_like(num), var, None, alpha=alpha,
                 reference_dof=np.maximum(np.array(dof), 1.0), rel_tol=0.0, abs_var_floor=0.0)

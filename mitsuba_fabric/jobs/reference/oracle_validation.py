@@ -278,6 +278,14 @@ def _defect_row(name, r, power=None) -> dict:
             "seconds": r["seconds"], "spp": r["spp"], "crop": list(r["crop"])}
 
 
+def full_frame_check(defect, entry, layers, ref_dir=C.DEFAULT_OUT, *, seed, spp, passes, alpha=0.01) -> dict:
+    """``defect`` checked on the whole frame of the reference ``layers`` (a window of the frame's
+    size), at the given spp, passes and seed."""
+    height, width = np.asarray(layers["rgb"]).shape[:2]
+    return RG.defect_check(defect, entry, ref_dir, crop=(0, 0, width, height), seed=seed, spp=spp, passes=passes,
+                           alpha=alpha)
+
+
 def independent_references(entry, cand, layers, meta, count: int, *, alpha=0.01, log=None):
     """``count`` references of the window ``cand.crop``: the committed one and ``count - 1``
     independent renders of the window (the catalogue's spp and passes, seeds
@@ -384,8 +392,8 @@ def study_scene(entry, index: int, *, trials=50, alpha=0.01, names=None, ref_dir
                 f"{r['seconds']:.0f} s")
         if not by_image(r):
             # the image missed it in the window: a port's image is judged at its full frame too
-            rf = RG.defect_check(d, entry, ref_dir, full=True, seed=DEFECT_SEED + SEED_STRIDE * index, spp=dspp,
-                                 passes=dpasses, alpha=alpha)
+            rf = full_frame_check(d, entry, layers, ref_dir, seed=DEFECT_SEED + SEED_STRIDE * index, spp=dspp,
+                                  passes=dpasses, alpha=alpha)
             rows[-1]["full_frame"] = _defect_row(name, rf)
             if log:
                 log(f"  {name:18s} {entry.name:22s} full frame {rf['crop']}: "
@@ -412,12 +420,14 @@ def summarise(results: list[dict], alpha: float) -> dict:
             "by_image": sum(by_image(d) for d in app),
             "aov_only": [(d["defect"], d["scene"]) for d in app if d["flagged"] and not by_image(d)],
             "by_image_full_frame": [(d["defect"], d["scene"]) for d in app
-                                    if not by_image(d) and by_image(d.get("full_frame") or {"flagged_by": []})],
+                                    if not by_image(d) and "full_frame" in d and by_image(d["full_frame"])],
             "not_by_image": [(d["defect"], d["scene"]) for d in app
-                             if not by_image(d) and not by_image(d.get("full_frame") or {"flagged_by": []})],
+                             if not by_image(d) and "full_frame" in d and not by_image(d["full_frame"])],
+            # (a part written before the study retried on the full frame)
+            "not_retried": [(d["defect"], d["scene"]) for d in app if not by_image(d) and "full_frame" not in d],
             "defects_passed": all(d["flagged"] for d in app),
             # every defect in the list is one a port can make, and a port need not deliver AOVs
-            "image_passed": all(by_image(d) or by_image(d.get("full_frame") or {"flagged_by": []}) for d in app)}
+            "image_passed": all(by_image(d) or ("full_frame" in d and by_image(d["full_frame"])) for d in app)}
 
 
 def by_image(defect_result: dict) -> bool:
@@ -551,9 +561,11 @@ def markdown(results: list[dict], skipped: list[dict], *, alpha: float, parts: l
                if s["aov_only"] else "")
             + (f". Tried again at the full frame (same spp and seed), the image flags "
                f"{', '.join(f'{a} on {b}' for a, b in s['by_image_full_frame']) or 'none of them'}"
-               if s["aov_only"] or s["missed"] else "")
+               if s["by_image_full_frame"] or s["not_by_image"] else "")
             + (f"; not by the image even there: {', '.join(f'{a} on {b}' for a, b in s['not_by_image'])}"
                if s["not_by_image"] else "")
+            + (f"; not tried at the full frame (parts from code without that retry): "
+               f"{', '.join(f'{a} on {b}' for a, b in s['not_retried'])}" if s["not_retried"] else "")
             + f". Detection by the image alone (in the window or on the full frame), required of every "
             f"defect since a port need not deliver AOVs: **{'PASS' if s['image_passed'] else 'FAIL'}**"
             + (f". Median cost {np.median([d['seconds'] for d in app]):.0f} s per pair (a scene defect "
