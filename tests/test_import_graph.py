@@ -21,6 +21,7 @@ LAYERS = {
     "mitsuba_fabric.oracle": 2,
     "mitsuba_fabric.variant": 2,
     "mitsuba_fabric.field": 3,
+    "mitsuba_fabric.optics": 3,       # the BSDF lobes, in the fields' restricted form
     "mitsuba_fabric.tracing": 4,
     "mitsuba_fabric.plugins": 5,
     "mitsuba_fabric": 6,

@@ -81,6 +81,18 @@ def cos(x):
     return _g.call1("cos", x) if _recorded(x) else dr.cos(x)
 
 
+def exp(x):
+    return _g.call1("exp", x) if _recorded(x) else dr.exp(x)
+
+
+def log(x):
+    return _g.call1("log", x) if _recorded(x) else dr.log(x)
+
+
+def sinh(x):
+    return _g.call1("sinh", x) if _recorded(x) else dr.sinh(x)
+
+
 def sincos(x):
     if _recorded(x):
         return _g.call1("sin", x), _g.call1("cos", x)

@@ -58,17 +58,23 @@ def _slab(inst, o, d):
 
 
 def _run_probe(inst, frag_main: str, inputs: list, n_out: int, ctx=None, hit_threshold=1e-3, defects=()):
-    """Run ``frag_main`` (GLSL using ``u_in0``.., writing ``o0``..) once per row of the (N, 4)
-    float ``inputs``; returns ``n_out`` (N, 4) float outputs."""
+    """Run ``frag_main`` (GLSL using ``u_in0``.., writing ``o0``..) with the fabric's code once per
+    row of the (N, 4) float ``inputs``; returns ``n_out`` (N, 4) float outputs."""
+    code = fabric_code(inst, "f0", hit_threshold, 512, 0.95, defects=defects)
+    return run_fragment(code.source, frag_main, inputs, n_out, code.textures, ctx)
+
+
+def run_fragment(source: str, frag_main: str, inputs: list, n_out: int, textures=(), ctx=None):
+    """Run ``frag_main`` after ``source`` (GLSL; ``textures`` its :class:`Texture` s) once per row
+    of the (N, 4) float ``inputs`` (``u_in0``..); returns ``n_out`` (N, 4) outputs (``o0``..)."""
     import moderngl
     from .renderer import create_context, upload_textures
     n = inputs[0].shape[0]
     W = min(n, 1024)
     H = -(-n // W)
-    code = fabric_code(inst, "f0", hit_threshold, 512, 0.95, defects=defects)
     decl = "".join(f"uniform sampler2D u_in{k};\n" for k in range(len(inputs)))
     decl += "".join(f"layout(location = {k}) out vec4 o{k};\n" for k in range(n_out))
-    frag = prelude("gl330") + code.source + decl + frag_main
+    frag = prelude("gl330") + source + decl + frag_main
     own = ctx is None
     ctx = ctx or create_context()
     made = []                       # released afterwards: a shared context outlives the probe
@@ -86,7 +92,7 @@ def _run_probe(inst, frag_main: str, inputs: list, n_out: int, ctx=None, hit_thr
             tex.use(location=k)
             prog[f"u_in{k}"].value = k
             made.append(tex)
-        made += upload_textures(ctx, prog, code.textures, len(inputs))
+        made += upload_textures(ctx, prog, list(textures), len(inputs))
         outs = [ctx.texture((W, H), 4, dtype="f4") for _ in range(n_out)]
         fbo = ctx.framebuffer(color_attachments=outs)
         made += outs + [fbo]

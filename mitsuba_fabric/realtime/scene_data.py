@@ -154,6 +154,7 @@ def _fibre_params(p: BSDFParams, b, rho) -> None:
     """The hair lobes' constants, derived from the yarn BSDF exactly as Mitsuba's hair.cpp does."""
     import math
     import mitsuba as mi
+    from ..optics import hair
     from ..plugins.bsdfs.yarn import _SigmaAImpl
     p.kind = 3
     sa = b.sigma_a
@@ -165,17 +166,8 @@ def _fibre_params(p: BSDFParams, b, rho) -> None:
         if key is None:
             raise FabricError("realtime: a spatially varying yarn sigma_a is not supported")
         p.sigma_a = _rgb(params[key])
-    r = float(b.hair_roughness)
-    p.hair_v = (0.726 * r + 0.812 * r ** 2 + 3.7 * r ** 20) ** 2
-    a = float(b.azimuthal_roughness)
-    p.hair_s = math.sqrt(math.pi / 8.0) * (0.265 * a + 1.194 * a ** 2 + 5.372 * a ** 22)
-    s0 = math.sin(math.radians(float(b.scale_tilt)))
-    sn, cs = [s0], [math.sqrt(max(0.0, 1.0 - s0 * s0))]
-    for _ in range(2):
-        sk, ck = sn[-1], cs[-1]
-        sn.append(2.0 * ck * sk)
-        cs.append(ck * ck - sk * sk)
-    p.tilt_sin, p.tilt_cos = sn, cs
+    p.hair_v, p.hair_s, p.tilt_sin, p.tilt_cos = hair.constants(
+        float(b.hair_roughness), float(b.azimuthal_roughness), float(b.scale_tilt))
     p.fibre_albedo = _fibre_albedo(b)
 
 

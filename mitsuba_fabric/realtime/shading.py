@@ -46,6 +46,7 @@ import math
 import numpy as np
 
 from ..field.glsl import Table, fl
+from .lobes import glsl_lobes
 from .scene_data import FIBRE_ALBEDO_NODES
 
 
@@ -88,149 +89,11 @@ class BsdfValues:
         return Texture(self.NAME, table.texture(), "float", table.size)
 
 
-#: Chiang et al. 2016 as Mitsuba's hair.cpp evaluates it (our local frame in, hair frame inside).
-HAIR_GLSL = """
-float hair_i0(float x) {
-  float r = 1.0, x2 = x * x, xi = x2, den = 4.0;
-  for (int i = 1; i <= 10; i++) { float f = float(i) + 1.0; r += xi / den; xi *= x2; den *= 4.0 * f * f; }
-  return r;
-}
-float hair_log_i0(float x) {
-  return x > 12.0 ? x + 0.5 * (log(1.0 / (2.0 * PI * x)) + 1.0 / (8.0 * x)) : log(hair_i0(x));
-}
-// rough-fibre longitudinal density (d'Eon et al. 2011), sin = component along the tangent
-float hair_Mp(float sti, float cti, float sto, float cto, float v) {
-  float kappa = 1.0 / v, c = sti * sto * kappa, s = cti * cto * kappa;
-  if (kappa > 10.0) return exp(-c + hair_log_i0(s) - kappa + 0.6931 + log(0.5 * kappa)) / (2.0 * PI);
-  return exp(-c) * hair_i0(s) * kappa / (2.0 * sinh(kappa)) / (2.0 * PI);
-}
-float hair_Np(float dphi, float p, float s, float gi, float gt) {
-  float phi = dphi - (2.0 * p * gt - 2.0 * gi + p * PI);
-  phi = mod(phi + PI, 2.0 * PI) - PI;
-  float e = exp(-abs(phi) / s);
-  float norm = 1.0 / (1.0 + exp(-PI / s)) - 1.0 / (1.0 + exp(PI / s));
-  return e / (s * (1.0 + e) * (1.0 + e)) / norm;
-}
-struct HairGeo { float gi, h, sti, cti, gt; vec3 a[4]; };
-HairGeo hair_geo(vec3 w, vec3 sigma_a, float eta) {
-  HairGeo g;
-  float proj = sqrt(w.x * w.x + w.z * w.z);
-  float gam = proj > 0.0 ? acos(clamp(w.z / proj, -1.0, 1.0)) : 0.0;
-  g.gi = w.x < 0.0 ? gam : -gam;
-  g.h = sin(g.gi);
-  g.sti = w.y; g.cti = sqrt(max(1.0 - w.y * w.y, 0.0));
-  float stt = g.sti / eta, ctt = sqrt(max(1.0 - stt * stt, 0.0));
-  float etap = sqrt(max(eta * eta - g.sti * g.sti, 0.0)) / g.cti;
-  float sgt = g.h / etap, cgt = sqrt(max(1.0 - sgt * sgt, 0.0));
-  g.gt = asin(clamp(sgt, -1.0, 1.0));
-  vec3 T = exp(-sigma_a * (2.0 * cgt / ctt));
-  float f = fresnel_diel(g.cti * sqrt(max(1.0 - g.h * g.h, 0.0)), eta);
-  g.a[0] = vec3(f);
-  g.a[1] = (1.0 - f) * (1.0 - f) * T;
-  g.a[2] = g.a[1] * T * f;
-  g.a[3] = g.a[2] * f * T / (1.0 - T * f);
-  return g;
-}
-vec3 hair_eval(vec3 wi_, vec3 wo_, vec3 sigma_a, float eta, float v0, float s, vec3 sn, vec3 cs) {
-  vec3 wi = vec3(-wi_.y, wi_.x, wi_.z), wo = vec3(-wo_.y, wo_.x, wo_.z);
-  HairGeo g = hair_geo(wi, sigma_a, eta);
-  float sto = wo.y, cto = sqrt(max(1.0 - wo.y * wo.y, 0.0));
-  float dphi = atan(wo.z, wo.x) - atan(wi.z, wi.x);
-  // cuticle tilt: R about -2 alpha, TT about +alpha, TRT about +4 alpha (hair.cpp's reframe)
-  float s0 = g.sti * cs.y - g.cti * sn.y, c0 = abs(g.cti * cs.y + g.sti * sn.y);
-  float s1 = g.sti * cs.x + g.cti * sn.x, c1 = abs(g.cti * cs.x - g.sti * sn.x);
-  float s2 = g.sti * cs.z + g.cti * sn.z, c2 = abs(g.cti * cs.z - g.sti * sn.z);
-  vec3 v = hair_Mp(s0, c0, sto, cto, v0) * 2.0 * PI * g.a[0] * hair_Np(dphi, 0.0, s, g.gi, g.gt)
-         + hair_Mp(s1, c1, sto, cto, 0.25 * v0) * 2.0 * PI * g.a[1] * hair_Np(dphi, 1.0, s, g.gi, g.gt)
-         + hair_Mp(s2, c2, sto, cto, 4.0 * v0) * 2.0 * PI * g.a[2] * hair_Np(dphi, 2.0, s, g.gi, g.gt)
-         + hair_Mp(g.sti, g.cti, sto, cto, 4.0 * v0) * g.a[3];
-  return any(isnan(v)) || any(isinf(v)) ? vec3(0.0) : v;
-}
-"""
-
-
 def glsl_bsdfs(bsdfs, defects=()) -> str:
     out = []
     o = out.append
-    o("""
-float ggx_D(vec3 h, float au, float av) {
-  float x = h.x / au, y = h.y / av;
-  float q = x * x + y * y + h.z * h.z;
-  return 1.0 / (PI * au * av * q * q);
-}
-float ggx_G1(vec3 v, vec3 h, float au, float av) {
-  if (dot(v, h) * v.z <= 0.0) return 0.0;
-  float t2 = (au * au * v.x * v.x + av * av * v.y * v.y) / (v.z * v.z);
-  return 2.0 / (1.0 + sqrt(1.0 + t2));
-}
-// D G / (4 cos_i), reflection only (as lobes.microfacet_base)
-float mf_base(vec3 wi, vec3 wo, float au, float av, out float wih) {
-  vec3 h = wi + wo;
-  wih = 0.0;
-  if (dot(h, h) <= 1e-12) return 0.0;
-  h = normalize(h);
-  wih = dot(wi, h);
-  if (wi.z <= 0.0 || wo.z <= 0.0 || wih <= 0.0 || dot(wo, h) <= 0.0) return 0.0;
-  return ggx_D(h, au, av) * ggx_G1(wi, h, au, av) * ggx_G1(wo, h, au, av) / (4.0 * max(wi.z, 1e-12));
-}
-float fresnel_diel(float ci, float eta) {
-  float st2 = (1.0 - ci * ci) / (eta * eta);
-  if (st2 >= 1.0) return 1.0;
-  float ct = sqrt(1.0 - st2);
-  float rs = (ci - eta * ct) / (ci + eta * ct);
-  float rp = (eta * ci - ct) / (eta * ci + ct);
-  return 0.5 * (rs * rs + rp * rp);
-}
-vec3 schlick(vec3 f0, float c) {
-  float m = clamp(1.0 - c, 0.0, 1.0);
-  float m2 = m * m;
-  return f0 + (1.0 - f0) * (m2 * m2 * m);
-}
-// exact unpolarised conductor Fresnel (as Mitsuba's fresnel_conductor), per channel
-float fresnel_cond1(float ci, float eta, float k) {
-  float c2 = ci * ci, s2 = 1.0 - c2;
-  float e2 = eta * eta, k2 = k * k;
-  float t0 = e2 - k2 - s2;
-  float a2b2 = sqrt(t0 * t0 + 4.0 * e2 * k2);
-  float a = sqrt(max(0.5 * (a2b2 + t0), 0.0));
-  float t1 = a2b2 + c2, t2 = 2.0 * a * ci;
-  float rs = (t1 - t2) / (t1 + t2);
-  float t3 = c2 * a2b2 + s2 * s2, t4 = t2 * s2;
-  float rp = rs * (t3 - t4) / (t3 + t4);
-  return 0.5 * (rs + rp);
-}
-vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {
-  return vec3(fresnel_cond1(ci, eta.x, k.x), fresnel_cond1(ci, eta.y, k.y), fresnel_cond1(ci, eta.z, k.z));
-}
-// GGX visible-normal sampling (Heitz 2018) and the density of the reflected direction it gives
-vec3 ggx_sample_visible(vec3 wi, float au, float av, vec2 u) {
-  vec3 vh = normalize(vec3(au * wi.x, av * wi.y, wi.z));
-  float l2 = vh.x * vh.x + vh.y * vh.y;
-  vec3 t1 = l2 > 0.0 ? vec3(-vh.y, vh.x, 0.0) * inversesqrt(l2) : vec3(1.0, 0.0, 0.0);
-  vec3 t2 = cross(vh, t1);
-  float r = sqrt(u.x), phi = 2.0 * PI * u.y;
-  float p1 = r * cos(phi), p2 = r * sin(phi);
-  float sh = 0.5 * (1.0 + vh.z);
-  p2 = (1.0 - sh) * sqrt(max(1.0 - p1 * p1, 0.0)) + sh * p2;
-  vec3 nh = p1 * t1 + p2 * t2 + sqrt(max(1.0 - p1 * p1 - p2 * p2, 0.0)) * vh;
-  return normalize(vec3(au * nh.x, av * nh.y, max(nh.z, 1e-6)));
-}
-float ggx_pdf_visible(vec3 wi, vec3 wo, float au, float av) {
-  vec3 h = wi + wo;
-  if (dot(h, h) <= 1e-12 || wi.z <= 0.0) return 0.0;
-  h = normalize(h);
-  float wih = dot(wi, h);
-  if (wih <= 0.0) return 0.0;
-  return ggx_G1(wi, h, au, av) * wih * ggx_D(h, au, av) / wi.z / (4.0 * wih);
-}""")
-    if "no_fresnel" in defects:            # planted port defect: F = 1 everywhere
-        for head, one in (("float fresnel_diel(float ci, float eta) {", "1.0"),
-                          ("vec3 fresnel_cond(float ci, vec3 eta, vec3 k) {", "vec3(1.0)"),
-                          ("vec3 schlick(vec3 f0, float c) {", "vec3(1.0)")):
-            assert head in out[0]
-            out[0] = out[0].replace(head, head + f" return {one};")
-    if any(p.kind == 3 for p in bsdfs):
-        o(HAIR_GLSL)
+    # planted port defect "no_fresnel": F = 1 everywhere
+    o(glsl_lobes(fibre=any(p.kind == 3 for p in bsdfs), no_fresnel="no_fresnel" in defects))
     V = BsdfValues()
     for b, p in enumerate(bsdfs):
         if p.kind in (0, 1):
