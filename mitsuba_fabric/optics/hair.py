@@ -13,7 +13,7 @@ import math
 
 from ..field import ops as O
 from ..field.ops import Vec3
-from . import fresnel
+from . import channels, fresnel
 
 TWO_PI = 2.0 * math.pi
 
@@ -69,10 +69,6 @@ def azimuthal(dphi, p: int, s, gamma_i, gamma_t):
     return e / (s * (1.0 + e) * (1.0 + e)) / norm
 
 
-def _channels(f, *vs):
-    return Vec3(*(f(*(getattr(v, c) if isinstance(v, Vec3) else v for v in vs)) for c in "xyz"))
-
-
 def evaluate(wi_local: Vec3, wo_local: Vec3, sigma_a: Vec3, eta, v0, s, tilt_sin: Vec3, tilt_cos: Vec3,
              fresnel_dielectric=fresnel.dielectric) -> Vec3:
     """f cos_o of the fibre (RGB), 0 where it is not finite."""
@@ -91,11 +87,11 @@ def evaluate(wi_local: Vec3, wo_local: Vec3, sigma_a: Vec3, eta, v0, s, tilt_sin
     sin_gt = O.clip(h / eta_p, -1.0, 1.0)
     cos_gt = O.sqrt(O.maximum(1.0 - sin_gt * sin_gt, 0.0))
     gamma_t = O.atan2(sin_gt, cos_gt)
-    T = _channels(lambda sa: O.exp(-sa * (2.0 * cos_gt / cos_tt)), sigma_a)
+    T = channels(lambda sa: O.exp(-sa * (2.0 * cos_gt / cos_tt)), sigma_a)
     f = fresnel_dielectric(cos_ti * O.sqrt(O.maximum(1.0 - h * h, 0.0)), eta)
-    a1 = _channels(lambda t: (1.0 - f) * (1.0 - f) * t, T)
-    a2 = _channels(lambda a, t: a * t * f, a1, T)
-    a3 = _channels(lambda a, t: a * f * t / (1.0 - t * f), a2, T)
+    a1 = channels(lambda t: (1.0 - f) * (1.0 - f) * t, T)
+    a2 = channels(lambda a, t: a * t * f, a1, T)
+    a3 = channels(lambda a, t: a * f * t / (1.0 - t * f), a2, T)
     sin_to, cos_to = wo.y, O.sqrt(O.maximum(1.0 - wo.y * wo.y, 0.0))
     dphi = O.atan2(wo.z, wo.x) - O.atan2(wi.z, wi.x)
     # the cuticle's tilt: R about -2 alpha, TT about +alpha, TRT about +4 alpha (hair.cpp's frames)
@@ -106,5 +102,5 @@ def evaluate(wi_local: Vec3, wo_local: Vec3, sigma_a: Vec3, eta, v0, s, tilt_sin
     w_tt = longitudinal(s1, c1, sin_to, cos_to, 0.25 * v0) * TWO_PI * azimuthal(dphi, 1, s, gamma_i, gamma_t)
     w_trt = longitudinal(s2, c2, sin_to, cos_to, 4.0 * v0) * TWO_PI * azimuthal(dphi, 2, s, gamma_i, gamma_t)
     w_res = longitudinal(sin_ti, cos_ti, sin_to, cos_to, 4.0 * v0)
-    v = _channels(lambda b, c, d: w_r + w_tt * b + w_trt * c + w_res * d, a1, a2, a3)
-    return _channels(lambda x: O.select(O.isfinite(x), x, 0.0), v)
+    v = channels(lambda b, c, d: w_r + w_tt * b + w_trt * c + w_res * d, a1, a2, a3)
+    return channels(lambda x: O.select(O.isfinite(x), x, 0.0), v)

@@ -6,7 +6,7 @@ import re
 
 from ..field.glsl import Recorder
 from ..field.ops import Vec3
-from ..optics import fresnel, hair, microfacet
+from ..optics import channels, fresnel, hair, microfacet
 
 _SIZES = {"float": 1, "vec2": 2, "vec3": 3}
 _SIGNATURE = re.compile(r"^\s*(float|vec3)\s+(\w+)\s*\((.*)\)\s*$")
@@ -67,7 +67,7 @@ def glsl_lobes(fibre: bool, no_fresnel: bool = False) -> str:
     ``ggx_pdf_visible`` and, where a yarn is in fibre mode, ``hair_eval``. ``no_fresnel``: the
     planted port defect of a Fresnel factor of 1."""
     def per_channel(f):
-        return lambda *a: Vec3(*(f(*(getattr(x, c) if isinstance(x, Vec3) else x for x in a)) for c in "xyz"))
+        return lambda *a: channels(f, *a)
 
     def one(*_):
         return 1.0
