@@ -58,6 +58,7 @@ def test_microfacet_lobe_matches_mitsuba(mi, au, av):
     base, _ = M.reflection(_vec(mi, wi), _vec(mi, wo), au, av)
     pdf = M.reflection_pdf(_vec(mi, wi), _vec(mi, wo), au, av)
     assert np.count_nonzero(truth_base) > N // 2
+    # the gate (2e-4) was set before any run; measured at most 1.4e-6 (base) and 7.7e-5 (pdf)
     assert _mismatch(np.array(base), truth_base) == 0.0
     assert _mismatch(np.array(pdf), truth_pdf) == 0.0
     # planted: the alphas swapped (the fibre's direction lost) differ on most directions
@@ -73,7 +74,7 @@ def test_fresnel_dielectric_matches_mitsuba(mi):
     # transmitted cosine's cancellation (8e-4 apart), so the low end tried is 1.01 (1e-5)
     for eta in (1.01, 1.33, 1.55, 2.4, 3.0, 0.7):
         truth = np.array(mi.fresnel(mi.Float(c), eta)[0])
-        assert _mismatch(np.array(F.dielectric(mi.Float(c), eta)), truth) == 0.0, eta
+        assert _mismatch(np.array(F.dielectric(mi.Float(c), eta)), truth, 1e-4) == 0.0, eta   # measured 1.0e-5
     # planted: a wrong index
     truth = np.array(mi.fresnel(mi.Float(c), 1.55)[0])
     assert _mismatch(np.array(F.dielectric(mi.Float(c), 1.45)), truth, 1e-4) > 0.9
@@ -84,7 +85,7 @@ def test_fresnel_conductor_matches_mitsuba(mi):
     c = np.linspace(0.0, 1.0, 4001).astype(np.float32)
     for eta, k in ((0.18, 3.4), (1.66, 8.1), (0.05, 4.2), (2.9, 3.1)):
         truth = np.array(mi.fresnel_conductor(mi.Float(c), mi.Complex2f(eta, k)))
-        assert _mismatch(np.array(F.conductor(mi.Float(c), eta, k)), truth, 1e-4) == 0.0, (eta, k)
+        assert _mismatch(np.array(F.conductor(mi.Float(c), eta, k)), truth, 1e-4) == 0.0, (eta, k)  # measured 3.0e-6
     truth = np.array(mi.fresnel_conductor(mi.Float(c), mi.Complex2f(0.18, 3.4)))
     assert _mismatch(np.array(F.conductor(mi.Float(c), 0.18, 3.0)), truth, 1e-4) > 0.9
 
@@ -217,14 +218,23 @@ def test_fibre_lobes_match_mitsuba_hair(mi, roughness, azimuthal, tilt, eta, sig
     assert np.quantile(planted, 0.9) > 1e-2
 
 
-HAIR_MAIN = """
+#: the fibre parameters of the GLSL probe (the tilt of a 2 degree scale, sigma_a, eta)
+HAIR_SIGMA_A, HAIR_ETA = (0.4, 0.8, 1.6), 1.55
+HAIR_TILT_SIN, HAIR_TILT_COS = (0.035, 0.07, 0.139), (0.9994, 0.9976, 0.9903)
+
+
+def _glsl_vec3(v):
+    return "vec3(" + ", ".join(repr(float(x)) for x in v) + ")"
+
+
+HAIR_MAIN = f"""
 const float PI = 3.14159265358979;
-void main() {
+void main() {{
   ivec2 q = ivec2(gl_FragCoord.xy);
   vec4 a = texelFetch(u_in0, q, 0), b = texelFetch(u_in1, q, 0);
-  o0 = vec4(hair_eval(a.xyz, b.xyz, vec3(0.4, 0.8, 1.6), 1.55, a.w, b.w, vec3(0.035, 0.07, 0.139),
-                      vec3(0.9994, 0.9976, 0.9903)), 0.0);
-}
+  o0 = vec4(hair_eval(a.xyz, b.xyz, {_glsl_vec3(HAIR_SIGMA_A)}, {HAIR_ETA!r}, a.w, b.w, {_glsl_vec3(HAIR_TILT_SIN)},
+                      {_glsl_vec3(HAIR_TILT_COS)}), 0.0);
+}}
 """
 
 
@@ -243,8 +253,8 @@ def test_port_fibre_lobes_are_the_reference_functions(mi):
     a = np.concatenate([wi, v0[:, None]], 1).astype(np.float32)
     b = np.concatenate([wo, s[:, None]], 1).astype(np.float32)
     glsl = run_fragment(glsl_lobes(fibre=True), HAIR_MAIN, [a, b], 1)[0][:, :3]
-    v = hair.evaluate(_vec(mi, a), _vec(mi, b), Vec3(0.4, 0.8, 1.6), 1.55, mi.Float(a[:, 3]),
-                      mi.Float(b[:, 3]), Vec3(0.035, 0.07, 0.139), Vec3(0.9994, 0.9976, 0.9903))
+    v = hair.evaluate(_vec(mi, a), _vec(mi, b), Vec3(*HAIR_SIGMA_A), HAIR_ETA, mi.Float(a[:, 3]),
+                      mi.Float(b[:, 3]), Vec3(*HAIR_TILT_SIN), Vec3(*HAIR_TILT_COS))
     truth = np.stack([np.array(v.x), np.array(v.y), np.array(v.z)], 1)
     rel = np.abs(glsl - truth) / np.maximum(np.abs(truth), 1e-3 * truth.max())
     assert np.count_nonzero(truth) > n
