@@ -261,14 +261,14 @@ def gradient_test(candidate, reference, reference_variance, reference_dof=None, 
         g2 = g * g
         num.append(np.sum(e * g, axis=axes))
         parts = [(g2 * vr, reference_dof), (g2 * vc, candidate_dof), (g2 * floor, None)]
-        v = sum(np.sum(p, axis=axes) for p, _ in parts)
+        w = sum(p for p, _ in parts)              # each pixel's share of the projection's variance
+        v = np.sum(w, axis=axes)
         den = sum(np.sum(p * p / np.broadcast_to(np.asarray(d, np.float64), r.shape), axis=axes)
                   for p, d in parts if d is not None)
         var.append(v)
         with np.errstate(divide="ignore", invalid="ignore"):
             nu = np.where(den > 0, v * v / np.where(den > 0, den, 1.0), np.inf)
             if sample_count is not None:
-                w = g2 * (vr + vc + floor)
                 sw2 = np.sum(w * w, axis=axes)
                 n_eff = np.where(sw2 > 0, np.sum(w, axis=axes) ** 2 / np.where(sw2 > 0, sw2, 1.0), 1.0)
                 nu = np.minimum(nu, np.maximum(n_eff * float(sample_count) - 1.0, 1.0))
