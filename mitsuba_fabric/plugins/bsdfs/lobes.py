@@ -16,6 +16,9 @@ import numpy as np
 
 from ..create import create_plugin
 
+from ...field.ops import Vec3
+from ...optics import fresnel, microfacet
+
 from ...model.errors import FabricError
 from ...model.params import choice, number, range_text, unknown_keys
 
@@ -281,52 +284,41 @@ def anisotropic_alphas(roughness: float, anisotropy: float) -> tuple[float, floa
     return au, av
 
 
-def ggx(alpha_u: float, alpha_v: float):
-    return mi.MicrofacetDistribution(mi.MicrofacetType.GGX,
-                                     dr.opaque(mi.Float, alpha_u), dr.opaque(mi.Float, alpha_v), True)
+class GGX:
+    """The alphas of an anisotropic GGX lobe, as data (a roughness edit compiles nothing). The
+    lobe itself is :mod:`mitsuba_fabric.optics.microfacet`, the port's too."""
+
+    def __init__(self, alpha_u: float, alpha_v: float):
+        self.alpha_u = dr.opaque(mi.Float, alpha_u)
+        self.alpha_v = dr.opaque(mi.Float, alpha_v)
 
 
-def half_vector(wi, wo):
-    h = wi + wo
-    ok = dr.squared_norm(h) > 1e-12
-    h = dr.normalize(dr.select(ok, h, mi.Vector3f(0, 0, 1)))
-    return h, ok
+def _vec(v) -> Vec3:
+    return Vec3(v.x, v.y, v.z)
 
 
-def microfacet_base(distr, wi, wo):
-    """D G / (4 cos_i) (= f * cos_o without Fresnel) and the half vector; reflection only."""
-    h, ok = half_vector(wi, wo)
-    cos_i, cos_o = wi.z, wo.z
-    wih = dr.dot(wi, h)
-    valid = ok & (cos_i > 0) & (cos_o > 0) & (wih > 0) & (dr.dot(wo, h) > 0)
-    D = distr.eval(h)
-    G = distr.G(wi, wo, h)
-    base = dr.select(valid, D * G / (4.0 * dr.maximum(cos_i, 1e-12)), 0.0)
-    return finite_or_zero(base), h, dr.maximum(wih, 0.0), valid
+def microfacet_base(distr: GGX, wi, wo):
+    """D G / (4 cos_i) (= f * cos_o without Fresnel) and cos(wi, h); reflection only."""
+    base, wih = microfacet.reflection(_vec(wi), _vec(wo), distr.alpha_u, distr.alpha_v)
+    return finite_or_zero(base), wih
 
 
-def microfacet_pdf(distr, wi, wo):
+def microfacet_pdf(distr: GGX, wi, wo):
     """Solid-angle pdf of reflecting wi about a visible-normal (VNDF) sample."""
-    h, ok = half_vector(wi, wo)
-    woh = dr.dot(wo, h)
-    valid = ok & (wi.z > 0) & (wo.z > 0) & (dr.dot(wi, h) > 0) & (woh > 0)
-    pdf = distr.pdf(wi, h) / (4.0 * dr.maximum(woh, 1e-12))
-    return finite_or_zero(dr.select(valid, pdf, 0.0))
+    return finite_or_zero(microfacet.reflection_pdf(_vec(wi), _vec(wo), distr.alpha_u, distr.alpha_v))
 
 
-def microfacet_sample(distr, wi, sample2):
-    m, _ = distr.sample(wi, sample2)
-    return mi.reflect(wi, m)
+def microfacet_sample(distr: GGX, wi, sample2):
+    wo = microfacet.sample_reflection(_vec(wi), distr.alpha_u, distr.alpha_v, sample2.x, sample2.y)
+    return mi.Vector3f(wo.x, wo.y, wo.z)
 
 
 def fresnel_dielectric(cos_i, eta: float):
-    return mi.fresnel(cos_i, dr.opaque(mi.Float, eta))[0]
+    return fresnel.dielectric(cos_i, dr.opaque(mi.Float, eta))
 
 
 def fresnel_schlick(f0, cos_i):
-    c = dr.clip(1.0 - cos_i, 0.0, 1.0)
-    c2 = c * c
-    return f0 + (1.0 - f0) * (c2 * c2 * c)
+    return fresnel.schlick(f0, cos_i)
 
 
 def lattice_cell(x, n: int):

@@ -128,7 +128,7 @@ class _MetalCoverImpl(L.LocalFrameBSDF):
         self.dielectric_reflectance = p.color("dielectric_reflectance", DEFAULT_DIELECTRIC_REFLECTANCE)
         self.dielectric_eta = p.number("dielectric_eta", DEFAULT_DIELECTRIC_ETA, 1.0, 3.0, lo_open=True)
 
-        self.distr = L.ggx(self.alpha_u, self.alpha_v)
+        self.distr = L.GGX(self.alpha_u, self.alpha_v)
         # every value is data: both metals of a gilt silver strip and the dielectric part are in
         # the code whatever their weights (a weight of 0 contributes nothing)
         self.conductors = []  # (weight, roughconductor)
@@ -180,7 +180,7 @@ class _MetalCoverImpl(L.LocalFrameBSDF):
                 cctx = mi.BSDFContext(ctx.mode)
                 for w, c in self.conductors:
                     value += (self.m_op * w) * c.eval(cctx, si_c, wo, active)
-            base, _, wih, _ = L.microfacet_base(self.distr, wi, wo)
+            base, wih = L.microfacet_base(self.distr, wi, wo)
             value += (1.0 - self.m_op) * L.fresnel_dielectric(wih, self.dielectric_eta) * base
         if en_d:
             value += rho_d * ((1.0 - self.m_op) * self.albedo.coupled_diffuse(wi, wo, e_wi, active))

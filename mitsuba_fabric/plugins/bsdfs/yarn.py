@@ -47,6 +47,7 @@ from . import lobes as L
 from ..create import create_plugin
 from .ior import FIBRE_IOR, YARN_PRESETS
 from ...variant import subclass, variant_class
+from ...optics import hair
 
 MODES = ("surface", "fibre")
 
@@ -204,7 +205,7 @@ class _YarnImpl(L.LocalFrameBSDF):
         self.reflectance = p.color(cname, DEFAULT_REFLECTANCE)
 
         self.alpha_u, self.alpha_v = L.anisotropic_alphas(self.roughness, self.anisotropy)
-        self.distr = L.ggx(self.alpha_u, self.alpha_v)
+        self.distr = L.GGX(self.alpha_u, self.alpha_v)
         self.m = self.metallicity
         # every value is data (a scene that differs in values only renders with the same code);
         # the models' structure (mode, lobes) does not depend on them
@@ -231,8 +232,7 @@ class _YarnImpl(L.LocalFrameBSDF):
             # lobes (not the metal lobe) to HAIR_MIN_LONGITUDINAL_ROUGHNESS.
             self.hair_roughness = max(self.roughness, HAIR_MIN_LONGITUDINAL_ROUGHNESS)
             # hair.cpp's longitudinal variance of the residual lobe, m_v[P_MAX] = 4 v0
-            b = self.hair_roughness
-            v = 4.0 * (0.726 * b + 0.812 * b ** 2 + 3.7 * b ** 20) ** 2
+            v = 4.0 * hair.constants(self.hair_roughness, self.azimuthal_roughness, self.scale_tilt)[0]
             self._v_residual = dr.opaque(mi.Float, v)
             self._exp_residual = dr.opaque(mi.Float, math.exp(-2.0 / v))
             self.hair = create_plugin(
@@ -294,7 +294,7 @@ class _YarnImpl(L.LocalFrameBSDF):
         return mi.Spectrum(self.reflectance.eval(si, active))
 
     def _metal(self, wi, wo, rho):
-        base, _, wih, _ = L.microfacet_base(self.distr, wi, wo)
+        base, wih = L.microfacet_base(self.distr, wi, wo)
         return L.fresnel_schlick(rho, wih) * base
 
     # ------------------------------------------------------------------ surface mode
@@ -317,7 +317,7 @@ class _YarnImpl(L.LocalFrameBSDF):
         active = active & (wi.z > 0) & (wo.z > 0)
         e_wi = self.albedo.eval(wi, active)
         value = dr.zeros(mi.Spectrum)
-        base, _, wih, _ = L.microfacet_base(self.distr, wi, wo)
+        base, wih = L.microfacet_base(self.distr, wi, wo)
         if en_g:
             spec = L.fresnel_schlick(rho, wih) * (self.m_op * base)
             spec += (1.0 - self.m_op) * L.fresnel_dielectric(wih, self.eta) * base
