@@ -6,7 +6,7 @@ import re
 
 from ..field.glsl import Recorder
 from ..field.ops import Vec3
-from ..optics import channels, fresnel, hair, microfacet
+from ..optics import channels, fresnel, hair, microfacet, surface
 
 _SIZES = {"float": 1, "vec2": 2, "vec3": 3}
 _SIGNATURE = re.compile(r"^\s*(float|vec3)\s+(\w+)\s*\((.*)\)\s*$")
@@ -62,9 +62,17 @@ def vector_entry(rec: Recorder, signature: str, fn) -> str:
     return signature.strip() + " {\n" + "\n".join(body) + "\n}\n"
 
 
-def glsl_lobes(fibre: bool, no_fresnel: bool = False) -> str:
+def surface_entry(kind: str, lobes: surface.Lobes) -> str:
+    """The GLSL name of :func:`.surface.yarn` (``kind`` "yarn") or :func:`.surface.dielectric_layer`
+    ("layer") with the lobes ``lobes``: one function per structure a scene uses."""
+    return f"surface_{kind}_" + "".join(c if on else "0" for c, on in zip("mgd", (lobes.metal, lobes.glossy, lobes.diffuse)))
+
+
+def glsl_lobes(fibre: bool, no_fresnel: bool = False, surfaces=()) -> str:
     """``mf_base``, ``fresnel_diel``, ``schlick``, ``fresnel_cond``, ``ggx_sample_visible``,
-    ``ggx_pdf_visible`` and, where a yarn is in fibre mode, ``hair_eval``. ``no_fresnel``: the
+    ``ggx_pdf_visible``, ``coupled_diffuse``, the compositions ``surfaces`` ((kind, Lobes) pairs,
+    named by :func:`surface_entry`: ``vec3 NAME(vec3 rho, float m, float base, float wih, float eta,
+    float diffuse)``) and, where a yarn is in fibre mode, ``hair_eval``. ``no_fresnel``: the
     planted port defect of a Fresnel factor of 1."""
     def per_channel(f):
         return lambda *a: channels(f, *a)
@@ -87,7 +95,15 @@ def glsl_lobes(fibre: bool, no_fresnel: bool = False) -> str:
                          microfacet.visible_normal),
             vector_entry(rec, "float ggx_pdf_visible(vec3 wi, vec3 wo, float au, float av)",
                          microfacet.reflection_pdf),
+            vector_entry(rec, "float coupled_diffuse(float e_wi, float e_wo, float cos_o, float inv_norm)",
+                         surface.coupled_diffuse),
         ]
+        for kind, lobes in sorted(set(surfaces), key=lambda kl: surface_entry(*kl)):
+            fn = {"yarn": lambda *a, lobes=lobes: surface.yarn(*a, lobes, dielectric, schlick),
+                  "layer": lambda *a, lobes=lobes: surface.dielectric_layer(*a, lobes, dielectric)}[kind]
+            wrappers.append(vector_entry(
+                rec, f"vec3 {surface_entry(kind, lobes)}(vec3 rho, float m, float base, float wih, float eta, float diffuse)",
+                per_channel(fn)))
         if fibre:
             wrappers.append(vector_entry(
                 rec, "vec3 hair_eval(vec3 wi, vec3 wo, vec3 sigma_a, float eta, float v0, float s, vec3 sn, vec3 cs)",

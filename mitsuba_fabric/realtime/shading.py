@@ -46,7 +46,8 @@ import math
 import numpy as np
 
 from ..field.glsl import Table, fl
-from .lobes import glsl_lobes
+from ..optics import surface
+from .lobes import glsl_lobes, surface_entry
 from .scene_data import FIBRE_ALBEDO_NODES
 
 
@@ -93,7 +94,15 @@ def glsl_bsdfs(bsdfs, defects=()) -> str:
     out = []
     o = out.append
     # planted port defect "no_fresnel": F = 1 everywhere
-    o(glsl_lobes(fibre=any(p.kind == 3 for p in bsdfs), no_fresnel="no_fresnel" in defects))
+    def composition(p):
+        """The surface composition of a yarn (kind 0) or a strip's dielectric part (kind 1): which
+        lobes exist is code (a metallicity of 0 or 1 drops one), their weights are data."""
+        dielectric = p.metallicity < 1.0
+        lobes = surface.Lobes(metal=p.kind == 0 and p.metallicity > 0.0, glossy=dielectric, diffuse=dielectric)
+        return ("yarn" if p.kind == 0 else "layer"), lobes
+
+    used = [composition(p) for p in bsdfs if p.kind in (0, 1)]
+    o(glsl_lobes(fibre=any(p.kind == 3 for p in bsdfs), no_fresnel="no_fresnel" in defects, surfaces=used))
     V = BsdfValues()
     for b, p in enumerate(bsdfs):
         if p.kind in (0, 1):
@@ -139,17 +148,17 @@ def glsl_bsdfs(bsdfs, defects=()) -> str:
                 o(f"    v += {spec}{V.f(m)} * schlick({rho}, wih) * base;")
             o("    return v;")
         else:
-            o(f"    float base = mf_base(wi, wo, {V.f(p.alpha_u)}, {V.f(p.alpha_v)}, wih);")
-            if p.kind == 0:
-                if m > 0.0:
-                    o(f"    v += {spec}{V.f(m)} * schlick({rho}, wih) * base;")
-            else:
+            o(f"    float base = {spec}mf_base(wi, wo, {V.f(p.alpha_u)}, {V.f(p.alpha_v)}, wih);")
+            if p.kind == 1:
                 for w, eta, k, tint in p.conductors:
-                    o(f"    v += {spec}{V.f(m * w)} * {V.vec3(tint)} * fresnel_cond(wih, {V.vec3(eta)}, {V.vec3(k)}) * base;")
-            if m < 1.0:
-                o(f"    v += {spec}{V.f(1.0 - m)} * fresnel_diel(wih, {V.f(p.eta)}) * base;")
-                inv = 1.0 / (math.pi * (1.0 - p.e_avg))
-                o(f"    v += {rho} * ({V.f((1.0 - m) * inv)} * (1.0 - B{b}_alb(wi.z)) * (1.0 - B{b}_alb(wo.z)) * wo.z);")
+                    o(f"    v += {V.f(m * w)} * {V.vec3(tint)} * fresnel_cond(wih, {V.vec3(eta)}, {V.vec3(k)}) * base;")
+            kind, lobes = composition(p)
+            if lobes.metal or lobes.glossy or lobes.diffuse:
+                diffuse = "0.0"
+                if lobes.diffuse:
+                    inv = 1.0 / (math.pi * (1.0 - p.e_avg))
+                    diffuse = f"coupled_diffuse(B{b}_alb(wi.z), B{b}_alb(wo.z), wo.z, {V.f(inv)})"
+                o(f"    v += {surface_entry(kind, lobes)}({rho}, {V.f(m)}, base, wih, {V.f(p.eta)}, {diffuse});")
             o("    return v;")
         o("  }")
     o("  return v;")

@@ -17,7 +17,7 @@ import numpy as np
 from ..create import create_plugin
 
 from ...field.ops import Vec3
-from ...optics import fresnel, microfacet
+from ...optics import microfacet, surface
 
 from ...model.errors import FabricError
 from ...model.params import choice, number, range_text, unknown_keys
@@ -313,14 +313,6 @@ def microfacet_sample(distr: GGX, wi, sample2):
     return mi.Vector3f(wo.x, wo.y, wo.z)
 
 
-def fresnel_dielectric(cos_i, eta: float):
-    return fresnel.dielectric(cos_i, dr.opaque(mi.Float, eta))
-
-
-def fresnel_schlick(f0, cos_i):
-    return fresnel.schlick(f0, cos_i)
-
-
 def lattice_cell(x, n: int):
     """Cell index in [0, n - 2] and fraction in [0, 1] of a coordinate ``x`` on a lattice of ``n``
     nodes, for table lookups; a non-finite ``x`` maps to cell 0, fraction 0.
@@ -387,8 +379,8 @@ class SpecularAlbedo:
         if e_wi is None:
             e_wi = self.eval(wi, active)
         e_wo = self.eval(wo, active)
-        v = (1.0 - e_wi) * (1.0 - e_wo) * dr.maximum(wo.z, 0.0) * self.inv_norm
-        return dr.select((wi.z > 0) & (wo.z > 0), dr.maximum(v, 0.0), 0.0)
+        v = surface.coupled_diffuse(e_wi, e_wo, dr.maximum(wo.z, 0.0), self.inv_norm)
+        return dr.select((wi.z > 0) & (wo.z > 0), v, 0.0)
 
 
 @functools.lru_cache(maxsize=256)

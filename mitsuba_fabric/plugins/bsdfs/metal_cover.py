@@ -29,6 +29,7 @@ import mitsuba as mi
 from . import lobes as L
 from ..create import create_plugin
 from .ior import CONDUCTORS, GILT_SILVER_DEFAULT_GOLD_COVERAGE, METAL_PRESETS
+from ...optics import surface
 from ...variant import subclass, variant_class
 
 ALLOWED = {
@@ -128,6 +129,7 @@ class _MetalCoverImpl(L.LocalFrameBSDF):
         self.dielectric_reflectance = p.color("dielectric_reflectance", DEFAULT_DIELECTRIC_REFLECTANCE)
         self.dielectric_eta = p.number("dielectric_eta", DEFAULT_DIELECTRIC_ETA, 1.0, 3.0, lo_open=True)
 
+        self.dielectric_eta_op = dr.opaque(mi.Float, self.dielectric_eta)
         self.distr = L.GGX(self.alpha_u, self.alpha_v)
         # every value is data: both metals of a gilt silver strip and the dielectric part are in
         # the code whatever their weights (a weight of 0 contributes nothing)
@@ -180,10 +182,10 @@ class _MetalCoverImpl(L.LocalFrameBSDF):
                 cctx = mi.BSDFContext(ctx.mode)
                 for w, c in self.conductors:
                     value += (self.m_op * w) * c.eval(cctx, si_c, wo, active)
-            base, wih = L.microfacet_base(self.distr, wi, wo)
-            value += (1.0 - self.m_op) * L.fresnel_dielectric(wih, self.dielectric_eta) * base
-        if en_d:
-            value += rho_d * ((1.0 - self.m_op) * self.albedo.coupled_diffuse(wi, wo, e_wi, active))
+        base, wih = L.microfacet_base(self.distr, wi, wo)
+        diffuse = self.albedo.coupled_diffuse(wi, wo, e_wi, active) if en_d else 0.0
+        value += surface.dielectric_layer(rho_d, self.m_op, base, wih, self.dielectric_eta_op, diffuse,
+                                          surface.Lobes(metal=False, glossy=en_g, diffuse=en_d))
         p_g = self._glossy_prob(rho_d, e_wi, en_g, en_d)
         if en_g:
             pdf += p_g * L.microfacet_pdf(self.distr, wi, wo)

@@ -47,7 +47,7 @@ from . import lobes as L
 from ..create import create_plugin
 from .ior import FIBRE_IOR, YARN_PRESETS
 from ...variant import subclass, variant_class
-from ...optics import hair
+from ...optics import fresnel, hair, surface
 
 MODES = ("surface", "fibre")
 
@@ -210,6 +210,7 @@ class _YarnImpl(L.LocalFrameBSDF):
         # every value is data (a scene that differs in values only renders with the same code);
         # the models' structure (mode, lobes) does not depend on them
         self.m_op = dr.opaque(mi.Float, self.m)
+        self.eta_op = dr.opaque(mi.Float, self.eta)
         aniso_flag = mi.BSDFFlags.Anisotropic if self.alpha_u != self.alpha_v else mi.BSDFFlags.Empty
 
         if self.mode == "surface":
@@ -295,7 +296,7 @@ class _YarnImpl(L.LocalFrameBSDF):
 
     def _metal(self, wi, wo, rho):
         base, wih = L.microfacet_base(self.distr, wi, wo)
-        return L.fresnel_schlick(rho, wih) * base
+        return fresnel.schlick(rho, wih) * base
 
     # ------------------------------------------------------------------ surface mode
     def _glossy_prob(self, rho, e_wi, en_g, en_d):
@@ -316,14 +317,10 @@ class _YarnImpl(L.LocalFrameBSDF):
         rho = self._reflectance(si, active)
         active = active & (wi.z > 0) & (wo.z > 0)
         e_wi = self.albedo.eval(wi, active)
-        value = dr.zeros(mi.Spectrum)
         base, wih = L.microfacet_base(self.distr, wi, wo)
-        if en_g:
-            spec = L.fresnel_schlick(rho, wih) * (self.m_op * base)
-            spec += (1.0 - self.m_op) * L.fresnel_dielectric(wih, self.eta) * base
-            value += spec
-        if en_d:
-            value += rho * ((1.0 - self.m_op) * self.albedo.coupled_diffuse(wi, wo, e_wi, active))
+        diffuse = self.albedo.coupled_diffuse(wi, wo, e_wi, active) if en_d else 0.0
+        value = mi.Spectrum(surface.yarn(rho, self.m_op, base, wih, self.eta_op, diffuse,
+                                         surface.Lobes(metal=en_g, glossy=en_g, diffuse=en_d)))
         p_g = self._glossy_prob(rho, e_wi, en_g, en_d)
         pdf = mi.Float(0.0)
         if en_g:
