@@ -1,5 +1,6 @@
 """The BSDF lobes in the restricted form of :mod:`mitsuba_fabric.field.ops` (one source for the
-real-time port; Mitsuba's own implementations of the same lobes are their truth)."""
+reference BSDFs and the real-time port; Mitsuba's own implementations of the same lobes are
+their truth)."""
 from __future__ import annotations
 
 from ..field.ops import Vec3

@@ -1,7 +1,8 @@
 """Fresnel reflectances, written once in the restricted form of :mod:`mitsuba_fabric.field.ops`
-for the port (GLSL), checked on Dr.Jit against Mitsuba's ``fresnel`` and ``fresnel_conductor``,
-which the reference uses. Cosines are of the incident direction with the (micro)surface normal,
-in [0, 1]; light arrives from the outside (index 1)."""
+for the port (GLSL) and the reference BSDFs (Dr.Jit; the conductor lobes there are Mitsuba's
+``roughconductor``), checked on Dr.Jit against Mitsuba's ``fresnel`` and ``fresnel_conductor``.
+Cosines are of the incident direction with the (micro)surface normal, in [0, 1]; light arrives
+from the outside (index 1)."""
 from __future__ import annotations
 
 from ..field import ops as O

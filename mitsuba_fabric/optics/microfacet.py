@@ -1,7 +1,7 @@
 """The anisotropic GGX microfacet lobe (Trowbridge-Reitz; Smith separable masking), written once
 in the restricted form of :mod:`mitsuba_fabric.field.ops`: the real-time port records it as GLSL,
-and its Dr.Jit evaluation is checked against Mitsuba's ``MicrofacetDistribution``, which the
-reference BSDFs use (``tests/test_optics.py``).
+the reference BSDFs evaluate it on Dr.Jit, and that evaluation is checked against Mitsuba's
+``MicrofacetDistribution`` (``tests/test_optics.py``).
 
 Local frame: x = along the fibre / strip, z = the normal. Roughnesses ``au`` (along x) and ``av``
 (along y) are GGX alphas. Reflection only: every function returns 0 where either direction is
