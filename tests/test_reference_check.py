@@ -84,6 +84,15 @@ def test_a_renderer_change_is_stale_unless_waived_for_both_hashes(copy, capsys, 
     assert _check(*_args(copy)) == 1
 
 
+def test_the_renderer_hash_covers_every_module_the_rendering_path_imports(monkeypatch):
+    """A module the BSDFs or the tracer import is hashed with them. Planted: the rendering path
+    without mitsuba_fabric/optics, which the BSDFs import."""
+    assert PV.imports_outside_rendering_path() == []
+    monkeypatch.setattr(PV, "RENDERING_PATH", tuple(s for s in PV.RENDERING_PATH if s != "optics"))
+    missed = PV.imports_outside_rendering_path()
+    assert "plugins/bsdfs/yarn.py -> optics/fresnel.py" in missed, missed
+
+
 def test_renderer_hash_ignores_docstrings_and_comments_not_code(tmp_path):
     for sub in PV.RENDERING_PATH + ("jobs",):
         (tmp_path / sub).mkdir()

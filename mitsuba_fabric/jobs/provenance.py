@@ -13,9 +13,9 @@ from pathlib import Path
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[1]
 #: the rendering path: the modules whose code decides an image (geometry, tracer, integrator,
-#: BSDFs, plugin registration, and the passes' seeds, accumulation and pixel-centre AOVs in
+#: BSDFs and their lobes, plugin registration, and the passes' seeds, accumulation and pixel-centre AOVs in
 #: jobs/render.py); not the other jobs, the oracle, image I/O, the real-time port or the CLI
-RENDERING_PATH = ("model", "field", "tracing", "plugins")
+RENDERING_PATH = ("model", "field", "optics", "tracing", "plugins")
 RENDERING_MODULES = ("jobs/render.py",)
 NOT_RENDERING = {"cli.py", "imageio.py"}
 
@@ -42,16 +42,57 @@ def _code_of(source: str) -> str:
     return " ".join(out)
 
 
+def _rendering_files(root: Path) -> list[Path]:
+    files = sorted(p for p in root.glob("*.py") if p.name not in NOT_RENDERING)
+    for sub in RENDERING_PATH:
+        files += sorted((root / sub).rglob("*.py"))
+    return files + [root / m for m in RENDERING_MODULES]
+
+
+def _imported_files(path: Path, root: Path) -> set[Path]:
+    """The package's own modules ``path`` imports (relative or ``mitsuba_fabric.``-absolute)."""
+    import ast
+    package = list(path.relative_to(root).parts[:-1])
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[:len(package) - (node.level - 1)] if node.level > 1 else list(package)
+            elif (node.module or "").split(".")[0] == root.name:
+                base = []
+            else:
+                continue
+            mod = (node.module or "").split(".")
+            mod = mod[1:] if not node.level else mod
+            stems = [base + [m for m in mod if m]]
+            stems += [stems[0] + [a.name] for a in node.names]
+        elif isinstance(node, ast.Import):
+            stems = [a.name.split(".")[1:] for a in node.names if a.name.split(".")[0] == root.name]
+        else:
+            continue
+        for stem in stems:
+            for candidate in (root.joinpath(*stem).with_suffix(".py") if stem else None,
+                              root.joinpath(*stem, "__init__.py")):
+                if candidate is not None and candidate.is_file():
+                    found.add(candidate)
+    return found
+
+
+def imports_outside_rendering_path(root: Path = PACKAGE_ROOT) -> list[str]:
+    """``importer -> imported`` for each of the package's modules that the rendering path imports
+    but :func:`renderer_sources_sha256` does not hash (a change there would go unnoticed); the
+    top-level modules of :data:`NOT_RENDERING` are left out by design."""
+    hashed = set(_rendering_files(root)) | {root / name for name in NOT_RENDERING}
+    return sorted(f"{p.relative_to(root)} -> {q.relative_to(root)}"
+                  for p in _rendering_files(root) if p.is_file() for q in _imported_files(p, root) if q not in hashed)
+
+
 def renderer_sources_sha256(root: Path = PACKAGE_ROOT) -> str:
     """SHA-256 of the rendering path's code (:data:`RENDERING_PATH`, :data:`RENDERING_MODULES`
     and the package's top-level modules), comments, docstrings and layout excluded: a reference
     made with another hash may be stale."""
-    files = sorted(p for p in root.glob("*.py") if p.name not in NOT_RENDERING)
-    for sub in RENDERING_PATH:
-        files += sorted((root / sub).rglob("*.py"))
-    files += [root / m for m in RENDERING_MODULES]
     h = hashlib.sha256()
-    for p in files:
+    for p in _rendering_files(root):
         h.update(str(p.relative_to(root)).encode())
         h.update(_code_of(p.read_text()).encode())
     return h.hexdigest()
