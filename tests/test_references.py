@@ -435,8 +435,11 @@ def test_a_full_frame_retry_checks_the_frames_window_and_makes_a_row(monkeypatch
 def test_independent_references_are_other_renders_of_the_window(mi):
     """The false-alarm trials' extra references: the window re-rendered at the catalogue's spp
     and passes with other seeds, the rest of the frame the committed reference's; an honest one
-    agrees with the committed reference. Planted: a reference 5 % too bright is reported as
-    differing, and the committed reference's own seed (which would repeat its error) is refused."""
+    agrees with the committed reference. Planted: a reference 15 % too bright is reported as
+    differing, and the committed reference's own seed (which would repeat its error) is refused.
+    (The window is 8 x 8 pixels at the reference's 64 spp: a 5 % shift gives an image-scale |z|
+    of about 3.4 against a critical value of 3.45, measured 3.52 and 3.26 for two renderers'
+    random numbers, so it is flagged about half the time; 15 % gives about 10.)"""
     from mitsuba_fabric.jobs.reference import oracle_validation as OV
     from mitsuba_fabric.model.errors import FabricError
     entry = BY_NAME["plain_swatch"]
@@ -459,10 +462,10 @@ def test_independent_references_are_other_renders_of_the_window(mi):
     def brighter(seed):
         import dataclasses
         r = honest(seed)
-        return dataclasses.replace(r, mean=r.mean * 1.05, variance=r.variance * 1.05 ** 2)
+        return dataclasses.replace(r, mean=r.mean * 1.15, variance=r.variance * 1.15 ** 2)
     cand.render_reference = brighter
     _, spread = OV.independent_references(entry, cand, layers, meta, 2)
-    assert not spread[0]["passed"] and spread[0]["mean_rel_diff"] > 0.04, spread
+    assert not spread[0]["passed"] and spread[0]["mean_rel_diff"] > 0.12, spread
 
 
 def test_report_shows_the_false_alarms_per_reference():
