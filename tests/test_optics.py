@@ -133,6 +133,10 @@ void main() {
   o0 = vec4(base, wih, ggx_pdf_visible(a.xyz, b.xyz, c.x, c.y), fresnel_diel(max(a.z, 0.0), a.w));
   o1 = vec4(m, fresnel_cond(max(a.z, 0.0), vec3(b.w), vec3(3.4)).x);
   o2 = vec4(schlick(vec3(0.04, 0.5, b.w), max(a.z, 0.0)), 0.0);
+  float d = coupled_diffuse(c.x, c.y, max(b.z, 0.0), 0.4);
+  vec3 rho = vec3(b.w, 0.3, 0.7);
+  o3 = vec4(surface_yarn_mgd(rho, c.z, base, wih, a.w, d), surface_layer_0gd(rho, c.z, base, wih, a.w, d).x);
+  o2.w = d;
 }
 """
 
@@ -146,30 +150,38 @@ def _lobe_cases(n=4096):
     return [x.astype(np.float32) for x in (a, b, c)]
 
 
-def _lobes_drjit(mi, a, b, c):
+def _lobes_drjit(mi, a, b, c, weights_swapped=False):
     import drjit as dr
     from mitsuba_fabric.field.ops import Vec3
-    from mitsuba_fabric.optics import fresnel as F, microfacet as M
+    from mitsuba_fabric.optics import fresnel as F, microfacet as M, surface as S
     f = [mi.Float(x) for x in (*a.T, *b.T, *c.T)]
     wi, wo, au, av = Vec3(*f[0:3]), Vec3(*f[4:7]), f[8], f[9]
     base, wih = M.reflection(wi, wo, au, av)
     m = M.visible_normal(wi, au, av, f[10], f[11])
     ci = dr.maximum(wi.z, 0.0)
+    d = S.coupled_diffuse(f[8], f[9], dr.maximum(wo.z, 0.0), 0.4)
+    m_w = 1.0 - f[10] if weights_swapped else f[10]      # planted: metal and dielectric weights swapped
+    yarn = [S.yarn(r, m_w, base, wih, f[3], d, S.Lobes()) for r in (f[7], 0.3, 0.7)]
+    layer = S.dielectric_layer(f[7], f[10], base, wih, f[3], d, S.Lobes(metal=False))
     out = [base, wih, M.reflection_pdf(wi, wo, au, av), F.dielectric(ci, f[3]), m.x, m.y, m.z,
-           F.conductor(ci, f[7], 3.4), F.schlick(0.04, ci), F.schlick(0.5, ci), F.schlick(f[7], ci)]
+           F.conductor(ci, f[7], 3.4), F.schlick(0.04, ci), F.schlick(0.5, ci), F.schlick(f[7], ci), d,
+           *yarn, layer]
     return np.stack([np.array(x) for x in out], 1)
 
 
 def _lobes_glsl(a, b, c, no_fresnel=False):
     from mitsuba_fabric.realtime.lobes import glsl_lobes
     from mitsuba_fabric.realtime.probe import run_fragment
-    r0, r1, r2 = run_fragment(glsl_lobes(fibre=False, no_fresnel=no_fresnel), LOBE_MAIN, [a, b, c], 3)
-    return np.concatenate([r0, r1, r2[:, :3]], 1)
+    from mitsuba_fabric.optics.surface import Lobes
+    code = glsl_lobes(fibre=False, no_fresnel=no_fresnel, surfaces=[("yarn", Lobes()), ("layer", Lobes(metal=False))])
+    r0, r1, r2, r3 = run_fragment(code, LOBE_MAIN, [a, b, c], 4)
+    return np.concatenate([r0, r1, r2, r3], 1)
 
 
 def test_port_lobes_are_the_reference_functions(mi):
-    """The port's lobes (the same functions recorded as GLSL, run by llvmpipe) agree with the
-    Dr.Jit ones value by value; the planted Fresnel-free port differs."""
+    """The port's lobes and their surface sums (the same functions recorded as GLSL, run by
+    llvmpipe) agree with the Dr.Jit ones value by value; the planted Fresnel-free port differs,
+    and so does a yarn sum with its metal and dielectric weights swapped."""
     pytest.importorskip("moderngl")
     a, b, c = _lobe_cases()
     ours, truth = _lobes_glsl(a, b, c), _lobes_drjit(mi, a, b, c)
@@ -181,6 +193,8 @@ def test_port_lobes_are_the_reference_functions(mi):
     assert rel.max() < 1e-3, rel.max(axis=0)
     planted = _lobes_glsl(a, b, c, no_fresnel=True)
     assert np.mean(np.abs(planted[:, 3] - truth[:, 3]) > 1e-3) > 0.9
+    swapped = _lobes_drjit(mi, a, b, c, weights_swapped=True)[:, 12:15]
+    assert np.mean(np.abs(ours[:, 12:15] - swapped) / np.maximum(np.abs(swapped), 1e-3) > 1e-3) > 0.5
 
 
 @pytest.mark.parametrize("roughness, azimuthal, tilt, eta, sigma_a", [
