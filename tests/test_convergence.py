@@ -58,3 +58,17 @@ def test_sweep_a_starved_sphere_budget_keeps_the_geometry(mi, tmp_path):
     assert starved["coverage_iou"] >= 0.99 and starved["missed_px"] == 0.0, starved
     assert starved["normal_deg_p95"] < 1.0, starved
     assert (tmp_path / "t_sweep.csv").is_file()
+
+
+@pytest.mark.parametrize("seed", [12, 15, 16])
+def test_sweep_verdict_is_the_oracles(mi, tmp_path, seed):
+    """The sweep's Z-test verdict is the one ``compare`` gives (robust candidate variance): honest
+    default renders pass at 8 and 16 spp against the exact-geometry reference, a 0.5-pixel
+    footprint (yarns grown at silhouettes) fails. With each setting's own 8-pass variance (the
+    verdict before), these seeds' honest renders failed at 8 spp."""
+    doc = SceneDoc(ENTRY.path)
+    s = CV.sweep(doc, "t", resolution=(32, 24), spp=16, seed=seed, out_dir=tmp_path,
+                 params={"footprint": [0.5]}, log=lambda *_: None)
+    verdicts = {(r["setting"], r["spp"]): r["ztest_passed"] for r in s["rows"]}
+    assert verdicts == {("default", 8): True, ("default", 16): True,
+                        ("footprint=0.5", 8): False, ("footprint=0.5", 16): False}, verdicts

@@ -216,7 +216,7 @@ def sweep(doc, name, *, resolution, spp=16, passes=8, ref_spp=None, seed=1, out_
     exact-geometry :data:`CONSERVATIVE` reference at ``ref_spp`` (default 16 x spp)."""
     from .. import render as R
     from ...oracle import compare_images
-    from .stats import multiscale_ztest
+    from .stats import model_ztest
     ref_spp = ref_spp or REFERENCE_FACTOR * spp
     levels = sorted({max(spp // 4, passes), spp}) if spp >= 2 * passes else [spp]
     log(f"  exact-geometry reference {CONSERVATIVE} at {ref_spp} spp ...")
@@ -247,7 +247,10 @@ def sweep(doc, name, *, resolution, spp=16, passes=8, ref_spp=None, seed=1, out_
             mean_c, mean_r = c.mean(), r.mean()
             var_mean = (cv.sum() + rv.sum()) / c.size ** 2
             z_mean = (mean_c - mean_r) / math.sqrt(var_mean) if var_mean > 0 else 0.0
-            zt = multiscale_ztest(c, r, rv, 15, cv, passes - 1, sample_count=lv)
+            # the verdict `compare` gives (robust candidate variance: the reference's, scaled to
+            # this spp, or the candidate's own where larger, with the reference's dof)
+            zt = model_ztest(c, r, rv, 15, mode="robust", reference_spp=ref_spp, candidate_spp=lv,
+                             own_variance=cv, own_dof=passes - 1)
             rep = compare_images({"rgb": c} | {k: aov[k] for k in keys}, {"rgb": r} | {k: ref_aov[k] for k in keys},
                                  metrics=["aov"])
             am = rep.metrics["aov"]
