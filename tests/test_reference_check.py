@@ -90,7 +90,7 @@ def test_the_renderer_hash_covers_every_module_the_rendering_path_imports(monkey
     assert PV.imports_outside_rendering_path() == []
     monkeypatch.setattr(PV, "RENDERING_PATH", tuple(s for s in PV.RENDERING_PATH if s != "optics"))
     missed = PV.imports_outside_rendering_path()
-    assert "plugins/bsdfs/yarn.py -> optics/fresnel.py" in missed, missed
+    assert "plugins/bsdfs/yarn.py -> optics/surface.py" in missed, missed
 
 
 def test_renderer_hash_ignores_docstrings_and_comments_not_code(tmp_path):

@@ -95,13 +95,15 @@ def glsl_bsdfs(bsdfs, defects=()) -> str:
     o = out.append
     # planted port defect "no_fresnel": F = 1 everywhere
     def composition(p):
-        """The surface composition of a yarn (kind 0) or a strip's dielectric part (kind 1): which
-        lobes exist is code (a metallicity of 0 or 1 drops one), their weights are data."""
-        dielectric = p.metallicity < 1.0
-        lobes = surface.Lobes(metal=p.kind == 0 and p.metallicity > 0.0, glossy=dielectric, diffuse=dielectric)
-        return ("yarn" if p.kind == 0 else "layer"), lobes
+        """The surface composition of a yarn (kind 0; in fibre mode, kind 3, its metal lobe only:
+        the hair lobes are its dielectric part) or a strip's dielectric part (kind 1): which lobes
+        exist is code (a metallicity of 0 or 1 drops one), their weights are data."""
+        dielectric = p.metallicity < 1.0 and p.kind != 3
+        lobes = surface.Lobes(metal=p.kind in (0, 3) and p.metallicity > 0.0, glossy=dielectric, diffuse=dielectric)
+        return ("layer" if p.kind == 1 else "yarn"), lobes
 
-    used = [composition(p) for p in bsdfs if p.kind in (0, 1)]
+    used = [c for c in (composition(p) for p in bsdfs if p.kind in (0, 1, 3))
+            if c[1].metal or c[1].glossy or c[1].diffuse]
     o(glsl_lobes(fibre=any(p.kind == 3 for p in bsdfs), no_fresnel="no_fresnel" in defects, surfaces=used))
     V = BsdfValues()
     for b, p in enumerate(bsdfs):
@@ -144,8 +146,8 @@ def glsl_bsdfs(bsdfs, defects=()) -> str:
             if m < 1.0:
                 o(f"    v += {V.f(1.0 - m)} * hair_eval(wi, wo, {hair_args(p)});")
             if m > 0.0:
-                o(f"    float base = mf_base(wi, wo, {V.f(p.alpha_u)}, {V.f(p.alpha_v)}, wih);")
-                o(f"    v += {spec}{V.f(m)} * schlick({rho}, wih) * base;")
+                o(f"    float base = {spec}mf_base(wi, wo, {V.f(p.alpha_u)}, {V.f(p.alpha_v)}, wih);")
+                o(f"    v += {surface_entry(*composition(p))}({rho}, {V.f(m)}, base, wih, 1.0, 0.0);")
             o("    return v;")
         else:
             o(f"    float base = {spec}mf_base(wi, wo, {V.f(p.alpha_u)}, {V.f(p.alpha_v)}, wih);")

@@ -47,9 +47,11 @@ from . import lobes as L
 from ..create import create_plugin
 from .ior import FIBRE_IOR, YARN_PRESETS
 from ...variant import subclass, variant_class
-from ...optics import fresnel, hair, surface
+from ...optics import hair, surface
 
 MODES = ("surface", "fibre")
+#: the fibre mode's surface lobes: the metal one (its dielectric part is the hair lobes)
+METAL_LOBE = surface.Lobes(metal=True, glossy=False, diffuse=False)
 
 ALLOWED = {
     "mode", "preset", "reflectance", "color", "metallicity", "roughness", "smoothness",
@@ -294,10 +296,6 @@ class _YarnImpl(L.LocalFrameBSDF):
     def _reflectance(self, si, active):
         return mi.Spectrum(self.reflectance.eval(si, active))
 
-    def _metal(self, wi, wo, rho):
-        base, wih = L.microfacet_base(self.distr, wi, wo)
-        return fresnel.schlick(rho, wih) * base
-
     # ------------------------------------------------------------------ surface mode
     def _glossy_prob(self, rho, e_wi, en_g, en_d):
         if not en_g:
@@ -373,7 +371,8 @@ class _YarnImpl(L.LocalFrameBSDF):
             pdf += p_h * hp
         if en_m:
             rho = self._reflectance(si, active)
-            value += self.m_op * self._metal(wi, wo, rho)
+            base, wih = L.microfacet_base(self.distr, wi, wo)
+            value += surface.yarn(rho, self.m_op, base, wih, self.eta_op, 0.0, METAL_LOBE)
             pdf += (1.0 - p_h) * L.microfacet_pdf(self.distr, wi, wo)
         value = dr.select(active, L.finite_or_zero(value), 0.0)
         pdf = dr.select(active, L.finite_or_zero(pdf), 0.0)
