@@ -11,14 +11,6 @@ import pytest
 N = 20000
 
 
-@pytest.fixture(scope="module")
-def mi():
-    import mitsuba as mi
-    import mitsuba_fabric
-    mitsuba_fabric.set_variant("llvm_ad_rgb")
-    return mi
-
-
 def _directions(rng, n, upper=0.9):
     """Unit directions, most above the surface, some below and some grazing."""
     v = rng.normal(size=(n, 3))
