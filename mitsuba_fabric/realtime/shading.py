@@ -35,9 +35,11 @@ from ``ao_rays`` traced rays: half sample the microfacet lobe (visible normals),
 cosine, each weighted by f cos over the two strategies' summed density (balance heuristic), so
 a glossy lobe is occluded where its own directions are. Where the scene's integrator bounces
 (``max_depth`` > 2) an ambient ray that meets a surface brings one bounce of indirect light:
-that surface's BSDF times one light sample there (with its own shadow ray) plus its ambient term
-with this point's visibility. Per-pixel rotated stratified directions give a little
-deterministic noise instead of the reference's Monte Carlo noise.
+that surface's BSDF times one light sample there (with its own shadow ray) plus its ambient term,
+seen where one cosine ray from it escapes; where that ray meets a surface q instead, q's albedo
+lit by the ambient as the shaded point sees it (a second bounce where ``max_depth`` > 3, its
+occlusion approximated by the shaded point's). Per-pixel rotated stratified directions give a little deterministic noise
+instead of the reference's Monte Carlo noise.
 """
 from __future__ import annotations
 
@@ -264,6 +266,7 @@ vec3 hit_eval(Hit h, int b, vec3 rho, vec3 wi, vec3 wo) {
     paths_bounce = data.max_depth > 2 and n > 0 and "no_bounce" not in defects
     n_ao = ao_rays if (amb or paths_bounce) and ao_rays > 0 else 0
     bounce = paths_bounce and n_ao > 0          # the bounce's rays are the ambient rays
+    twice = bounce and data.max_depth > 3       # paths long enough for a second bounce
     if n:
         kinds = {"point": 0, "spot": 1, "area": 2, "directional": 3}
         o(f"const int LK[{n}] = int[{n}]({', '.join(str(kinds[lt.kind]) for lt in lights)});")
@@ -313,7 +316,9 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
         # ray's weight is f cos over the two strategies' summed density (balance heuristic). The
         # visible share of the weights scales the albedo (the ambient term); with bounces, an
         # ambient ray that meets a surface brings that surface's light: one light sample there
-        # (its shadow ray is the next query) and its ambient term with this point's visibility
+        # (its shadow ray is the next query) and its ambient term, seen if its own cosine ray
+        # (the query after) escapes, or else the albedo of what that ray meets lit by this
+        # point's ambient
         o("  float lau = 1.0, lav = 1.0;")
         cosine_only = "ambient_cosine" in defects       # planted defect: no lobe-weighted visibility
         o(f"  int n_spec = h.yarn && bsdf_lobe(b, lau, lav) ? {0 if cosine_only else n_ao // 2} : 0;")
@@ -324,8 +329,9 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
         if bounce:
             o("  vec3 bounced = vec3(0.0), bounced_alb = vec3(0.0), g_fo = vec3(0.0), g_so = vec3(0.0), g_sd = vec3(0.0, 0.0, 1.0);")
             o("  float g_maxt = BIG;")
-            o("  bool g_lit = false;")
-    steps = n_ao * 2 if bounce else n_ao
+            o("  bool g_lit = false, g_met = false;")
+            o("  vec3 g_alb = vec3(0.0), g_ao = vec3(0.0, 0.0, 1.0), twice_bounced_alb = vec3(0.0);")
+    steps = n_ao * 3 if bounce else n_ao
     o(f"  for (int q = 0; q < {n_lights + steps}; q++) {{")
     o("    vec3 so = so_h, sd; float maxt = BIG; vec3 fo = vec3(0.0);")
     o("    bool describe = false;")
@@ -342,12 +348,16 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
     if n_ao:
         o(f"    int k = q - {n_lights};")
         if bounce:
-            o("    bool shadow_of_bounce = k >= 0 && k % 2 == 1;")
-            o("    k = k >= 0 ? k / 2 : k;")
+            o("    bool shadow_of_bounce = k >= 0 && k % 3 == 1, sky_of_bounce = k >= 0 && k % 3 == 2;")
+            o("    k = k >= 0 ? k / 3 : k;")
             o("    if (shadow_of_bounce) {")
             o("      // the shadow ray of the surface the previous ambient ray met (g_*)")
             o("      if (!g_lit) continue;")
             o("      so = g_so; sd = g_sd; maxt = g_maxt; fo = g_fo;")
+            o("    } else if (sky_of_bounce) {")
+            o("      // one cosine ray of that surface: does it see the sky (its own ambient visibility)")
+            o("      if (!g_met) continue;")
+            o(f"      so = g_so; sd = g_ao; maxt = BIG;{' describe = true;' if twice else ''}")
             o("    } else")
         o("    if (k >= 0) {")
         o("      vec3 dl;")
@@ -362,7 +372,7 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
         o("        dl = vec3(r * cos(phi), r * sin(phi), sqrt(max(1.0 - u, 0.0)));")
         o("      }")
         if bounce:
-            o("      g_lit = false;")
+            o("      g_lit = false; g_met = false;")
         o("      if (dl.z <= 0.0) continue;")
         o("      float dens = n_cos * dl.z / PI + (n_spec > 0 ? float(n_spec) * ggx_pdf_visible(wi, dl, lau, lav) : 0.0);")
         o("      w_k = hit_eval(h, b, rho, wi, dl) / max(dens, 1e-20);")
@@ -378,6 +388,16 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
     if n_ao:
         if bounce:
             o("    if (shadow_of_bounce) { if (!blocked) bounced += fo; continue; }")
+            o("    if (sky_of_bounce) {")
+            o("      if (!blocked) { bounced_alb += g_alb; continue; }")
+            if twice:
+                o("      // blocked: the probe described the surface q it met (in g); q's albedo lit by the")
+                o("      // ambient as this point sees it (a second bounce)")
+                o("      vec3 qs, qt, qn; shading_frame(g, sd, qs, qt, qn);")
+                o("      vec3 qwi = vec3(dot(-sd, qs), dot(-sd, qt), dot(-sd, qn));")
+                o("      if (qwi.z > 0.0) twice_bounced_alb += g_alb * (g.yarn ? bsdf_albedo(hit_bsdf(g), qwi) : rect_rho(g.rect));")
+            o("      continue;")
+            o("    }")
         o(f"    if (!blocked) {{ w_vis += {'1.0' if cosine_only else 'w_k'}; continue; }}")
         if bounce:
             o("    // the ambient ray met g: its light sample (one light, chosen by the ray) and albedo")
@@ -391,7 +411,11 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
             o(f"    light_sample(gl, g.p, fract(lrot + float(k) * vec2(0.5698402910, 0.7548776662)), 1.0, dir, dist, E);")
             o("    vec3 gwl = vec3(dot(dir, gs), dot(dir, gt), dot(dir, gn));")
             o(f"    g_fo = gwl.z > 0.0 ? w_k * hit_eval(g, gb, grho, gwi, gwl) * E * {fl(float(n))} : vec3(0.0);")
-            o("    bounced_alb += w_k * (g.yarn ? bsdf_albedo(gb, gwi) : grho);")
+            o("    g_alb = w_k * (g.yarn ? bsdf_albedo(gb, gwi) : grho);")
+            o("    g_met = true;")
+            o("    vec2 gu = fract(srot.yx + float(k) * vec2(0.5698402910, 0.7548776662));")
+            o("    float gr = sqrt(gu.x), gphi = 2.0 * PI * gu.y;")
+            o("    g_ao = normalize(gs * (gr * cos(gphi)) + gt * (gr * sin(gphi)) + gn * sqrt(max(1.0 - gu.x, 0.0)));")
             o("    g_lit = dot(g_fo, g_fo) > 0.0;")
             o("    g_so = spawn_point(g, gn);")
             o("    shadow_ray(g.p, g_so, dir, dist, g_sd, g_maxt);")
@@ -402,7 +426,7 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
           " w_all.z > 0.0 ? w_vis.z / w_all.z : 0.0);")
         o("  L += AMBIENT * alb * vis;")
         if bounce:
-            o("  L += bounced + AMBIENT * bounced_alb * vis;")
+            o(f"  L += bounced + AMBIENT * (bounced_alb{' + twice_bounced_alb * vis' if twice else ''});")
     elif amb:
         o("  L += AMBIENT * (h.yarn ? bsdf_albedo(b, wi) : rho);   // no ambient rays: unoccluded ambient")
     o("  return L;")
