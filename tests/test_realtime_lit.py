@@ -92,3 +92,20 @@ def test_light_samples_converge_the_area_light(gl_ctx):
     assert err[1] < 0.7 * err[0]
     one, eight = rgb(1, ("area_as_point",)), rgb(8, ("area_as_point",))
     assert np.sqrt(np.mean((eight - one) ** 2)) < 0.1 * err[0]
+
+
+def test_a_fragment_the_loop_limit_cut_short_is_an_error(gl_ctx):
+    """llvmpipe ends every loop of a fragment once it has run 65535 loop iterations in all, so
+    a pixel with many queries silently loses the light of its last ones. The shader's last loop
+    detects it and ``render`` refuses the frame: 32 ambient rays on the metal strip of
+    espolin_section's section window (where 24 of the 64 pixels are cut short on llvmpipe).
+    The default settings pass in every lit window above, which would raise the same error."""
+    from mitsuba_fabric.model.errors import FabricError
+    from mitsuba_fabric.realtime.renderer import render
+    from mitsuba_fabric.realtime.scene_data import load
+    if "llvmpipe" not in gl_ctx.info.get("GL_RENDERER", ""):
+        pytest.skip("a driver without llvmpipe's loop limit")
+    entry = _catalog()["espolin_section"]
+    _, data = load(os.path.join(ROOT, "scenes", "reference", entry["file"]), tuple(entry["resolution"]))
+    with pytest.raises(FabricError, match="loop limit"):
+        render(data, ao_rays=32, crop=(120, 100, 8, 8), ctx=gl_ctx)

@@ -15,7 +15,8 @@ One GLSL body compiles as ``#version 330 core`` (desktop / Mesa llvmpipe) and as
    sphere traces, ambient light occluded by a few traced rays that also gather one bounce.
 
 Render targets: ``o_rgb`` (linear radiance), ``o_aux`` = (depth, yarn_index, component,
-sphere-tracing steps), ``o_normal`` (world shading normal) -- the AOV conventions of ``render``.
+sphere-tracing steps), ``o_normal`` (world shading normal; w = 1 where the fragment ran to the
+end, 0 where the driver's loop limit cut it short) -- the AOV conventions of ``render``.
 """
 from __future__ import annotations
 
@@ -329,7 +330,11 @@ void main() {{
   {'rgb = min(rgb, vec3(1.0));' if 'highlights_clipped' in self.defects else ''}
   o_rgb = vec4(rgb, 1.0);
   o_aux = vec4(h.valid ? h.dist : 0.0, h.yarn ? h.index : -1.0, float(h.comp), float(h.steps));
-  o_normal = vec4(h.valid ? h.n : vec3(0.0), 1.0);
+  // llvmpipe ends every loop once a fragment has run 65535 loop iterations in all (its loop
+  // limiter), silently: a last two-iteration loop that stops early says the queries were cut
+  int loop_probe = 0;
+  for (int i = 0; i < 2 + int(u_res.x < 0.0); i++) loop_probe++;
+  o_normal = vec4(h.valid ? h.n : vec3(0.0), loop_probe == 2 ? 1.0 : 0.0);
   if (u_view == 1) o_rgb = vec4(0.5 + 0.5 * o_normal.xyz, 1.0);
   if (u_display == 1) o_rgb = vec4(srgb_encode(o_rgb.rgb), 1.0);
   // picking (the viewer): the yarn index + 1 in 24 bits, then component, yarn type and fabric
