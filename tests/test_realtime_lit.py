@@ -94,18 +94,21 @@ def test_light_samples_converge_the_area_light(gl_ctx):
     assert np.sqrt(np.mean((eight - one) ** 2)) < 0.1 * err[0]
 
 
-def test_a_fragment_the_loop_limit_cut_short_is_an_error(gl_ctx):
+def test_fragments_the_loop_limit_cut_short_are_counted(gl_ctx):
     """llvmpipe ends every loop of a fragment once it has run 65535 loop iterations in all, so
     a pixel with many queries silently loses the light of its last ones. The shader's last loop
-    detects it and ``render`` refuses the frame: 32 ambient rays on the metal strip of
-    espolin_section's section window (where 24 of the 64 pixels are cut short on llvmpipe).
-    The default settings pass in every lit window above, which would raise the same error."""
-    from mitsuba_fabric.model.errors import FabricError
+    detects it: ``Frame.cut_short`` counts those fragments, which ``mitsuba-fabric realtime``
+    prints as a warning and records in the EXR header. Planted: 32 ambient rays on the metal
+    strip of espolin_section's section window, where 24 of the 64 pixels are cut short on
+    llvmpipe; at the default 8 the same window has none."""
     from mitsuba_fabric.realtime.renderer import render
     from mitsuba_fabric.realtime.scene_data import load
     if "llvmpipe" not in gl_ctx.info.get("GL_RENDERER", ""):
         pytest.skip("a driver without llvmpipe's loop limit")
     entry = _catalog()["espolin_section"]
-    _, data = load(os.path.join(ROOT, "scenes", "reference", entry["file"]), tuple(entry["resolution"]))
-    with pytest.raises(FabricError, match="loop limit"):
-        render(data, ao_rays=32, crop=(120, 100, 8, 8), ctx=gl_ctx)
+    scene = os.path.join(ROOT, "scenes", "reference", entry["file"])
+    _, data = load(scene, tuple(entry["resolution"]))
+    window = (120, 100, 8, 8)
+    assert render(data, crop=window, ctx=gl_ctx).cut_short == 0
+    many = render(data, ao_rays=32, crop=window, ctx=gl_ctx)
+    assert many.cut_short > 0 and "loop limit" in many.cut_short_warning()

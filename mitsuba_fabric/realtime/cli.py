@@ -83,8 +83,11 @@ def cmd_realtime(args) -> int:
             "resolution": f"{w}x{h}", "frames": str(len(frame.ms)), "ms_per_frame_median": f"{frame.ms_median:.3f}",
             "footprint": f"{fp:g}", "defects": ",".join(args.defect) or "none",
             "supersample": str(args.supersample), "crop": args.crop or "none"}
+    meta["fragments_cut_short"] = str(frame.cut_short)
     write_exr(out + ".exr", frame.layers(), meta)
     write_png_srgb(out + ".png", frame.rgb)
     print(f"wrote {out}.exr and {out}.png ({w}x{h}, {frame.renderer})")
+    if frame.cut_short:
+        print(f"warning: realtime: {frame.cut_short_warning()}", file=sys.stderr)
     print(f"{frame.ms_median:.2f} ms per frame (median of {len(frame.ms)})")
     return 0

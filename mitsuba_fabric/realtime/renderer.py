@@ -26,6 +26,16 @@ class Frame:
     ms: list                   # per frame (ms)
     renderer: str
     cut_short: int = 0         # fragments the driver's loop limit ended early (see render)
+    fragments: int = 0         # fragments drawn
+
+    def cut_short_warning(self) -> str | None:
+        """One line saying how many fragments lack part of their light, or None."""
+        if not self.cut_short:
+            return None
+        return (f"{self.cut_short} of {self.fragments} fragments ran past the driver's loop limit "
+                f"({self.renderer} ends every loop of a fragment after 65535 iterations in all) and lack the "
+                "light of their last queries; fewer --ao-rays or --light-samples, or a driver without that "
+                "limit, draws them whole")
 
     @property
     def ms_median(self) -> float:
@@ -57,8 +67,8 @@ def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=
     ``crop`` (x, y, width, height): only that window of the film (pixels, y = 0 the top row).
     ``supersample`` K: the radiance is the mean of K x K pixel-centre samples on a regular grid
     in each pixel (the box filter, antialiased); the AOVs stay the pixel centres' (a second draw).
-    Raises FabricError where the driver's loop limit (llvmpipe's) ended a fragment's loops early:
-    that pixel would lack part of its light."""
+    ``Frame.cut_short`` counts the fragments the driver's loop limit (llvmpipe's) ended early:
+    those pixels lack part of their light."""
     kw = {} if ao_rays is None else {"ao_rays": ao_rays}
     if light_samples is not None:
         kw["light_samples"] = light_samples
@@ -79,7 +89,6 @@ def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=
                                   f"largest target ({limit}); use a smaller K or resolution")
         window = tuple(crop) if crop is not None else (0, 0, cam.width, cam.height)
         frame = _draw(ctx, src, data, 1 if supersample > 1 else frames, window)
-        drawn = window[2] * window[3]
         if supersample > 1:
             k = supersample
             fine = replace(data, camera=replace(cam, width=cam.width * k, height=cam.height * k))
@@ -87,13 +96,7 @@ def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=
             frame.rgb = big.rgb.reshape(window[3], k, window[2], k, 3).mean(axis=(1, 3))
             frame.ms = big.ms
             frame.cut_short += big.cut_short
-            drawn += drawn * k * k
-        if frame.cut_short:
-            raise FabricError(
-                f"realtime: {frame.cut_short} of {drawn} fragments ran past the driver's loop limit "
-                f"({frame.renderer} ends every loop of a fragment after 65535 iterations in all) and would "
-                f"be drawn without part of their light; lower --ao-rays (now {src.ao_rays}) or "
-                f"--light-samples (now {src.light_samples}), or draw with a driver without that limit")
+            frame.fragments += big.fragments
         return frame
     finally:
         if own:
@@ -156,7 +159,7 @@ def _draw(ctx, src, data, frames, window):
     vbo.release()
     prog.release()
     return Frame(rgb[..., :3].copy(), aux[..., 0].copy(), aux[..., 1].copy(), aux[..., 2].copy(),
-                 nrm[..., :3].copy(), aux[..., 3].copy(), ms, renderer, int(np.count_nonzero(nrm[..., 3] < 0.5)))
+                 nrm[..., :3].copy(), aux[..., 3].copy(), ms, renderer, int(np.count_nonzero(nrm[..., 3] < 0.5)), W * H)
 
 
 def upload_textures(ctx, prog, textures, first_unit=0):
