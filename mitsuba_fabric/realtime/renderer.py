@@ -25,6 +25,17 @@ class Frame:
     steps: np.ndarray          # (H, W)
     ms: list                   # per frame (ms)
     renderer: str
+    cut_short: int = 0         # fragments the driver's loop limit ended early (see render)
+    fragments: int = 0         # fragments drawn
+
+    def cut_short_warning(self) -> str | None:
+        """One line saying how many fragments lack part of their light, or None."""
+        if not self.cut_short:
+            return None
+        return (f"{self.cut_short} of {self.fragments} fragments ran past the driver's loop limit "
+                f"({self.renderer} ends every loop of a fragment after 65535 iterations in all) and lack the "
+                "light of their last queries; fewer --ao-rays or --light-samples, or a driver without that "
+                "limit, draws them whole")
 
     @property
     def ms_median(self) -> float:
@@ -55,7 +66,9 @@ def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=
     statistics texture halved to at most ``lod_max_side``, default ``lod.MAX_SIDE``).
     ``crop`` (x, y, width, height): only that window of the film (pixels, y = 0 the top row).
     ``supersample`` K: the radiance is the mean of K x K pixel-centre samples on a regular grid
-    in each pixel (the box filter, antialiased); the AOVs stay the pixel centres' (a second draw)."""
+    in each pixel (the box filter, antialiased); the AOVs stay the pixel centres' (a second draw).
+    ``Frame.cut_short`` counts the fragments the driver's loop limit (llvmpipe's) ended early:
+    those pixels lack part of their light."""
     kw = {} if ao_rays is None else {"ao_rays": ao_rays}
     if light_samples is not None:
         kw["light_samples"] = light_samples
@@ -82,6 +95,8 @@ def render(data, frames: int = 1, defects=(), footprint=None, ao_rays=None, ctx=
             big = _draw(ctx, src, fine, frames, tuple(v * k for v in window))
             frame.rgb = big.rgb.reshape(window[3], k, window[2], k, 3).mean(axis=(1, 3))
             frame.ms = big.ms
+            frame.cut_short += big.cut_short
+            frame.fragments += big.fragments
         return frame
     finally:
         if own:
@@ -144,7 +159,7 @@ def _draw(ctx, src, data, frames, window):
     vbo.release()
     prog.release()
     return Frame(rgb[..., :3].copy(), aux[..., 0].copy(), aux[..., 1].copy(), aux[..., 2].copy(),
-                 nrm[..., :3].copy(), aux[..., 3].copy(), ms, renderer)
+                 nrm[..., :3].copy(), aux[..., 3].copy(), ms, renderer, int(np.count_nonzero(nrm[..., 3] < 0.5)), W * H)
 
 
 def upload_textures(ctx, prog, textures, first_unit=0):
