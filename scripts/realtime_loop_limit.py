@@ -1,7 +1,7 @@
 """How many fragments of each lit reference scene the driver's loop limit cuts short: the port
 (``mitsuba-fabric realtime``, its default light and ambient rays, one sample per pixel) at the
 reference's resolution. llvmpipe ends every loop of a fragment after 65535 loop iterations in
-all; such a pixel lacks the light of its last queries (see docs/realtime.md, "Running it").
+all; such a pixel lacks the light of its last queries (see docs/realtime.md, "Use").
 
 Usage: python scripts/realtime_loop_limit.py [--only NAME ...] [--all]   (--all: the direct-light scenes too)
 """

@@ -239,6 +239,16 @@ void shading_frame(Hit h, vec3 dw, out vec3 s, out vec3 t, out vec3 n) {
   if (!h.yarn) s = abs(n.x) > 0.9 ? normalize(cross(n, vec3(0.0, 1.0, 0.0))) : normalize(cross(n, vec3(1.0, 0.0, 0.0)));
   t = cross(n, s);
 }
+// a direction between world space and the shading frame (s, t, n)
+vec3 to_local(vec3 v, vec3 s, vec3 t, vec3 n) { return vec3(dot(v, s), dot(v, t), dot(v, n)); }
+vec3 to_world(vec3 v, vec3 s, vec3 t, vec3 n) { return normalize(s * v.x + t * v.y + n * v.z); }
+// the cosine-weighted hemisphere direction (local frame) of u in [0, 1) at azimuth phi
+vec3 cosine_direction(float u, float phi) {
+  float r = sqrt(u);
+  return vec3(r * cos(phi), r * sin(phi), sqrt(max(1.0 - u, 0.0)));
+}
+// the step of the R2 low-discrepancy sequence, the 2-D lattice of light and lobe samples
+const vec2 R2 = vec2(0.7548776662, 0.5698402910);
 // where a ray leaving a hit starts: yarn hits from a feature-scaled offset along n, boards from
 // a small one
 vec3 spawn_point(Hit h, vec3 n) { return h.p + n * (h.yarn ? h.offset : 1e-4 * max(1.0, h.dist)); }
@@ -300,7 +310,7 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
   vec3 s, t, n;
   shading_frame(h, dw, s, t, n);
   vec3 wiw = -dw;
-  vec3 wi = vec3(dot(wiw, s), dot(wiw, t), dot(wiw, n));
+  vec3 wi = to_local(wiw, s, t, n);
   if (wi.z <= 0.0) return vec3(0.0);
   int b = hit_bsdf(h);
   vec3 rho = h.yarn ? vec3(0.0) : rect_rho(h.rect);
@@ -337,9 +347,9 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
     o("    bool describe = false;")
     if n_lights:
         o(f"    if (q < {n_lights}) {{")
-        o("      light_sample(QL[q], h.p, fract(lrot + float(QK[q]) * vec2(0.7548776662, 0.5698402910)),"
+        o("      light_sample(QL[q], h.p, fract(lrot + float(QK[q]) * R2),"
           f" {fl(light_samples)}, dir, dist, E);")
-        o("      vec3 wl = vec3(dot(dir, s), dot(dir, t), dot(dir, n));")
+        o("      vec3 wl = to_local(dir, s, t, n);")
         o("      if (wl.z > 0.0 && dot(E, E) > 0.0) fo = hit_eval(h, b, rho, wi, wl);")
         o("      if (dot(fo, fo) <= 0.0) continue;")
         o("      shadow_ray(h.p, so, dir, dist, sd, maxt);")
@@ -362,14 +372,11 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
         o("    if (k >= 0) {")
         o("      vec3 dl;")
         o("      if (k < n_spec) {")
-        o("        vec2 uv = fract(srot + float(k) * vec2(0.7548776662, 0.5698402910));")
+        o("        vec2 uv = fract(srot + float(k) * R2);")
         o("        dl = reflect(-wi, ggx_sample_visible(wi, lau, lav, uv));")
         o("      } else {")
         o("        int kc = k - n_spec;")
-        o("        float u = (float(kc) + 0.5) / n_cos;")
-        o("        float phi = rot + 2.0 * PI * fract(float(kc) * 0.6180339887);")
-        o("        float r = sqrt(u);")
-        o("        dl = vec3(r * cos(phi), r * sin(phi), sqrt(max(1.0 - u, 0.0)));")
+        o("        dl = cosine_direction((float(kc) + 0.5) / n_cos, rot + 2.0 * PI * fract(float(kc) * 0.6180339887));")
         o("      }")
         if bounce:
             o("      g_lit = false; g_met = false;")
@@ -377,7 +384,7 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
         o("      float dens = n_cos * dl.z / PI + (n_spec > 0 ? float(n_spec) * ggx_pdf_visible(wi, dl, lau, lav) : 0.0);")
         o("      w_k = hit_eval(h, b, rho, wi, dl) / max(dens, 1e-20);")
         o(f"      w_all += {'1.0' if cosine_only else 'w_k'};")
-        o("      sd = normalize(s * dl.x + t * dl.y + n * dl.z);")
+        o("      sd = to_world(dl, s, t, n);")
         if bounce:
             o("      describe = true;")
         o("    }")
@@ -394,7 +401,7 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
                 o("      // blocked: the probe described the surface q it met (in g); q's albedo lit by the")
                 o("      // ambient as this point sees it (a second bounce)")
                 o("      vec3 qs, qt, qn; shading_frame(g, sd, qs, qt, qn);")
-                o("      vec3 qwi = vec3(dot(-sd, qs), dot(-sd, qt), dot(-sd, qn));")
+                o("      vec3 qwi = to_local(-sd, qs, qt, qn);")
                 o("      if (qwi.z > 0.0) twice_bounced_alb += g_alb * (g.yarn ? bsdf_albedo(hit_bsdf(g), qwi) : rect_rho(g.rect));")
             o("      continue;")
             o("    }")
@@ -403,19 +410,18 @@ void light_sample(int l, vec3 p, vec2 uv, float count, out vec3 dir, out float d
             o("    // the ambient ray met g: its light sample (one light, chosen by the ray) and albedo")
             o("    vec3 gs, gt, gn;")
             o("    shading_frame(g, sd, gs, gt, gn);")
-            o("    vec3 gwi = vec3(dot(-sd, gs), dot(-sd, gt), dot(-sd, gn));")
+            o("    vec3 gwi = to_local(-sd, gs, gt, gn);")
             o("    if (!(gwi.z > 0.0)) continue;   // also where its frame is not finite (a degenerate normal)")
             o("    int gb = hit_bsdf(g);")
             o("    vec3 grho = g.yarn ? vec3(0.0) : rect_rho(g.rect);")
             o(f"    int gl = k % {n};")
-            o(f"    light_sample(gl, g.p, fract(lrot + float(k) * vec2(0.5698402910, 0.7548776662)), 1.0, dir, dist, E);")
-            o("    vec3 gwl = vec3(dot(dir, gs), dot(dir, gt), dot(dir, gn));")
+            o(f"    light_sample(gl, g.p, fract(lrot + float(k) * R2.yx), 1.0, dir, dist, E);")
+            o("    vec3 gwl = to_local(dir, gs, gt, gn);")
             o(f"    g_fo = gwl.z > 0.0 ? w_k * hit_eval(g, gb, grho, gwi, gwl) * E * {fl(float(n))} : vec3(0.0);")
             o("    g_alb = w_k * (g.yarn ? bsdf_albedo(gb, gwi) : grho);")
             o("    g_met = true;")
-            o("    vec2 gu = fract(srot.yx + float(k) * vec2(0.5698402910, 0.7548776662));")
-            o("    float gr = sqrt(gu.x), gphi = 2.0 * PI * gu.y;")
-            o("    g_ao = normalize(gs * (gr * cos(gphi)) + gt * (gr * sin(gphi)) + gn * sqrt(max(1.0 - gu.x, 0.0)));")
+            o("    vec2 gu = fract(srot.yx + float(k) * R2.yx);")
+            o("    g_ao = to_world(cosine_direction(gu.x, 2.0 * PI * gu.y), gs, gt, gn);")
             o("    g_lit = dot(g_fo, g_fo) > 0.0;")
             o("    g_so = spawn_point(g, gn);")
             o("    shadow_ray(g.p, g_so, dir, dist, g_sd, g_maxt);")
