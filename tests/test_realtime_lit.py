@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
 
 import pytest
 
@@ -94,7 +96,7 @@ def test_light_samples_converge_the_area_light(gl_ctx):
     assert np.sqrt(np.mean((eight - one) ** 2)) < 0.1 * err[0]
 
 
-def test_fragments_the_loop_limit_cut_short_are_counted(gl_ctx):
+def test_fragments_the_loop_limit_cut_short_are_counted(gl_ctx, tmp_path):
     """llvmpipe ends every loop of a fragment once it has run 65535 loop iterations in all, so
     a pixel with many queries silently loses the light of its last ones. The shader's last loop
     detects it: ``Frame.cut_short`` counts those fragments, which ``mitsuba-fabric realtime``
@@ -112,3 +114,13 @@ def test_fragments_the_loop_limit_cut_short_are_counted(gl_ctx):
     assert render(data, crop=window, ctx=gl_ctx).cut_short == 0
     many = render(data, ao_rays=32, crop=window, ctx=gl_ctx)
     assert many.cut_short > 0 and "loop limit" in many.cut_short_warning()
+    # the CLI: one warning line naming the count, and the count in the EXR header
+    out = tmp_path / "cut"
+    r = subprocess.run([sys.executable, "-m", "mitsuba_fabric.cli", "realtime", scene, "-o", str(out),
+                        "--resolution", "x".join(map(str, entry["resolution"])), "--ao-rays", "32",
+                        "--crop", ",".join(map(str, window))], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    warnings = [line for line in r.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1 and f"{many.cut_short} of {many.fragments} fragments" in warnings[0]
+    from mitsuba_fabric.imageio import read_exr
+    assert read_exr(str(out) + ".exr").metadata["fragments_cut_short"] == str(many.cut_short)
